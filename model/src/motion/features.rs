@@ -1,0 +1,171 @@
+//! Network inputs from a motion: the pose features `M_t` and the root transform.
+//!
+//! `M_t` holds the relative rotations of joints 1..22 (the root is left out: its
+//! orientation is zeroed so the body always faces front, design notes section 4). Two
+//! encodings: Euler angles (the paper's choice) and the continuous 6-D encoding (first two
+//! columns of the rotation matrix, Zhou et al. 2019), which has no jump at +-pi.
+//!
+//! The root transform (pelvis position and orientation) is applied to the Poisson output
+//! afterwards, with the translation scaled by target height / source height.
+
+use glam::{DMat3, DQuat, DVec3, EulerRot};
+
+use super::clip::{Frame, Motion};
+use super::skeleton::JOINT_COUNT;
+
+/// Euler convention of the Euler encoding: intrinsic Z, then Y, then X (`Rz * Ry * Rx`), the
+/// same as the exported BVH's `Zrotation Yrotation Xrotation` channels. Angles in radians,
+/// in the order (z, y, x).
+pub const EULER_ORDER: EulerRot = EulerRot::ZYX;
+
+/// Joints whose rotations make up `M_t`: all but the root.
+pub const FEATURE_JOINTS: usize = JOINT_COUNT - 1;
+
+/// How joint rotations are encoded in `M_t`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum RotationEncoding {
+    /// Three Euler angles per joint, [`EULER_ORDER`], radians.
+    #[default]
+    Euler,
+    /// Six numbers per joint: the rotation matrix's first column then its second.
+    SixD,
+}
+
+impl RotationEncoding {
+    /// Numbers per joint.
+    pub fn width(self) -> usize {
+        match self {
+            RotationEncoding::Euler => 3,
+            RotationEncoding::SixD => 6,
+        }
+    }
+
+    /// Length of one frame's `M_t`.
+    pub fn feature_len(self) -> usize {
+        FEATURE_JOINTS * self.width()
+    }
+}
+
+/// The 6-D encoding of a rotation: its matrix' first two columns.
+pub fn rotation_to_6d(q: DQuat) -> [f64; 6] {
+    let m = DMat3::from_quat(q);
+    [
+        m.x_axis.x, m.x_axis.y, m.x_axis.z, m.y_axis.x, m.y_axis.y, m.y_axis.z,
+    ]
+}
+
+/// The rotation nearest to a 6-D code (Gram-Schmidt on the two columns). Degenerate codes
+/// (zero or parallel columns) give the identity instead of NaN.
+pub fn rotation_from_6d(v: [f64; 6]) -> DQuat {
+    let a = DVec3::new(v[0], v[1], v[2]);
+    let b = DVec3::new(v[3], v[4], v[5]);
+    let Some(x) = a.try_normalize() else {
+        return DQuat::IDENTITY;
+    };
+    let Some(y) = (b - x * x.dot(b)).try_normalize() else {
+        return DQuat::IDENTITY;
+    };
+    DQuat::from_mat3(&DMat3::from_cols(x, y, x.cross(y))).normalize()
+}
+
+/// `M_t` of one frame: joints 1..22 in index order, `encoding.width()` numbers each.
+pub fn pose_features(frame: &Frame, encoding: RotationEncoding) -> Vec<f32> {
+    let mut out = Vec::with_capacity(encoding.feature_len());
+    for q in &frame.rotations[1..] {
+        match encoding {
+            RotationEncoding::Euler => {
+                let (z, y, x) = q.to_euler(EULER_ORDER);
+                out.extend([z as f32, y as f32, x as f32]);
+            }
+            RotationEncoding::SixD => out.extend(rotation_to_6d(*q).map(|v| v as f32)),
+        }
+    }
+    out
+}
+
+/// `M_t` of every frame, frame-major: `motion.len() * encoding.feature_len()` numbers.
+pub fn motion_features(motion: &Motion, encoding: RotationEncoding) -> Vec<f32> {
+    let mut out = Vec::with_capacity(motion.len() * encoding.feature_len());
+    for f in motion.frames() {
+        out.extend(pose_features(f, encoding));
+    }
+    out
+}
+
+/// Inverse of [`pose_features`]: the frame with root orientation zeroed and the pelvis at
+/// `root`. Errors if `features` has the wrong length.
+pub fn frame_from_features(
+    features: &[f32],
+    encoding: RotationEncoding,
+    root: DVec3,
+) -> Result<Frame, String> {
+    if features.len() != encoding.feature_len() {
+        return Err(format!(
+            "expected {} pose features, got {}",
+            encoding.feature_len(),
+            features.len()
+        ));
+    }
+    let mut rotations = [DQuat::IDENTITY; JOINT_COUNT];
+    for (j, chunk) in features.chunks(encoding.width()).enumerate() {
+        let c: Vec<f64> = chunk.iter().map(|&v| v as f64).collect();
+        rotations[j + 1] = match encoding {
+            RotationEncoding::Euler => DQuat::from_euler(EULER_ORDER, c[0], c[1], c[2]),
+            RotationEncoding::SixD => rotation_from_6d([c[0], c[1], c[2], c[3], c[4], c[5]]),
+        };
+    }
+    Ok(Frame { root, rotations })
+}
+
+/// The frame with its root orientation zeroed (identity), i.e. the pose the networks see.
+pub fn zero_root(frame: &Frame) -> Frame {
+    let mut f = *frame;
+    f.rotations[0] = DQuat::IDENTITY;
+    f
+}
+
+/// Where the body is in the world at one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RootTransform {
+    /// Pelvis position, metres, scaled to the target's height.
+    pub translation: DVec3,
+    /// Root (pelvis) orientation.
+    pub orientation: DQuat,
+    /// Pelvis position of the target's rest pose (`skeleton.rest_root()` scaled): the point
+    /// about which `orientation` turns the zero-root output.
+    pub rest_translation: DVec3,
+}
+
+impl RootTransform {
+    /// Maps a point of the zero-root (facing-front, rest-placed) body into the world.
+    pub fn apply(&self, p: DVec3) -> DVec3 {
+        self.orientation * (p - self.rest_translation) + self.translation
+    }
+}
+
+/// Root transform of frame `i` (clamped to the last frame), scaled from the motion's body
+/// height to `target_height` metres (non-positive or non-finite heights mean no scaling).
+pub fn root_transform(motion: &Motion, i: usize, target_height: f64) -> RootTransform {
+    let f = &motion.frames()[i.min(motion.len() - 1)];
+    let s = height_ratio(motion, target_height);
+    RootTransform {
+        translation: f.root * s,
+        orientation: f.rotations[0],
+        rest_translation: motion.skeleton().rest_root() * s,
+    }
+}
+
+/// Root transforms of every frame (see [`root_transform`]).
+pub fn root_transforms(motion: &Motion, target_height: f64) -> Vec<RootTransform> {
+    (0..motion.len())
+        .map(|i| root_transform(motion, i, target_height))
+        .collect()
+}
+
+fn height_ratio(motion: &Motion, target_height: f64) -> f64 {
+    if target_height.is_finite() && target_height > 0.0 {
+        target_height / motion.skeleton().height()
+    } else {
+        1.0
+    }
+}

@@ -1,0 +1,990 @@
+//! Retargeting BVH skeletons onto the 22-joint stick figure.
+//!
+//! Each known skeleton family (the converters found in real mocap, see the project's data
+//! notes) has a table naming, for every stick joint, the source joint that drives it. The
+//! conversion to the stick figure's T-pose rest works on world rotations, so it is
+//! independent of what pose a file's zero rotations mean (T-pose, arms down, bones all along
+//! +X, Z up...):
+//!
+//! 1. In the source's zero pose (all rotations zero, every joint frame aligned with the
+//!    file's axes) each mapped joint has a rest bone direction `b`, from its driver to the
+//!    driver of its child (or to an End Site for leaves). A constant rotation `A_j` maps the
+//!    stick figure's T-pose frame onto the source's: `A_j d_j = b` for the stick's T-pose
+//!    bone direction `d_j`, and the body's forward (or lateral) axis kept as the second
+//!    reference so the twist is consistent between families.
+//! 2. Per frame, with `G(t)` the source driver's world rotation and `C` the rotation that
+//!    takes the file's up axis to +Y, the stick joint's world rotation is
+//!    `R_j(t) = C G(t) A_j`. Hence `R_j(t) d_j = C G(t) b`: every stick bone points where the
+//!    source bone points, frame by frame, whatever the source's rest pose was.
+//! 3. Local rotations follow as `R_parent^-1 R_j`; unmapped joints stay at rest.
+//!
+//! Then units go to metres, the MotionBuilder reference frame 0 is dropped, the feet are put
+//! on the ground, the clip starts at the origin facing +Z, and it is resampled to 30 fps.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use glam::{DMat3, DQuat, DVec3};
+
+use super::MotionError;
+use super::bvh::{Bvh, BvhError, BvhLimits};
+use super::clip::{CANONICAL_FPS, Frame, Motion, heading};
+use super::skeleton::{
+    CANONICAL_HEIGHT, JOINT_COUNT, JOINT_NAMES, Joint, PARENTS, PRIMARY_CHILD, Skeleton,
+};
+
+/// Known BVH skeleton families.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Family {
+    /// This project's own export (SMPL joint names, metres).
+    Trj,
+    /// CMU, cgspeed's "MotionBuilder-friendly" conversion (Hips, LHipJoint, LeftUpLeg...).
+    MotionBuilder,
+    /// CMU, cgspeed's "DAZ-friendly" conversion (hip, abdomen, chest, lThigh...).
+    Daz,
+    /// CMU, cgspeed's "3dsMax-friendly" conversion (Hips, LeftHip, Chest, LeftCollar...).
+    Max,
+    /// CMU ASF bone names (hip, lfemur, ltibia, lhumerus...).
+    AmcNamed,
+    /// Mixamo-style names (Hips, Spine, Spine1, Spine2, LeftUpLeg...), e.g. Rokoko exports.
+    Mixamo,
+    /// Meta/FAIR 27-joint skeleton (Hips, Spine..Spine3, LeftHandEnd...), Z up.
+    Meta27,
+}
+
+impl Family {
+    /// Short human-readable name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Trj => "TRJ/SMPL 22-joint",
+            Family::MotionBuilder => "CMU MotionBuilder (cgspeed)",
+            Family::Daz => "CMU DAZ (cgspeed)",
+            Family::Max => "CMU 3dsMax (cgspeed)",
+            Family::AmcNamed => "CMU ASF/AMC-named",
+            Family::Mixamo => "Mixamo-named (e.g. Rokoko)",
+            Family::Meta27 => "Meta/FAIR 27-joint",
+        }
+    }
+}
+
+impl std::fmt::Display for Family {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Where a stick joint's rest bone ends in the source skeleton.
+#[derive(Debug, Clone, Copy)]
+enum End {
+    /// At the driver of the next stick joint along the bone (the default for inner joints).
+    Child,
+    /// At the driver's End Site, or its first descendant away from it (default for feet).
+    Site,
+    /// No bone of its own: the source's zero pose is taken as the T-pose of this joint
+    /// relative to its parent (default for head and wrists, whose source bones lead to eyes
+    /// or fingers and are not reliable directions).
+    Inherit,
+}
+
+/// How file units become metres.
+#[derive(Debug, Clone, Copy)]
+enum Units {
+    /// A fixed scale, metres per file unit.
+    Scale(f64),
+    /// Unknown units: scale so the legs are as long as the canonical body's.
+    NormaliseLegs,
+}
+
+/// CMU's ASF length unit: 1/0.45 inch.
+const CMU_UNIT: f64 = 0.0254 / 0.45;
+
+struct Spec {
+    family: Family,
+    /// Normalised driver name per stick joint ("" = the family has none).
+    drivers: [&'static str; JOINT_COUNT],
+    /// Other joints the family is known to have (pivots, fingers, toes, eyes).
+    extra: &'static [&'static str],
+    units: Units,
+    /// Whether frame 0 is a reference pose, not motion.
+    reference_frame: bool,
+}
+
+#[rustfmt::skip]
+const SPECS: &[Spec] = &[
+    Spec {
+        family: Family::Trj,
+        drivers: [
+            "pelvis", "lefthip", "righthip", "spine1", "leftknee", "rightknee", "spine2",
+            "leftankle", "rightankle", "spine3", "leftfoot", "rightfoot", "neck",
+            "leftcollar", "rightcollar", "head", "leftshoulder", "rightshoulder",
+            "leftelbow", "rightelbow", "leftwrist", "rightwrist",
+        ],
+        extra: &[],
+        units: Units::Scale(1.0),
+        reference_frame: false,
+    },
+    Spec {
+        family: Family::MotionBuilder,
+        drivers: [
+            "hips", "leftupleg", "rightupleg", "lowerback", "leftleg", "rightleg", "spine",
+            "leftfoot", "rightfoot", "spine1", "lefttoebase", "righttoebase", "neck",
+            "leftshoulder", "rightshoulder", "head", "leftarm", "rightarm", "leftforearm",
+            "rightforearm", "lefthand", "righthand",
+        ],
+        extra: &[
+            "lhipjoint", "rhipjoint", "neck1", "leftfingerbase", "lefthandindex1", "lthumb",
+            "rightfingerbase", "righthandindex1", "rthumb",
+        ],
+        units: Units::Scale(CMU_UNIT),
+        reference_frame: true,
+    },
+    Spec {
+        family: Family::Daz,
+        drivers: [
+            "hip", "lthigh", "rthigh", "abdomen", "lshin", "rshin", "abdomen", "lfoot", "rfoot",
+            "chest", "lfoot", "rfoot", "neck", "lcollar", "rcollar", "head", "lshldr",
+            "rshldr", "lforearm", "rforearm", "lhand", "rhand",
+        ],
+        extra: &[
+            "lbuttock", "rbuttock", "lefteye", "righteye", "lthumb1", "lthumb2", "lindex1",
+            "lindex2", "lmid1", "lmid2", "lring1", "lring2", "lpinky1", "lpinky2", "rthumb1",
+            "rthumb2", "rindex1", "rindex2", "rmid1", "rmid2", "rring1", "rring2", "rpinky1",
+            "rpinky2",
+        ],
+        units: Units::Scale(0.01),
+        reference_frame: false,
+    },
+    Spec {
+        family: Family::Max,
+        drivers: [
+            "hips", "lefthip", "righthip", "lowerback", "leftknee", "rightknee", "chest",
+            "leftankle", "rightankle", "chest2", "lefttoe", "righttoe", "lowerneck",
+            "leftcollar", "rightcollar", "head", "leftshoulder", "rightshoulder", "leftelbow",
+            "rightelbow", "leftwrist", "rightwrist",
+        ],
+        extra: &[
+            "lhipjoint", "rhipjoint", "neck", "lhand", "lfingers", "lthumb", "rhand",
+            "rfingers", "rthumb",
+        ],
+        units: Units::Scale(CMU_UNIT),
+        reference_frame: false,
+    },
+    Spec {
+        family: Family::AmcNamed,
+        drivers: [
+            "hip", "lfemur", "rfemur", "lowerback", "ltibia", "rtibia", "upperback", "lfoot",
+            "rfoot", "thorax", "ltoes", "rtoes", "lowerneck", "lclavicle", "rclavicle",
+            "head", "lhumerus", "rhumerus", "lradius", "rradius", "lwrist", "rwrist",
+        ],
+        extra: &[
+            "lhipjoint", "rhipjoint", "upperneck", "lhand", "lfingers", "lthumb", "rhand",
+            "rfingers", "rthumb",
+        ],
+        units: Units::Scale(CMU_UNIT),
+        reference_frame: false,
+    },
+    Spec {
+        family: Family::Meta27,
+        drivers: [
+            "hips", "leftupleg", "rightupleg", "spine", "leftleg", "rightleg", "spine1",
+            "leftfoot", "rightfoot", "spine3", "lefttoebase", "righttoebase", "neck",
+            "leftshoulder", "rightshoulder", "head", "leftarm", "rightarm", "leftforearm",
+            "rightforearm", "lefthand", "righthand",
+        ],
+        extra: &[
+            "spine2", "lefthandend", "lefthandthumb1", "righthandend", "righthandthumb1",
+        ],
+        units: Units::NormaliseLegs,
+        reference_frame: false,
+    },
+    Spec {
+        family: Family::Mixamo,
+        drivers: [
+            "hips", "leftupleg", "rightupleg", "spine", "leftleg", "rightleg", "spine1",
+            "leftfoot", "rightfoot", "spine2", "lefttoebase", "righttoebase", "neck",
+            "leftshoulder", "rightshoulder", "head", "leftarm", "rightarm", "leftforearm",
+            "rightforearm", "lefthand", "righthand",
+        ],
+        extra: &[
+            "lefttoeend", "righttoeend", "headtopend", "lefteye", "righteye",
+            "leftinhandindex", "leftinhandmiddle", "leftinhandring", "leftinhandpinky",
+            "lefthandthumb1", "lefthandthumb2", "lefthandthumb3", "lefthandthumb4",
+            "lefthandindex1", "lefthandindex2", "lefthandindex3", "lefthandindex4",
+            "lefthandmiddle1", "lefthandmiddle2", "lefthandmiddle3", "lefthandmiddle4",
+            "lefthandring1", "lefthandring2", "lefthandring3", "lefthandring4",
+            "lefthandpinky1", "lefthandpinky2", "lefthandpinky3", "lefthandpinky4",
+            "rightinhandindex", "rightinhandmiddle", "rightinhandring", "rightinhandpinky",
+            "righthandthumb1", "righthandthumb2", "righthandthumb3", "righthandthumb4",
+            "righthandindex1", "righthandindex2", "righthandindex3", "righthandindex4",
+            "righthandmiddle1", "righthandmiddle2", "righthandmiddle3", "righthandmiddle4",
+            "righthandring1", "righthandring2", "righthandring3", "righthandring4",
+            "righthandpinky1", "righthandpinky2", "righthandpinky3", "righthandpinky4",
+        ],
+        units: Units::Scale(0.01),
+        reference_frame: false,
+    },
+];
+
+/// Fewest stick joints (besides the pelvis) that must map for an import to go ahead.
+const MIN_MAPPED: usize = 8;
+
+/// Options of a BVH import.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportOptions {
+    /// Output frame rate; `None` keeps the source rate. Default 30 fps.
+    pub output_fps: Option<f64>,
+    /// Source frame rate to use instead of the header's (for files whose `Frame Time` is
+    /// wrong, such as the CMU salsa clip that really is 60 fps).
+    pub source_fps: Option<f64>,
+    /// Metres per file unit, instead of the family's known scale.
+    pub metres_per_unit: Option<f64>,
+    /// Drop frame 0 as a reference pose: `None` decides by family and content.
+    pub drop_reference_frame: Option<bool>,
+    /// Shift the root vertically so the feet touch `y = 0` when they are lowest.
+    pub ground: bool,
+    /// Move the clip so its first frame's pelvis is above the origin.
+    pub recenter: bool,
+    /// Turn the clip about the vertical so its first frame's pelvis faces +Z.
+    pub face_forward: bool,
+    /// Parser limits.
+    pub limits: BvhLimits,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        ImportOptions {
+            output_fps: Some(CANONICAL_FPS),
+            source_fps: None,
+            metres_per_unit: None,
+            drop_reference_frame: None,
+            ground: true,
+            recenter: true,
+            face_forward: true,
+            limits: BvhLimits::default(),
+        }
+    }
+}
+
+/// Why an import failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    /// The file is not valid BVH.
+    #[error(transparent)]
+    Bvh(#[from] BvhError),
+    /// The skeleton matches no known family well enough.
+    #[error(
+        "unknown skeleton: only {mapped} of the 22 stick-figure joints could be mapped \
+         (best guess: {best}); stick joints without a source: {missing}; source joints \
+         not recognised: {unrecognised}",
+        missing = .unmapped.join(", "),
+        unrecognised = if .unrecognised.is_empty() { "none".to_string() } else { .unrecognised.join(", ") }
+    )]
+    UnknownSkeleton {
+        /// Family that matched best.
+        best: Family,
+        /// Stick joints that did map.
+        mapped: usize,
+        /// Stick joints with no source joint.
+        unmapped: Vec<&'static str>,
+        /// Source joints that no family table knows.
+        unrecognised: Vec<String>,
+    },
+    /// An option value is unusable.
+    #[error("invalid import option: {0}")]
+    InvalidOption(String),
+    /// The motion could not be built (e.g. every frame dropped).
+    #[error(transparent)]
+    Motion(#[from] MotionError),
+}
+
+/// How one stick joint was mapped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointMapping {
+    /// The stick joint.
+    pub joint: Joint,
+    /// The source joint whose rotation drives it (`None`: held at rest).
+    pub source: Option<String>,
+    /// Source joints between the parent's driver and this one, whose rotations are folded
+    /// into this joint (e.g. `LHipJoint` for MotionBuilder's left hip).
+    pub merged: Vec<String>,
+}
+
+/// What an import did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportReport {
+    /// Detected skeleton family.
+    pub family: Family,
+    /// Mapping of all 22 stick joints, in index order.
+    pub mapping: Vec<JointMapping>,
+    /// Source joints known to the family but not used (fingers, toes, eyes).
+    pub dropped: Vec<String>,
+    /// Source joints not known to the family (ignored).
+    pub unrecognised: Vec<String>,
+    /// Things a person should know (partial mapping, guessed units...).
+    pub warnings: Vec<String>,
+    /// Frames in the file.
+    pub source_frames: usize,
+    /// Frame rate declared by the header.
+    pub header_fps: f64,
+    /// Frame rate used for the source (the header's or the override).
+    pub source_fps: f64,
+    /// Frame rate of the imported motion.
+    pub output_fps: f64,
+    /// Whether frame 0 was dropped as a reference pose.
+    pub dropped_reference_frame: bool,
+    /// Whether the source's T-pose was taken from that reference frame (otherwise it was
+    /// built from the zero pose's bone directions).
+    pub rest_from_reference_frame: bool,
+    /// Metres per file unit used.
+    pub metres_per_unit: f64,
+    /// Estimated standing height of the source body, metres (the stick figure of the
+    /// imported motion has this height).
+    pub source_height: f64,
+    /// The file's up axis, e.g. `+Y` or `+Z`.
+    pub up_axis: String,
+}
+
+/// An imported motion with its report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Imported {
+    /// The motion on the stick figure.
+    pub motion: Motion,
+    /// What was done.
+    pub report: ImportReport,
+}
+
+/// Lower-case, drop any namespace (`mixamorig:`), keep only letters and digits.
+fn normalise(name: &str) -> String {
+    let base = name.rsplit(':').next().unwrap_or(name);
+    let mut s: String = base
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .map(|c| c.to_ascii_lowercase())
+        .collect();
+    if let Some(rest) = s.strip_prefix("mixamorig") {
+        s = rest.to_string();
+    }
+    s
+}
+
+/// Detects the family of a parsed BVH: the table that recognises most of its joints.
+/// Returns the family and how many source joints it recognised.
+pub fn detect_family(bvh: &Bvh) -> (Family, usize) {
+    let (spec, score) = best_spec(bvh);
+    (spec.family, score)
+}
+
+fn best_spec(bvh: &Bvh) -> (&'static Spec, usize) {
+    let names: Vec<String> = bvh.joints.iter().map(|j| normalise(&j.name)).collect();
+    let mut best: (&Spec, usize) = (&SPECS[0], 0);
+    for spec in SPECS {
+        let score = names
+            .iter()
+            .filter(|n| spec.drivers.contains(&n.as_str()) || spec.extra.contains(&n.as_str()))
+            .count();
+        if score > best.1 {
+            best = (spec, score);
+        }
+    }
+    best
+}
+
+/// Reads and imports a BVH file.
+pub fn import_bvh_file(
+    path: impl AsRef<Path>,
+    options: &ImportOptions,
+) -> Result<Imported, ImportError> {
+    let bvh = Bvh::from_file_with_limits(path, &options.limits)?;
+    retarget(&bvh, options)
+}
+
+/// Parses and imports BVH text.
+pub fn import_bvh_str(text: &str, options: &ImportOptions) -> Result<Imported, ImportError> {
+    let bvh = Bvh::parse_with_limits(text, &options.limits)?;
+    retarget(&bvh, options)
+}
+
+/// Two-vector frame: columns `[p, s orthogonalised, p x s]`.
+fn basis(p: DVec3, s: DVec3) -> DMat3 {
+    let p = p.normalize();
+    let mut s = s - p * p.dot(s);
+    if s.length_squared() < 1e-12 {
+        s = p.any_orthonormal_vector();
+    }
+    let s = s.normalize();
+    DMat3::from_cols(p, s, p.cross(s))
+}
+
+fn axis_name(v: DVec3) -> String {
+    let a = v.abs();
+    let (c, x) = if a.x >= a.y && a.x >= a.z {
+        ('X', v.x)
+    } else if a.y >= a.z {
+        ('Y', v.y)
+    } else {
+        ('Z', v.z)
+    };
+    format!("{}{c}", if x >= 0.0 { '+' } else { '-' })
+}
+
+fn snap_axis(v: DVec3) -> DVec3 {
+    let a = v.abs();
+    if a.x >= a.y && a.x >= a.z {
+        DVec3::X * v.x.signum()
+    } else if a.y >= a.z {
+        DVec3::Y * v.y.signum()
+    } else {
+        DVec3::Z * v.z.signum()
+    }
+}
+
+/// Retargets a parsed BVH onto the stick figure.
+pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportError> {
+    for (what, v) in [
+        ("output fps", options.output_fps),
+        ("source fps", options.source_fps),
+        ("metres per unit", options.metres_per_unit),
+    ] {
+        if let Some(v) = v
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(ImportError::InvalidOption(format!(
+                "{what} must be positive, got {v}"
+            )));
+        }
+    }
+    let (spec, _) = best_spec(bvh);
+    let mut warnings = Vec::new();
+
+    // Map names to source joints.
+    let mut by_name: HashMap<String, usize> = HashMap::new();
+    for (i, j) in bvh.joints.iter().enumerate() {
+        by_name.entry(normalise(&j.name)).or_insert(i);
+    }
+    let mut driver: [Option<usize>; JOINT_COUNT] = [None; JOINT_COUNT];
+    for j in 0..JOINT_COUNT {
+        let n = spec.drivers[j];
+        if !n.is_empty() {
+            driver[j] = by_name.get(n).copied();
+        }
+    }
+    if driver[0].is_none() {
+        // The root is the pelvis in every mocap file we know of.
+        driver[0] = Some(0);
+        warnings.push(format!(
+            "no pelvis joint by name; using the root `{}`",
+            bvh.joints[0].name
+        ));
+    }
+    let mapped = driver.iter().skip(1).filter(|d| d.is_some()).count();
+    let unmapped: Vec<&'static str> = (0..JOINT_COUNT)
+        .filter(|&j| driver[j].is_none())
+        .map(|j| JOINT_NAMES[j])
+        .collect();
+    let unrecognised: Vec<String> = bvh
+        .joints
+        .iter()
+        .filter(|j| {
+            let n = normalise(&j.name);
+            !spec.drivers.contains(&n.as_str()) && !spec.extra.contains(&n.as_str())
+        })
+        .map(|j| j.name.clone())
+        .collect();
+    if mapped < MIN_MAPPED {
+        return Err(ImportError::UnknownSkeleton {
+            best: spec.family,
+            mapped: mapped + 1,
+            unmapped,
+            unrecognised,
+        });
+    }
+    if !unmapped.is_empty() {
+        warnings.push(format!(
+            "partial skeleton: held at rest: {}",
+            unmapped.join(", ")
+        ));
+    }
+
+    // Zero-pose geometry of the source (file axes and units).
+    let rest: Vec<DVec3> = bvh.global_pose(None).iter().map(|g| g.0).collect();
+    let children = bvh.children();
+    let is_ancestor = |a: usize, mut b: usize| -> bool {
+        while let Some(p) = bvh.joints[b].parent {
+            if p == a {
+                return true;
+            }
+            b = p;
+        }
+        false
+    };
+    let pos = |j: Joint| driver[j.index()].map(|d| rest[d]);
+
+    // Units and body size from the legs (so stick legs match source legs: no foot skating).
+    let mut legs = Vec::new();
+    for (h, k, a) in [
+        (Joint::LeftHip, Joint::LeftKnee, Joint::LeftAnkle),
+        (Joint::RightHip, Joint::RightKnee, Joint::RightAnkle),
+    ] {
+        if let (Some(h), Some(k), Some(a)) = (pos(h), pos(k), pos(a)) {
+            legs.push(h.distance(k) + k.distance(a));
+        }
+    }
+    let leg_units = if legs.is_empty() {
+        None
+    } else {
+        Some(legs.iter().sum::<f64>() / legs.len() as f64)
+    }
+    .filter(|l| *l > 0.0);
+    let canonical = Skeleton::canonical();
+    let metres_per_unit = match (options.metres_per_unit, spec.units, leg_units) {
+        (Some(m), _, _) => m,
+        (None, Units::Scale(m), _) => m,
+        (None, Units::NormaliseLegs, Some(l)) => {
+            warnings.push(format!(
+                "file units unknown for the {} family: scaled to a {:.2} m body",
+                spec.family.name(),
+                CANONICAL_HEIGHT
+            ));
+            canonical.leg_length() / l
+        }
+        (None, Units::NormaliseLegs, None) => {
+            return Err(ImportError::InvalidOption(
+                "file units unknown and no legs to measure: pass metres_per_unit".into(),
+            ));
+        }
+    };
+    let source_height = match leg_units {
+        Some(l) => {
+            let h = l * metres_per_unit * CANONICAL_HEIGHT / canonical.leg_length();
+            if (0.5..=2.6).contains(&h) {
+                h
+            } else {
+                warnings.push(format!(
+                    "implausible body height {h:.2} m from the legs (check units); using {CANONICAL_HEIGHT} m"
+                ));
+                CANONICAL_HEIGHT
+            }
+        }
+        None => {
+            warnings.push(format!("no legs to measure; assuming {CANONICAL_HEIGHT} m"));
+            CANONICAL_HEIGHT
+        }
+    };
+    let skeleton = Skeleton::with_height(source_height)?;
+
+    // Body axes in the zero pose: lateral (left) and up, for the pelvis and for twist.
+    let lateral = match (pos(Joint::LeftHip), pos(Joint::RightHip)) {
+        (Some(l), Some(r)) if l.distance(r) > 0.0 => (l - r).normalize(),
+        _ => match (pos(Joint::LeftShoulder), pos(Joint::RightShoulder)) {
+            (Some(l), Some(r)) if l.distance(r) > 0.0 => (l - r).normalize(),
+            _ => DVec3::X,
+        },
+    };
+    let leg_down = [
+        (Joint::LeftHip, Joint::LeftKnee),
+        (Joint::RightHip, Joint::RightKnee),
+    ]
+    .iter()
+    .filter_map(|&(h, k)| Some((pos(k)? - pos(h)?).normalize_or_zero()))
+    .fold(DVec3::ZERO, |a, b| a + b);
+    let leg_down = leg_down - lateral * lateral.dot(leg_down);
+    let top = [Joint::Neck, Joint::Spine3, Joint::Head]
+        .iter()
+        .find_map(|&j| pos(j))
+        .map(|p| p - rest[driver[0].unwrap_or(0)]);
+    let up = if leg_down.length() > 0.5 {
+        -leg_down.normalize()
+    } else if let Some(t) = top.filter(|t| (*t - lateral * lateral.dot(*t)).length() > 0.0) {
+        (t - lateral * lateral.dot(t)).normalize()
+    } else {
+        lateral.any_orthonormal_vector()
+    };
+    let pelvis_frame = basis(lateral, up); // columns: lateral, up, forward
+    let forward = pelvis_frame.z_axis;
+
+    // Which frames, at what rate.
+    let header_fps = bvh.fps();
+    let source_fps = options.source_fps.unwrap_or(header_fps);
+    let drop_ref = bvh.frame_count > 1
+        && options
+            .drop_reference_frame
+            .unwrap_or_else(|| spec.reference_frame || looks_like_reference(bvh));
+    let first = usize::from(drop_ref);
+
+    // The file's up axis, from where the head is relative to the feet over the clip.
+    let top_j = [Joint::Head, Joint::Neck, Joint::Spine3]
+        .iter()
+        .find_map(|&j| driver[j.index()]);
+    let bottom_j: Vec<usize> = [Joint::LeftAnkle, Joint::RightAnkle]
+        .iter()
+        .filter_map(|&j| driver[j.index()])
+        .collect();
+    let frames_used = bvh.frame_count - first;
+    let step = (frames_used / 64).max(1);
+    let mut up_sum = DVec3::ZERO;
+    for f in (first..bvh.frame_count).step_by(step) {
+        let g = bvh.global_pose(Some(f));
+        if let Some(t) = top_j {
+            let bottom = if bottom_j.is_empty() {
+                g[driver[0].unwrap_or(0)].0
+            } else {
+                bottom_j.iter().map(|&b| g[b].0).sum::<DVec3>() / bottom_j.len() as f64
+            };
+            up_sum += (g[t].0 - bottom).normalize_or_zero();
+        }
+    }
+    let up_axis = if up_sum.length() > 1e-6 {
+        snap_axis(up_sum)
+    } else {
+        DVec3::Y
+    };
+    let to_y = DQuat::from_rotation_arc(up_axis, DVec3::Y);
+
+    // Does the file carry a reference T-pose in frame 0 (cgspeed's MotionBuilder and DAZ
+    // conversions do)? Then that frame defines the source's T-pose: its converters express
+    // the motion as rotations from it, whatever the figure's bone geometry (the DAZ figure's
+    // collars droop 27 degrees at its T-pose). Otherwise the T-pose is built from the
+    // zero pose's bone directions.
+    let ref_pose = drop_ref.then(|| bvh.global_pose(Some(0)));
+    let rest_from_reference = ref_pose.as_ref().is_some_and(|g| {
+        reference_is_tpose(g, &driver, &canonical, to_y).is_some_and(|worst| worst < 35.0)
+    });
+    if drop_ref && !rest_from_reference {
+        warnings.push(
+            "frame 0 looks like a reference frame but is not a T-pose; it is dropped and the \
+             rest is taken from the bone directions instead"
+                .to_string(),
+        );
+    }
+
+    // Rest alignment A_j per stick joint.
+    let mut align: [Option<DQuat>; JOINT_COUNT] = [None; JOINT_COUNT];
+    align[0] = Some(DQuat::from_mat3(&pelvis_frame).normalize());
+    let end_site_of = |d: usize| -> Option<DVec3> {
+        if let Some(e) = bvh.joints[d].end_site
+            && e.length() > 0.0
+        {
+            return Some(rest[d] + e);
+        }
+        // First descendant away from the joint, following the biggest subtree.
+        let size = |i: usize| -> usize {
+            let mut n = 0;
+            let mut stack = vec![i];
+            while let Some(k) = stack.pop() {
+                n += 1;
+                stack.extend(&children[k]);
+            }
+            n
+        };
+        let mut cur = d;
+        loop {
+            let next = *children[cur].iter().max_by_key(|&&c| size(c))?;
+            if rest[next].distance(rest[d]) > 1e-9 {
+                return Some(rest[next]);
+            }
+            if let Some(e) = bvh.joints[next].end_site
+                && e.length() > 0.0
+            {
+                return Some(rest[next] + e);
+            }
+            cur = next;
+        }
+    };
+    for j in 1..JOINT_COUNT {
+        let Some(d) = driver[j] else { continue };
+        let joint = Joint::ALL[j];
+        let parent = PARENTS[j].unwrap_or(0);
+        let inherit = || -> DQuat {
+            let mut p = Some(parent);
+            while let Some(k) = p {
+                if let Some(a) = align[k] {
+                    return a;
+                }
+                p = PARENTS[k];
+            }
+            align[0].unwrap_or(DQuat::IDENTITY)
+        };
+        let end = if joint.is_leaf() {
+            if driver[parent] == Some(d)
+                || matches!(joint, Joint::Head | Joint::LeftWrist | Joint::RightWrist)
+            {
+                End::Inherit
+            } else {
+                End::Site
+            }
+        } else {
+            End::Child
+        };
+        let end_point = match end {
+            End::Inherit => None,
+            End::Child => {
+                // Next stick joint down the bone with a different driver. A zero-length
+                // bone (the child's driver sits on a pivot at this joint) has no direction:
+                // then the joint keeps its parent's rest alignment.
+                let mut c = PRIMARY_CHILD[j];
+                let mut found = None;
+                let mut degenerate = false;
+                while let Some(k) = c {
+                    if let Some(dk) = driver[k]
+                        && dk != d
+                    {
+                        if rest[dk].distance(rest[d]) > 1e-9 {
+                            found = Some(rest[dk]);
+                        } else {
+                            degenerate = true;
+                        }
+                        break;
+                    }
+                    c = PRIMARY_CHILD[k];
+                }
+                if degenerate {
+                    None
+                } else {
+                    found.or_else(|| end_site_of(d))
+                }
+            }
+            End::Site => end_site_of(d),
+        };
+        let a = match end_point {
+            Some(e) => {
+                let b = e - rest[d];
+                let dir = canonical.rest_bone_direction(joint).unwrap_or(DVec3::Y);
+                let (s_stick, s_src) = if dir.dot(DVec3::Z).abs() < 0.8 {
+                    (DVec3::Z, forward)
+                } else {
+                    (DVec3::X, lateral)
+                };
+                let m = basis(b, s_src) * basis(dir, s_stick).transpose();
+                DQuat::from_mat3(&m).normalize()
+            }
+            None => {
+                if matches!(end, End::Site) {
+                    warnings.push(format!(
+                        "no bone direction for {} (source `{}`): its rest is taken from its parent",
+                        joint.name(),
+                        bvh.joints[d].name
+                    ));
+                }
+                inherit()
+            }
+        };
+        align[j] = Some(a);
+    }
+
+    if let (true, Some(g)) = (rest_from_reference, &ref_pose) {
+        // R_j(t) = C G(t) G_ref^-1 C^-1: the stick is exactly in its T-pose at the reference.
+        for j in 0..JOINT_COUNT {
+            if let Some(d) = driver[j] {
+                align[j] = Some((g[d].1.inverse() * to_y.inverse()).normalize());
+            }
+        }
+    }
+
+    // Per-frame conversion.
+    let mut frames = Vec::with_capacity(frames_used);
+    for f in first..bvh.frame_count {
+        let g = bvh.global_pose(Some(f));
+        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
+        let mut rotations = [DQuat::IDENTITY; JOINT_COUNT];
+        for j in 0..JOINT_COUNT {
+            world[j] = match (driver[j], align[j]) {
+                (Some(d), Some(a)) => (to_y * g[d].1 * a).normalize(),
+                _ => PARENTS[j].map(|p| world[p]).unwrap_or(to_y),
+            };
+            rotations[j] = match PARENTS[j] {
+                None => world[j],
+                Some(p) => (world[p].inverse() * world[j]).normalize(),
+            };
+        }
+        let root = to_y * g[driver[0].unwrap_or(0)].0 * metres_per_unit;
+        frames.push(Frame { root, rotations });
+    }
+    let mut motion = Motion::new(source_fps, skeleton, frames)?;
+
+    // Placement: heading, origin, ground.
+    if options.face_forward {
+        let h = heading(motion.frames()[0].rotations[0]);
+        motion = motion.rotated_y(-h);
+    }
+    if options.recenter {
+        let r = motion.frames()[0].root;
+        motion = motion.translated(DVec3::new(-r.x, 0.0, -r.z));
+    }
+    if options.ground {
+        let lift = ground_offset(&motion);
+        motion = motion.translated(DVec3::new(0.0, lift, 0.0));
+    }
+    let output_fps = options.output_fps.unwrap_or(source_fps);
+    let motion = motion.resample(output_fps)?;
+
+    // Report.
+    let used: Vec<usize> = driver.iter().flatten().copied().collect();
+    let mut merged_all = Vec::new();
+    let mapping = (0..JOINT_COUNT)
+        .map(|j| {
+            let mut merged = Vec::new();
+            if let (Some(d), Some(p)) = (driver[j], PARENTS[j].and_then(|p| driver[p])) {
+                if p != d && is_ancestor(p, d) {
+                    let mut k = bvh.joints[d].parent;
+                    while let Some(i) = k {
+                        if i == p {
+                            break;
+                        }
+                        merged.push(bvh.joints[i].name.clone());
+                        merged_all.push(i);
+                        k = bvh.joints[i].parent;
+                    }
+                    merged.reverse();
+                }
+            }
+            JointMapping {
+                joint: Joint::ALL[j],
+                source: driver[j].map(|d| bvh.joints[d].name.clone()),
+                merged,
+            }
+        })
+        .collect();
+    let dropped = bvh
+        .joints
+        .iter()
+        .enumerate()
+        .filter(|(i, j)| {
+            !used.contains(i) && !merged_all.contains(i) && !unrecognised.contains(&j.name)
+        })
+        .map(|(_, j)| j.name.clone())
+        .collect();
+    if !unrecognised.is_empty() {
+        warnings.push(format!(
+            "ignored joints the {} table does not know: {}",
+            spec.family.name(),
+            unrecognised.join(", ")
+        ));
+    }
+    for w in &warnings {
+        log::warn!("{w}");
+    }
+    Ok(Imported {
+        motion,
+        report: ImportReport {
+            family: spec.family,
+            mapping,
+            dropped,
+            unrecognised,
+            warnings,
+            source_frames: bvh.frame_count,
+            header_fps,
+            source_fps,
+            output_fps,
+            dropped_reference_frame: drop_ref,
+            rest_from_reference_frame: rest_from_reference,
+            metres_per_unit,
+            source_height,
+            up_axis: axis_name(up_axis),
+        },
+    })
+}
+
+/// Frame 0 is a reference pose when nearly all the rotation channels that move during the
+/// clip are (within a degree) zero in it, and either most are not in frame 1 or the step
+/// into frame 1 is far bigger than the clip's usual frame-to-frame step (the cgspeed
+/// convention, in both its MotionBuilder and its DAZ conversions).
+fn looks_like_reference(bvh: &Bvh) -> bool {
+    if bvh.frame_count < 3 {
+        return false;
+    }
+    let mut moving = Vec::new();
+    for j in &bvh.joints {
+        for (k, c) in j.channels.iter().enumerate() {
+            let idx = j.channel_start + k;
+            if c.is_rotation() {
+                let v0 = bvh.frame(1)[idx];
+                let varies = (2..bvh.frame_count).any(|f| (bvh.frame(f)[idx] - v0).abs() > 1e-6);
+                if varies {
+                    moving.push(idx);
+                }
+            }
+        }
+    }
+    if moving.is_empty() {
+        return false;
+    }
+    // "Zero" within a degree: cgspeed's DAZ reference frames hold values like 0.45 degrees.
+    let zero_share = |f: usize| {
+        let v = bvh.frame(f);
+        moving.iter().filter(|&&i| v[i].abs() < 1.0).count() as f64 / moving.len() as f64
+    };
+    // A reference frame is also a jump: frame 0 -> 1 changes far more than frames do later.
+    let step = |f: usize| -> f64 {
+        let (a, b) = (bvh.frame(f), bvh.frame(f + 1));
+        moving.iter().map(|&i| (b[i] - a[i]).abs()).sum::<f64>() / moving.len() as f64
+    };
+    let mut steps: Vec<f64> = (1..bvh.frame_count - 1).map(step).collect();
+    steps.sort_by(f64::total_cmp);
+    let median = steps[steps.len() / 2];
+    zero_share(0) > 0.8 && (zero_share(1) < 0.5 || step(0) > 10.0 * median.max(1e-3))
+}
+
+/// Worst angle (degrees) between a reference pose's limb and spine bones and the stick
+/// figure's T-pose directions, in Y-up axes; `None` if no bone could be measured.
+fn reference_is_tpose(
+    pose: &[(DVec3, DQuat)],
+    driver: &[Option<usize>; JOINT_COUNT],
+    canonical: &Skeleton,
+    to_y: DQuat,
+) -> Option<f64> {
+    let mut worst: Option<f64> = None;
+    for j in [
+        Joint::LeftHip,
+        Joint::RightHip,
+        Joint::LeftKnee,
+        Joint::RightKnee,
+        Joint::LeftShoulder,
+        Joint::RightShoulder,
+        Joint::LeftElbow,
+        Joint::RightElbow,
+        Joint::Spine1,
+    ] {
+        let (Some(d), Some(c)) = (
+            driver[j.index()],
+            PRIMARY_CHILD[j.index()].and_then(|c| driver[c]),
+        ) else {
+            continue;
+        };
+        let b = to_y * (pose[c].0 - pose[d].0);
+        let Some(dir) = canonical.rest_bone_direction(j) else {
+            continue;
+        };
+        if b.length() < 1e-9 {
+            continue;
+        }
+        let angle = b.normalize().dot(dir).clamp(-1.0, 1.0).acos().to_degrees();
+        worst = Some(worst.map_or(angle, |w: f64| w.max(angle)));
+    }
+    worst
+}
+
+/// Vertical shift that puts the feet on the ground: per frame, how far the lower of the
+/// heels (ankles) and balls (foot joints) is above its rest height; the 5th percentile of
+/// that over the clip goes to zero (robust to a few noisy frames and to jumps).
+fn ground_offset(motion: &Motion) -> f64 {
+    let sk = motion.skeleton();
+    let rest = sk.rest_positions();
+    let ankle_rest = rest[Joint::LeftAnkle.index()].y;
+    let foot_rest = rest[Joint::LeftFoot.index()].y;
+    let mut lows: Vec<f64> = (0..motion.len())
+        .map(|i| {
+            let p = motion.pose(i).positions;
+            [
+                p[Joint::LeftAnkle.index()].y - ankle_rest,
+                p[Joint::RightAnkle.index()].y - ankle_rest,
+                p[Joint::LeftFoot.index()].y - foot_rest,
+                p[Joint::RightFoot.index()].y - foot_rest,
+            ]
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    lows.sort_by(f64::total_cmp);
+    let k = (lows.len() as f64 * 0.05) as usize;
+    -lows[k.min(lows.len() - 1)]
+}
