@@ -1,0 +1,37 @@
+//! The `trj` command-line tool: inspect meshes, import motions, build data, train, evaluate.
+
+mod inspect;
+mod motion;
+
+use clap::{Parser, Subcommand};
+
+/// Temporal Residual Jacobians: rig-free motion transfer.
+#[derive(Debug, Parser)]
+#[command(name = "trj", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Report what a mesh looks like to the method: welding, components, Poisson error, timings.
+    Inspect(inspect::Args),
+    /// Import a BVH clip onto the 22-joint stick figure and report the mapping.
+    Motion(motion::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Inspect(args) => inspect::run(args),
+        Command::Motion(args) => motion::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

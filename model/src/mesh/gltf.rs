@@ -1,0 +1,237 @@
+//! glTF 2.0 / GLB import through the `gltf` crate.
+//!
+//! Every triangle primitive of every mesh in the default scene is taken with its node's
+//! world transform. Skinned meshes are posed by their skin at the rest transforms of the
+//! joints (what a viewer shows before any animation plays); the rig is then forgotten.
+
+use super::{AxisConvention, ImportedMesh, MeshError, Part, TriMesh};
+use glam::{DMat4, DVec3};
+use gltf::mesh::Mode;
+use std::path::Path;
+
+pub(super) fn load_gltf_bytes(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, MeshError> {
+    // The gltf crate validates the JSON but a hostile file can still reach arithmetic that
+    // panics deep inside it; turn any such panic into an error rather than take down the app.
+    std::panic::catch_unwind(|| load_unguarded(bytes, base)).unwrap_or_else(|_| {
+        Err(MeshError::Gltf("the glTF parser failed on this file (internal panic caught)".into()))
+    })
+}
+
+fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, MeshError> {
+    let gltf::Gltf { document, blob } =
+        gltf::Gltf::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
+    check_sizes(&document, blob.as_ref().map(|b| b.len()))?;
+    let buffers = gltf::import_buffers(&document, base, blob).map_err(|e| match e {
+        gltf::Error::BufferLength { buffer, expected, actual } => MeshError::Truncated {
+            what: format!("buffer {buffer}"),
+            claimed: expected as u64,
+            available: actual as u64,
+        },
+        other => MeshError::Gltf(other.to_string()),
+    })?;
+    check_views(&document, &buffers)?;
+
+    let globals = node_globals(&document);
+    let mut mesh = TriMesh::default();
+    let mut warnings = Vec::new();
+    let mut ignored = 0usize;
+    let mut parts = Vec::new();
+    let roots: Vec<gltf::Node> = match document.default_scene().or_else(|| document.scenes().next()) {
+        Some(scene) => scene.nodes().collect(),
+        None => {
+            let has_parent = has_parent(&document);
+            document.nodes().filter(|n| !has_parent[n.index()]).collect()
+        }
+    };
+    let mut stack = roots;
+    while let Some(node) = stack.pop() {
+        stack.extend(node.children());
+        let Some(gmesh) = node.mesh() else { continue };
+        let first = mesh.triangles.len();
+        for primitive in gmesh.primitives() {
+            let mode = primitive.mode();
+            if !matches!(mode, Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan) {
+                ignored += 1;
+                continue;
+            }
+            let reader = primitive.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+            let Some(positions) = reader.read_positions() else {
+                warnings.push(format!("mesh {:?}: a primitive without positions was skipped", gmesh.name()));
+                continue;
+            };
+            let local: Vec<DVec3> = positions.map(|p| DVec3::from(p.map(f64::from))).collect();
+            let skinned = match (node.skin(), reader.read_joints(0), reader.read_weights(0)) {
+                (Some(skin), Some(joints), Some(weights)) => {
+                    let skin_reader = skin.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+                    let inverse_bind: Vec<DMat4> = match skin_reader.read_inverse_bind_matrices() {
+                        Some(m) => m.map(mat4).collect(),
+                        None => vec![DMat4::IDENTITY; skin.joints().count()],
+                    };
+                    let joint_mats: Vec<DMat4> = skin
+                        .joints()
+                        .zip(inverse_bind.iter().chain(std::iter::repeat(&DMat4::IDENTITY)))
+                        .map(|(j, ibm)| globals[j.index()] * *ibm)
+                        .collect();
+                    let joints: Vec<[u16; 4]> = joints.into_u16().collect();
+                    let weights: Vec<[f32; 4]> = weights.into_f32().collect();
+                    if joints.len() != local.len() || weights.len() != local.len() {
+                        return Err(MeshError::Gltf(format!(
+                            "mesh {:?}: skin attributes do not match the vertex count",
+                            gmesh.name()
+                        )));
+                    }
+                    let mut out = Vec::with_capacity(local.len());
+                    for ((p, j), w) in local.iter().zip(&joints).zip(&weights) {
+                        let mut m = DMat4::ZERO;
+                        let mut total = 0.0;
+                        for k in 0..4 {
+                            let Some(jm) = joint_mats.get(j[k] as usize) else {
+                                return Err(MeshError::Gltf(format!(
+                                    "mesh {:?}: vertex refers to joint {} of a {}-joint skin",
+                                    gmesh.name(),
+                                    j[k],
+                                    joint_mats.len()
+                                )));
+                            };
+                            m += *jm * w[k] as f64;
+                            total += w[k] as f64;
+                        }
+                        // Unweighted vertices stay where the file put them.
+                        out.push(if total > 1e-8 { (m * (1.0 / total)).transform_point3(*p) } else { *p });
+                    }
+                    Some(out)
+                }
+                _ => None,
+            };
+            let world: Vec<DVec3> = match skinned {
+                Some(p) => p,
+                None => local.iter().map(|&p| globals[node.index()].transform_point3(p)).collect(),
+            };
+            let count = world.len();
+            let indices: Vec<u32> = match reader.read_indices() {
+                Some(ix) => ix.into_u32().collect(),
+                None => (0..count as u32).collect(),
+            };
+            let base = mesh.positions.len() as u32;
+            let flip = globals[node.index()].determinant() < 0.0 && node.skin().is_none();
+            for (k, tri) in triangles(mode, &indices).into_iter().enumerate() {
+                if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
+                    return Err(MeshError::IndexOutOfRange {
+                        triangle: mesh.triangles.len() + k,
+                        index: bad.into(),
+                        count,
+                    });
+                }
+                let [a, b, c] = tri.map(|i| base + i);
+                // A mirroring transform turns the winding inside out; undo it.
+                mesh.triangles.push(if flip { [a, c, b] } else { [a, b, c] });
+            }
+            mesh.positions.extend(world);
+        }
+        let name = gmesh.name().or(node.name()).unwrap_or_default().to_string();
+        parts.push(Part { name, triangles: first..mesh.triangles.len() });
+    }
+    if ignored > 0 {
+        warnings.push(format!("ignored {ignored} point or line primitives"));
+    }
+    if mesh.triangles.is_empty() {
+        let detail = if ignored > 0 { format!(" ({ignored} point or line primitives ignored)") } else { String::new() };
+        return Err(MeshError::Empty { detail });
+    }
+    mesh.validate()?;
+    Ok(ImportedMesh { mesh, convention: AxisConvention::default(), parts, warnings })
+}
+
+fn mat4(m: [[f32; 4]; 4]) -> DMat4 {
+    DMat4::from_cols_array_2d(&m.map(|c| c.map(f64::from)))
+}
+
+fn has_parent(document: &gltf::Document) -> Vec<bool> {
+    let mut parent = vec![false; document.nodes().count()];
+    for node in document.nodes() {
+        for child in node.children() {
+            parent[child.index()] = true;
+        }
+    }
+    parent
+}
+
+/// World transform of every node at its rest (file) transform.
+fn node_globals(document: &gltf::Document) -> Vec<DMat4> {
+    let has_parent = has_parent(document);
+    let mut global: Vec<Option<DMat4>> = vec![None; has_parent.len()];
+    let mut stack: Vec<(gltf::Node, DMat4)> =
+        document.nodes().filter(|n| !has_parent[n.index()]).map(|n| (n, DMat4::IDENTITY)).collect();
+    while let Some((node, parent)) = stack.pop() {
+        // A node reached twice (malformed file) keeps its first transform; no endless loop.
+        if global[node.index()].is_some() {
+            continue;
+        }
+        let g = parent * mat4(node.transform().matrix());
+        global[node.index()] = Some(g);
+        stack.extend(node.children().map(|c| (c, g)));
+    }
+    global.into_iter().map(|g| g.unwrap_or(DMat4::IDENTITY)).collect()
+}
+
+/// Rejects byte lengths that the file cannot hold before anything is allocated for them.
+fn check_sizes(document: &gltf::Document, blob: Option<usize>) -> Result<(), MeshError> {
+    for buffer in document.buffers() {
+        if let gltf::buffer::Source::Bin = buffer.source() {
+            let available = blob.unwrap_or(0) as u64;
+            if buffer.length() as u64 > available {
+                return Err(MeshError::Truncated {
+                    what: format!("buffer {} (GLB binary chunk)", buffer.index()),
+                    claimed: buffer.length() as u64,
+                    available,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks every view and accessor against the data really present, with overflow-safe
+/// arithmetic, so the readers below never index out of range.
+fn check_views(document: &gltf::Document, buffers: &[gltf::buffer::Data]) -> Result<(), MeshError> {
+    for view in document.views() {
+        let available = buffers.get(view.buffer().index()).map_or(0, |b| b.len()) as u64;
+        let end = (view.offset() as u64).saturating_add(view.length() as u64);
+        if end > available {
+            return Err(MeshError::Truncated { what: format!("buffer view {}", view.index()), claimed: end, available });
+        }
+    }
+    for accessor in document.accessors() {
+        let what = format!("accessor {}", accessor.index());
+        if accessor.count() == 0 {
+            return Err(MeshError::Gltf(format!("{what} has zero elements")));
+        }
+        let Some(view) = accessor.view() else { continue };
+        let element = accessor.size() as u64;
+        let stride = view.stride().map_or(element, |s| s as u64);
+        let claimed = (accessor.offset() as u64)
+            .saturating_add(stride.saturating_mul(accessor.count() as u64 - 1))
+            .saturating_add(element);
+        if claimed > view.length() as u64 {
+            return Err(MeshError::Truncated { what, claimed, available: view.length() as u64 });
+        }
+        if accessor.sparse().is_some() {
+            return Err(MeshError::Gltf(format!("{what} is sparse, which is not supported for geometry")));
+        }
+    }
+    Ok(())
+}
+
+/// Triangles of a primitive in any of the three triangle modes.
+fn triangles(mode: Mode, indices: &[u32]) -> Vec<[u32; 3]> {
+    match mode {
+        Mode::TriangleStrip => (2..indices.len())
+            .map(|i| {
+                let (a, b, c) = (indices[i - 2], indices[i - 1], indices[i]);
+                if i % 2 == 0 { [a, b, c] } else { [b, a, c] }
+            })
+            .collect(),
+        Mode::TriangleFan => (2..indices.len()).map(|i| [indices[0], indices[i - 1], indices[i]]).collect(),
+        _ => indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+    }
+}

@@ -1,0 +1,310 @@
+//! The Poisson solve (paper eq. 2): integrate per-face Jacobians into vertex positions, and
+//! its adjoint for training.
+//!
+//! With `G_i` the two gradient rows of face `i` and `J_i[:, 0..2]` the first two Jacobian
+//! columns, the solve minimises `sum_i A_i |G_i X - J_i[:, 0..2]^T|^2`, i.e. `L X = G^T A J`
+//! with `L = G^T A G`. `L` is singular (one constant per connected component), so one vertex
+//! per component is pinned and the reduced system is factorised once (sparse Cholesky with an
+//! approximate-minimum-degree ordering). The translation is then fixed per component: the
+//! main component's area-weighted centroid goes where the caller says (the source root);
+//! every other component keeps its rest offset from the nearest point of the main component,
+//! carried by that point's local deformation, so eyes and buttons stay attached.
+//!
+//! The whole map `J -> X` is linear, and [`PoissonSolver::adjoint`] is its exact transpose:
+//! the same factorisation applied to the incoming gradient (`L` is symmetric).
+
+use crate::geometry::{self, SparseMatrix};
+use crate::mesh::{Components, MeshError};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+};
+use faer::{Conj, Mat, MatMut, Par, Side};
+use glam::{DMat3, DVec3};
+
+/// A sparse symmetric positive-definite factorisation `A = L L^T` (fill-reducing ordering).
+#[derive(Debug, Clone)]
+pub struct SparseCholesky {
+    symbolic: std::sync::Arc<SymbolicCholesky<u32>>,
+    values: Vec<f64>,
+}
+
+impl SparseCholesky {
+    /// Factorises a symmetric positive-definite matrix (both triangles stored).
+    pub fn new(matrix: &SparseMatrix) -> Result<Self, MeshError> {
+        let symbolic = factorize_symbolic_cholesky(
+            matrix.symbolic(),
+            Side::Upper,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|e| MeshError::Factorisation(format!("{e:?}")))?;
+        let mut values = vec![0.0; symbolic.len_val()];
+        let par = parallelism(matrix.nrows(), 1);
+        let mut mem = MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
+            .map_err(|_| MeshError::Factorisation("out of memory".into()))?;
+        symbolic
+            .factorize_numeric_llt(
+                &mut values,
+                matrix.as_ref(),
+                Side::Upper,
+                LltRegularization::default(),
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| MeshError::Factorisation(e.to_string()))?;
+        Ok(Self { symbolic: std::sync::Arc::new(symbolic), values })
+    }
+
+    /// Dimension of the system.
+    pub fn dim(&self) -> usize {
+        self.symbolic.nrows()
+    }
+
+    /// Non-zeros in the factor.
+    pub fn factor_nonzeros(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Solves `A X = B` in place for every column of `rhs`.
+    pub fn solve_in_place(&self, rhs: MatMut<'_, f64>) {
+        let par = parallelism(self.dim(), rhs.ncols());
+        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), par));
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+    }
+}
+
+/// Threads pay off only for big systems with many right-hand sides.
+fn parallelism(dim: usize, rhs: usize) -> Par {
+    if dim * rhs >= 200_000 { Par::rayon(0) } else { Par::Seq }
+}
+
+/// How a secondary component is held to the main one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Attachment {
+    /// Main-component vertex nearest to the component.
+    anchor: u32,
+    /// A main-component face at the anchor, whose deformation carries the offset.
+    face: u32,
+    /// `B_face^T (rest centroid - rest anchor)`: the offset in the face's frame.
+    local_offset: DVec3,
+}
+
+#[derive(Debug, Clone)]
+struct ComponentFix {
+    vertices: Vec<u32>,
+    /// Lumped mass of each vertex over the component's total (centroid weights).
+    weights: Vec<f64>,
+    /// `None` for the main component.
+    attachment: Option<Attachment>,
+}
+
+/// Integrates Jacobians into positions on one mesh: factorised once, then one sparse solve
+/// per batch of frames.
+#[derive(Debug, Clone)]
+pub struct PoissonSolver {
+    vertex_count: usize,
+    faces: Vec<[u32; 3]>,
+    coeffs: Vec<[[f64; 3]; 2]>,
+    areas: Vec<f64>,
+    /// Row of each vertex in the reduced system; `None` for pinned vertices.
+    reduced: Vec<Option<u32>>,
+    cholesky: SparseCholesky,
+    components: Vec<ComponentFix>,
+}
+
+impl PoissonSolver {
+    /// Builds and factorises the solver for a rest pose with the given components.
+    pub fn new(rest: &[DVec3], faces: &[[u32; 3]], components: &Components) -> Result<Self, MeshError> {
+        let n = rest.len();
+        if components.of_vertex.len() != n {
+            return Err(MeshError::InvalidOption("components do not match the vertex count".into()));
+        }
+        let mass = geometry::lumped_mass(rest, faces);
+        let mut fixes: Vec<ComponentFix> = (0..components.count())
+            .map(|_| ComponentFix { vertices: Vec::new(), weights: Vec::new(), attachment: None })
+            .collect();
+        for (v, &c) in components.of_vertex.iter().enumerate() {
+            fixes[c as usize].vertices.push(v as u32);
+        }
+        let mut reduced = vec![None; n];
+        let mut rows = 0u32;
+        for fix in &mut fixes {
+            let total: f64 = fix.vertices.iter().map(|&v| mass[v as usize]).sum();
+            fix.weights = fix.vertices.iter().map(|&v| mass[v as usize] / total).collect();
+            // The first vertex of each component is pinned.
+            for &v in &fix.vertices[1..] {
+                reduced[v as usize] = Some(rows);
+                rows += 1;
+            }
+        }
+        let laplacian = geometry::reduced_laplacian(rest, faces, &reduced, rows as usize);
+        let cholesky = SparseCholesky::new(&laplacian)?;
+
+        // Attach every secondary component to the nearest main vertex (to its centroid).
+        let frames = geometry::face_frames(rest, faces);
+        let mut face_at = vec![u32::MAX; n];
+        for (i, f) in faces.iter().enumerate() {
+            for &v in f {
+                if face_at[v as usize] == u32::MAX {
+                    face_at[v as usize] = i as u32;
+                }
+            }
+        }
+        if let Some((main, rest_fixes)) = fixes.split_first_mut() {
+            for fix in rest_fixes {
+                let centroid: DVec3 = fix.vertices.iter().zip(&fix.weights).map(|(&v, &w)| rest[v as usize] * w).sum();
+                let anchor = main
+                    .vertices
+                    .iter()
+                    .copied()
+                    .min_by(|&a, &b| rest[a as usize].distance_squared(centroid).total_cmp(&rest[b as usize].distance_squared(centroid)))
+                    .expect("the main component has vertices");
+                let face = face_at[anchor as usize];
+                let local_offset = frames[face as usize].transpose() * (centroid - rest[anchor as usize]);
+                fix.attachment = Some(Attachment { anchor, face, local_offset });
+            }
+        }
+        Ok(Self {
+            vertex_count: n,
+            faces: faces.to_vec(),
+            coeffs: geometry::gradient_coefficients(rest, faces),
+            areas: geometry::face_areas(rest, faces),
+            reduced,
+            cholesky,
+            components: fixes,
+        })
+    }
+
+    /// Number of vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.vertex_count
+    }
+
+    /// Number of faces.
+    pub fn face_count(&self) -> usize {
+        self.faces.len()
+    }
+
+    /// Non-zeros of the Cholesky factor (a measure of solve cost).
+    pub fn factor_nonzeros(&self) -> usize {
+        self.cholesky.factor_nonzeros()
+    }
+
+    /// Area-weighted centroid of the main component of `positions`.
+    pub fn centroid(&self, positions: &[DVec3]) -> DVec3 {
+        let main = &self.components[0];
+        main.vertices.iter().zip(&main.weights).map(|(&v, &w)| positions[v as usize] * w).sum()
+    }
+
+    /// Positions for one frame of Jacobians (one per face), the main component's centroid
+    /// placed at `centroid`.
+    pub fn solve(&self, jacobians: &[DMat3], centroid: DVec3) -> Vec<DVec3> {
+        self.solve_frames(jacobians, &[centroid])
+    }
+
+    /// Positions for `T = centroids.len()` frames at once (one solve with `3T` right-hand
+    /// sides). `jacobians` holds the frames one after another (`T * F` matrices); the result
+    /// holds `T * V` positions, frame-major.
+    pub fn solve_frames(&self, jacobians: &[DMat3], centroids: &[DVec3]) -> Vec<DVec3> {
+        let (f, t) = (self.faces.len(), centroids.len());
+        assert_eq!(jacobians.len(), f * t, "expected {t} frames of {f} Jacobians");
+        let mut rhs = Mat::<f64>::zeros(self.cholesky.dim(), 3 * t);
+        for frame in 0..t {
+            let js = &jacobians[frame * f..(frame + 1) * f];
+            for (((face, c), &area), j) in self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(js) {
+                for k in 0..3 {
+                    if let Some(r) = self.reduced[face[k] as usize] {
+                        let g = (j.x_axis * c[0][k] + j.y_axis * c[1][k]) * area;
+                        for d in 0..3 {
+                            rhs[(r as usize, 3 * frame + d)] += g[d];
+                        }
+                    }
+                }
+            }
+        }
+        self.cholesky.solve_in_place(rhs.as_mut());
+        let mut out = vec![DVec3::ZERO; t * self.vertex_count];
+        for frame in 0..t {
+            let x = &mut out[frame * self.vertex_count..(frame + 1) * self.vertex_count];
+            for (v, r) in self.reduced.iter().enumerate() {
+                if let Some(r) = r {
+                    let r = *r as usize;
+                    x[v] = DVec3::new(rhs[(r, 3 * frame)], rhs[(r, 3 * frame + 1)], rhs[(r, 3 * frame + 2)]);
+                }
+            }
+            let js = &jacobians[frame * f..(frame + 1) * f];
+            for fix in &self.components {
+                let mean: DVec3 = fix.vertices.iter().zip(&fix.weights).map(|(&v, &w)| x[v as usize] * w).sum();
+                let target = match fix.attachment {
+                    None => centroids[frame],
+                    Some(a) => x[a.anchor as usize] + js[a.face as usize] * a.local_offset,
+                };
+                // Components come main first, so anchors are final before they are read.
+                for &v in &fix.vertices {
+                    x[v as usize] += target - mean;
+                }
+            }
+        }
+        out
+    }
+
+    /// The adjoint (transpose) of [`solve`](Self::solve) with respect to the Jacobians: given
+    /// `dLoss/dX` (one vector per vertex) returns `dLoss/dJ` (one matrix per face). The
+    /// centroid enters additively, so its gradient is the sum of `dLoss/dX` over the main
+    /// component.
+    pub fn adjoint(&self, grad_positions: &[DVec3]) -> Vec<DMat3> {
+        self.adjoint_frames(grad_positions, 1)
+    }
+
+    /// [`adjoint`](Self::adjoint) for `frames` frames at once (frame-major in and out).
+    pub fn adjoint_frames(&self, grad_positions: &[DVec3], frames: usize) -> Vec<DMat3> {
+        let (n, f) = (self.vertex_count, self.faces.len());
+        assert_eq!(grad_positions.len(), n * frames, "expected {frames} frames of {n} gradients");
+        let mut grad_j = vec![DMat3::ZERO; f * frames];
+        let mut rhs = Mat::<f64>::zeros(self.cholesky.dim(), 3 * frames);
+        for frame in 0..frames {
+            let mut g = grad_positions[frame * n..(frame + 1) * n].to_vec();
+            let gj = &mut grad_j[frame * f..(frame + 1) * f];
+            // Secondary components last in the forward pass, so first here.
+            for fix in self.components.iter().rev() {
+                let total: DVec3 = fix.vertices.iter().map(|&v| g[v as usize]).sum();
+                if let Some(a) = fix.attachment {
+                    g[a.anchor as usize] += total;
+                    let q = a.local_offset;
+                    gj[a.face as usize] += DMat3::from_cols(total * q.x, total * q.y, total * q.z);
+                }
+                for (&v, &w) in fix.vertices.iter().zip(&fix.weights) {
+                    g[v as usize] -= total * w;
+                }
+            }
+            for (v, r) in self.reduced.iter().enumerate() {
+                if let Some(r) = r {
+                    for d in 0..3 {
+                        rhs[(*r as usize, 3 * frame + d)] = g[v][d];
+                    }
+                }
+            }
+        }
+        self.cholesky.solve_in_place(rhs.as_mut());
+        for frame in 0..frames {
+            let gj = &mut grad_j[frame * f..(frame + 1) * f];
+            for (((face, c), &area), out) in self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(gj) {
+                let (mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO);
+                for k in 0..3 {
+                    if let Some(r) = self.reduced[face[k] as usize] {
+                        let r = r as usize;
+                        let b = DVec3::new(rhs[(r, 3 * frame)], rhs[(r, 3 * frame + 1)], rhs[(r, 3 * frame + 2)]);
+                        d1 += b * c[0][k];
+                        d2 += b * c[1][k];
+                    }
+                }
+                out.x_axis += d1 * area;
+                out.y_axis += d2 * area;
+            }
+        }
+        grad_j
+    }
+}
