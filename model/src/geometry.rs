@@ -26,7 +26,10 @@ fn area_vector(p: [DVec3; 3]) -> DVec3 {
 /// The frame `B_i = [e1, e2, n]` of each face: `e1` the unit edge `v0 -> v1`, `n` the unit
 /// normal, `e2 = n x e1`. A rotation, and exactly the rest Jacobian `J_0`.
 pub fn face_frames(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DMat3> {
-    faces.iter().map(|&f| frame(corners(positions, f))).collect()
+    faces
+        .iter()
+        .map(|&f| frame(corners(positions, f)))
+        .collect()
 }
 
 /// Frame of one face from its corners.
@@ -39,12 +42,18 @@ pub fn frame(p: [DVec3; 3]) -> DMat3 {
 
 /// Area of each face.
 pub fn face_areas(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<f64> {
-    faces.iter().map(|&f| 0.5 * area_vector(corners(positions, f)).length()).collect()
+    faces
+        .iter()
+        .map(|&f| 0.5 * area_vector(corners(positions, f)).length())
+        .collect()
 }
 
 /// Unit normal of each face.
 pub fn face_normals(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
-    faces.iter().map(|&f| area_vector(corners(positions, f)).normalize()).collect()
+    faces
+        .iter()
+        .map(|&f| area_vector(corners(positions, f)).normalize())
+        .collect()
 }
 
 /// Lumped (barycentric) mass: a third of the area of every incident face.
@@ -111,7 +120,12 @@ pub fn cotan_laplacian(positions: &[DVec3], faces: &[[u32; 3]]) -> SparseMatrix 
 
 /// `L` restricted to the vertices for which `keep[v]` is `Some(index)`: the Poisson system
 /// with pinned vertices removed.
-pub(crate) fn reduced_laplacian(positions: &[DVec3], faces: &[[u32; 3]], keep: &[Option<u32>], n: usize) -> SparseMatrix {
+pub(crate) fn reduced_laplacian(
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+    keep: &[Option<u32>],
+    n: usize,
+) -> SparseMatrix {
     let mut triplets = Vec::with_capacity(9 * faces.len());
     for &f in faces {
         let p = corners(positions, f);
@@ -152,7 +166,8 @@ mod tests {
         let g = dense(&gradient(pos, faces));
         let frames = face_frames(pos, faces);
         for (i, b) in frames.iter().enumerate() {
-            let gf: [f64; 2] = [0, 1].map(|r| g[2 * i + r].iter().zip(&f).map(|(x, y)| x * y).sum());
+            let gf: [f64; 2] =
+                [0, 1].map(|r| g[2 * i + r].iter().zip(&f).map(|(x, y)| x * y).sum());
             assert!((gf[0] - a.dot(b.x_axis)).abs() < 1e-12, "face {i}");
             assert!((gf[1] - a.dot(b.y_axis)).abs() < 1e-12, "face {i}");
         }
@@ -166,7 +181,11 @@ mod tests {
         let mut cot = vec![vec![0.0; n]; n];
         for &f in faces {
             for k in 0..3 {
-                let (o, a, b) = (f[k] as usize, f[(k + 1) % 3] as usize, f[(k + 2) % 3] as usize);
+                let (o, a, b) = (
+                    f[k] as usize,
+                    f[(k + 1) % 3] as usize,
+                    f[(k + 2) % 3] as usize,
+                );
                 let (u, v) = (pos[a] - pos[o], pos[b] - pos[o]);
                 let w = 0.5 * u.dot(v) / u.cross(v).length();
                 cot[a][b] -= w;
@@ -184,7 +203,10 @@ mod tests {
                 let gtag: f64 = (0..g.len()).map(|r| g[r][i] * areas[r / 2] * g[r][j]).sum();
                 assert!((l[i][j] - gtag).abs() < 1e-12);
             }
-            assert!(l[i].iter().sum::<f64>().abs() < 1e-12, "rows of L sum to zero");
+            assert!(
+                l[i].iter().sum::<f64>().abs() < 1e-12,
+                "rows of L sum to zero"
+            );
         }
     }
 
@@ -199,6 +221,9 @@ mod tests {
         let area: f64 = face_areas(&mesh.positions, &mesh.triangles).iter().sum();
         assert!((total - area).abs() < 1e-12);
         // An icosphere's area approaches the sphere's from below.
-        assert!(area < 4.0 * std::f64::consts::PI * 0.49 && area > 0.95 * 4.0 * std::f64::consts::PI * 0.49);
+        assert!(
+            area < 4.0 * std::f64::consts::PI * 0.49
+                && area > 0.95 * 4.0 * std::f64::consts::PI * 0.49
+        );
     }
 }

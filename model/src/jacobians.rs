@@ -83,9 +83,16 @@ mod tests {
             assert!(j.abs_diff_eq(*b, 1e-12));
         }
         let r = DMat3::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 1.1);
-        let moved: Vec<DVec3> = mesh.positions.iter().map(|&p| r * p + DVec3::new(3.0, -1.0, 0.2)).collect();
+        let moved: Vec<DVec3> = mesh
+            .positions
+            .iter()
+            .map(|&p| r * p + DVec3::new(3.0, -1.0, 0.2))
+            .collect();
         for (j, b) in op.jacobians(&moved).iter().zip(op.rest()) {
-            assert!((j.transpose() * *j).abs_diff_eq(DMat3::IDENTITY, 1e-12), "a rotation");
+            assert!(
+                (j.transpose() * *j).abs_diff_eq(DMat3::IDENTITY, 1e-12),
+                "a rotation"
+            );
             assert!(j.abs_diff_eq(r * *b, 1e-12));
         }
     }

@@ -14,6 +14,7 @@
 //! Conventions (units, axes, face frames) are those of the project's design notes: metres,
 //! Y up, characters face +Z, feet on `y = 0`.
 
+pub mod data;
 pub mod geometry;
 pub mod jacobians;
 pub mod mesh;

@@ -18,7 +18,8 @@ use crate::mesh::{Components, MeshError};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
 };
 use faer::{Conj, Mat, MatMut, Par, Side};
 use glam::{DMat3, DVec3};
@@ -42,8 +43,10 @@ impl SparseCholesky {
         .map_err(|e| MeshError::Factorisation(format!("{e:?}")))?;
         let mut values = vec![0.0; symbolic.len_val()];
         let par = parallelism(matrix.nrows(), 1);
-        let mut mem = MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
-            .map_err(|_| MeshError::Factorisation("out of memory".into()))?;
+        let mut mem = MemBuffer::try_new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        )
+        .map_err(|_| MeshError::Factorisation("out of memory".into()))?;
         symbolic
             .factorize_numeric_llt(
                 &mut values,
@@ -55,7 +58,10 @@ impl SparseCholesky {
                 Default::default(),
             )
             .map_err(|e| MeshError::Factorisation(e.to_string()))?;
-        Ok(Self { symbolic: std::sync::Arc::new(symbolic), values })
+        Ok(Self {
+            symbolic: std::sync::Arc::new(symbolic),
+            values,
+        })
     }
 
     /// Dimension of the system.
@@ -71,14 +77,26 @@ impl SparseCholesky {
     /// Solves `A X = B` in place for every column of `rhs`.
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>) {
         let par = parallelism(self.dim(), rhs.ncols());
-        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), par));
-        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+        let mut mem = MemBuffer::new(
+            self.symbolic
+                .solve_in_place_scratch::<f64>(rhs.ncols(), par),
+        );
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            rhs,
+            par,
+            MemStack::new(&mut mem),
+        );
     }
 }
 
 /// Threads pay off only for big systems with many right-hand sides.
 fn parallelism(dim: usize, rhs: usize) -> Par {
-    if dim * rhs >= 200_000 { Par::rayon(0) } else { Par::Seq }
+    if dim * rhs >= 200_000 {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    }
 }
 
 /// How a secondary component is held to the main one.
@@ -117,14 +135,24 @@ pub struct PoissonSolver {
 
 impl PoissonSolver {
     /// Builds and factorises the solver for a rest pose with the given components.
-    pub fn new(rest: &[DVec3], faces: &[[u32; 3]], components: &Components) -> Result<Self, MeshError> {
+    pub fn new(
+        rest: &[DVec3],
+        faces: &[[u32; 3]],
+        components: &Components,
+    ) -> Result<Self, MeshError> {
         let n = rest.len();
         if components.of_vertex.len() != n {
-            return Err(MeshError::InvalidOption("components do not match the vertex count".into()));
+            return Err(MeshError::InvalidOption(
+                "components do not match the vertex count".into(),
+            ));
         }
         let mass = geometry::lumped_mass(rest, faces);
         let mut fixes: Vec<ComponentFix> = (0..components.count())
-            .map(|_| ComponentFix { vertices: Vec::new(), weights: Vec::new(), attachment: None })
+            .map(|_| ComponentFix {
+                vertices: Vec::new(),
+                weights: Vec::new(),
+                attachment: None,
+            })
             .collect();
         for (v, &c) in components.of_vertex.iter().enumerate() {
             fixes[c as usize].vertices.push(v as u32);
@@ -133,7 +161,11 @@ impl PoissonSolver {
         let mut rows = 0u32;
         for fix in &mut fixes {
             let total: f64 = fix.vertices.iter().map(|&v| mass[v as usize]).sum();
-            fix.weights = fix.vertices.iter().map(|&v| mass[v as usize] / total).collect();
+            fix.weights = fix
+                .vertices
+                .iter()
+                .map(|&v| mass[v as usize] / total)
+                .collect();
             // The first vertex of each component is pinned.
             for &v in &fix.vertices[1..] {
                 reduced[v as usize] = Some(rows);
@@ -155,16 +187,30 @@ impl PoissonSolver {
         }
         if let Some((main, rest_fixes)) = fixes.split_first_mut() {
             for fix in rest_fixes {
-                let centroid: DVec3 = fix.vertices.iter().zip(&fix.weights).map(|(&v, &w)| rest[v as usize] * w).sum();
+                let centroid: DVec3 = fix
+                    .vertices
+                    .iter()
+                    .zip(&fix.weights)
+                    .map(|(&v, &w)| rest[v as usize] * w)
+                    .sum();
                 let anchor = main
                     .vertices
                     .iter()
                     .copied()
-                    .min_by(|&a, &b| rest[a as usize].distance_squared(centroid).total_cmp(&rest[b as usize].distance_squared(centroid)))
+                    .min_by(|&a, &b| {
+                        rest[a as usize]
+                            .distance_squared(centroid)
+                            .total_cmp(&rest[b as usize].distance_squared(centroid))
+                    })
                     .expect("the main component has vertices");
                 let face = face_at[anchor as usize];
-                let local_offset = frames[face as usize].transpose() * (centroid - rest[anchor as usize]);
-                fix.attachment = Some(Attachment { anchor, face, local_offset });
+                let local_offset =
+                    frames[face as usize].transpose() * (centroid - rest[anchor as usize]);
+                fix.attachment = Some(Attachment {
+                    anchor,
+                    face,
+                    local_offset,
+                });
             }
         }
         Ok(Self {
@@ -196,7 +242,11 @@ impl PoissonSolver {
     /// Area-weighted centroid of the main component of `positions`.
     pub fn centroid(&self, positions: &[DVec3]) -> DVec3 {
         let main = &self.components[0];
-        main.vertices.iter().zip(&main.weights).map(|(&v, &w)| positions[v as usize] * w).sum()
+        main.vertices
+            .iter()
+            .zip(&main.weights)
+            .map(|(&v, &w)| positions[v as usize] * w)
+            .sum()
     }
 
     /// Positions for one frame of Jacobians (one per face), the main component's centroid
@@ -210,11 +260,17 @@ impl PoissonSolver {
     /// holds `T * V` positions, frame-major.
     pub fn solve_frames(&self, jacobians: &[DMat3], centroids: &[DVec3]) -> Vec<DVec3> {
         let (f, t) = (self.faces.len(), centroids.len());
-        assert_eq!(jacobians.len(), f * t, "expected {t} frames of {f} Jacobians");
+        assert_eq!(
+            jacobians.len(),
+            f * t,
+            "expected {t} frames of {f} Jacobians"
+        );
         let mut rhs = Mat::<f64>::zeros(self.cholesky.dim(), 3 * t);
         for frame in 0..t {
             let js = &jacobians[frame * f..(frame + 1) * f];
-            for (((face, c), &area), j) in self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(js) {
+            for (((face, c), &area), j) in
+                self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(js)
+            {
                 for k in 0..3 {
                     if let Some(r) = self.reduced[face[k] as usize] {
                         let g = (j.x_axis * c[0][k] + j.y_axis * c[1][k]) * area;
@@ -232,12 +288,21 @@ impl PoissonSolver {
             for (v, r) in self.reduced.iter().enumerate() {
                 if let Some(r) = r {
                     let r = *r as usize;
-                    x[v] = DVec3::new(rhs[(r, 3 * frame)], rhs[(r, 3 * frame + 1)], rhs[(r, 3 * frame + 2)]);
+                    x[v] = DVec3::new(
+                        rhs[(r, 3 * frame)],
+                        rhs[(r, 3 * frame + 1)],
+                        rhs[(r, 3 * frame + 2)],
+                    );
                 }
             }
             let js = &jacobians[frame * f..(frame + 1) * f];
             for fix in &self.components {
-                let mean: DVec3 = fix.vertices.iter().zip(&fix.weights).map(|(&v, &w)| x[v as usize] * w).sum();
+                let mean: DVec3 = fix
+                    .vertices
+                    .iter()
+                    .zip(&fix.weights)
+                    .map(|(&v, &w)| x[v as usize] * w)
+                    .sum();
                 let target = match fix.attachment {
                     None => centroids[frame],
                     Some(a) => x[a.anchor as usize] + js[a.face as usize] * a.local_offset,
@@ -262,7 +327,11 @@ impl PoissonSolver {
     /// [`adjoint`](Self::adjoint) for `frames` frames at once (frame-major in and out).
     pub fn adjoint_frames(&self, grad_positions: &[DVec3], frames: usize) -> Vec<DMat3> {
         let (n, f) = (self.vertex_count, self.faces.len());
-        assert_eq!(grad_positions.len(), n * frames, "expected {frames} frames of {n} gradients");
+        assert_eq!(
+            grad_positions.len(),
+            n * frames,
+            "expected {frames} frames of {n} gradients"
+        );
         let mut grad_j = vec![DMat3::ZERO; f * frames];
         let mut rhs = Mat::<f64>::zeros(self.cholesky.dim(), 3 * frames);
         for frame in 0..frames {
@@ -291,12 +360,18 @@ impl PoissonSolver {
         self.cholesky.solve_in_place(rhs.as_mut());
         for frame in 0..frames {
             let gj = &mut grad_j[frame * f..(frame + 1) * f];
-            for (((face, c), &area), out) in self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(gj) {
+            for (((face, c), &area), out) in
+                self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(gj)
+            {
                 let (mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO);
                 for k in 0..3 {
                     if let Some(r) = self.reduced[face[k] as usize] {
                         let r = r as usize;
-                        let b = DVec3::new(rhs[(r, 3 * frame)], rhs[(r, 3 * frame + 1)], rhs[(r, 3 * frame + 2)]);
+                        let b = DVec3::new(
+                            rhs[(r, 3 * frame)],
+                            rhs[(r, 3 * frame + 1)],
+                            rhs[(r, 3 * frame + 2)],
+                        );
                         d1 += b * c[0][k];
                         d2 += b * c[1][k];
                     }

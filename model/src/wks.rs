@@ -13,7 +13,9 @@ use crate::mesh::MeshError;
 use crate::poisson::SparseCholesky;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::matrix_free::LinOp;
-use faer::matrix_free::eigen::{PartialEigenParams, partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch};
+use faer::matrix_free::eigen::{
+    PartialEigenParams, partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch,
+};
 use faer::sparse::Triplet;
 use faer::{Col, Mat, MatMut, MatRef, Par};
 use glam::DVec3;
@@ -31,7 +33,11 @@ pub struct WksOptions {
 
 impl Default for WksOptions {
     fn default() -> Self {
-        Self { eigenpairs: 64, energies: 100, sigma_steps: 7.0 }
+        Self {
+            eigenpairs: 64,
+            energies: 100,
+            sigma_steps: 7.0,
+        }
     }
 }
 
@@ -61,7 +67,13 @@ impl LinOp<f64> for ShiftInvert {
     fn ncols(&self) -> usize {
         self.sqrt_mass.len()
     }
-    fn apply(&self, mut out: MatMut<'_, f64>, rhs: MatRef<'_, f64>, _par: Par, _stack: &mut MemStack) {
+    fn apply(
+        &self,
+        mut out: MatMut<'_, f64>,
+        rhs: MatRef<'_, f64>,
+        _par: Par,
+        _stack: &mut MemStack,
+    ) {
         for j in 0..rhs.ncols() {
             for i in 0..rhs.nrows() {
                 out[(i, j)] = rhs[(i, j)] * self.sqrt_mass[i];
@@ -74,7 +86,13 @@ impl LinOp<f64> for ShiftInvert {
             }
         }
     }
-    fn conj_apply(&self, out: MatMut<'_, f64>, rhs: MatRef<'_, f64>, par: Par, stack: &mut MemStack) {
+    fn conj_apply(
+        &self,
+        out: MatMut<'_, f64>,
+        rhs: MatRef<'_, f64>,
+        par: Par,
+        stack: &mut MemStack,
+    ) {
         self.apply(out, rhs, par, stack)
     }
 }
@@ -89,7 +107,12 @@ fn unit_area(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
 
 /// The `count` smallest non-trivial eigenpairs of the mesh scaled to unit area.
 /// `components` is the number of connected components (their zero modes are skipped).
-pub fn eigenpairs(positions: &[DVec3], faces: &[[u32; 3]], count: usize, components: usize) -> Result<Eigenpairs, MeshError> {
+pub fn eigenpairs(
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+    count: usize,
+    components: usize,
+) -> Result<Eigenpairs, MeshError> {
     let n = positions.len();
     let wanted = count + components;
     if wanted > n {
@@ -104,8 +127,14 @@ pub fn eigenpairs(positions: &[DVec3], faces: &[[u32; 3]], count: usize, compone
     // without blurring the small eigenvalues.
     let shift = 1e-3;
     let shifted = add_diagonal(&l, &mass, shift);
-    let op = ShiftInvert { cholesky: SparseCholesky::new(&shifted)?, sqrt_mass: mass.iter().map(|m| m.sqrt()).collect() };
-    let params = PartialEigenParams { max_dim: (2 * wanted).max(wanted + 32).min(n), ..Default::default() };
+    let op = ShiftInvert {
+        cholesky: SparseCholesky::new(&shifted)?,
+        sqrt_mass: mass.iter().map(|m| m.sqrt()).collect(),
+    };
+    let params = PartialEigenParams {
+        max_dim: (2 * wanted).max(wanted + 32).min(n),
+        ..Default::default()
+    };
     let par = Par::Seq;
     let mut mem = MemBuffer::try_new(partial_self_adjoint_eigen_scratch(&op, wanted, par, params))
         .map_err(|_| MeshError::InvalidOption("out of memory for the eigensolver".into()))?;
@@ -113,14 +142,27 @@ pub fn eigenpairs(positions: &[DVec3], faces: &[[u32; 3]], count: usize, compone
     let mut mu = vec![0.0; wanted];
     // A deterministic, non-degenerate start vector.
     let v0 = Col::<f64>::from_fn(n, |i| 1.0 + 0.5 * ((i as f64) * 0.618_033_988_75).fract());
-    let info = partial_self_adjoint_eigen(vectors.as_mut(), &mut mu, &op, v0.as_ref(), 1e-10, par, MemStack::new(&mut mem), params);
+    let info = partial_self_adjoint_eigen(
+        vectors.as_mut(),
+        &mut mu,
+        &op,
+        v0.as_ref(),
+        1e-10,
+        par,
+        MemStack::new(&mut mem),
+        params,
+    );
     if info.n_converged_eigen < wanted {
         return Err(MeshError::InvalidOption(format!(
             "the eigensolver converged on {} of {wanted} eigenpairs",
             info.n_converged_eigen
         )));
     }
-    let mut pairs: Vec<(f64, usize)> = mu.iter().enumerate().map(|(i, &m)| (1.0 / m - shift, i)).collect();
+    let mut pairs: Vec<(f64, usize)> = mu
+        .iter()
+        .enumerate()
+        .map(|(i, &m)| (1.0 / m - shift, i))
+        .collect();
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
     let kept = &pairs[components..];
     let values = kept.iter().map(|&(l, _)| l.max(0.0)).collect();
@@ -136,7 +178,11 @@ fn add_diagonal(l: &SparseMatrix, diag: &[f64], s: f64) -> SparseMatrix {
             triplets.push(Triplet::new(i as u32, j as u32, *v));
         }
     }
-    triplets.extend(diag.iter().enumerate().map(|(i, &m)| Triplet::new(i as u32, i as u32, s * m)));
+    triplets.extend(
+        diag.iter()
+            .enumerate()
+            .map(|(i, &m)| Triplet::new(i as u32, i as u32, s * m)),
+    );
     SparseMatrix::try_new_from_triplets(l.nrows(), l.ncols(), &triplets).expect("same shape as L")
 }
 
@@ -146,12 +192,19 @@ pub fn wks_vertices(pairs: &Eigenpairs, options: &WksOptions) -> Mat<f64> {
     let logs: Vec<f64> = pairs.values.iter().map(|l| l.max(1e-12).ln()).collect();
     let (lo, hi) = (logs[0], *logs.last().unwrap_or(&logs[0]));
     let e_count = options.energies.max(1);
-    let step = if e_count > 1 { (hi - lo) / (e_count - 1) as f64 } else { 1.0 };
+    let step = if e_count > 1 {
+        (hi - lo) / (e_count - 1) as f64
+    } else {
+        1.0
+    };
     let sigma = (options.sigma_steps * step).max(1e-6);
     let mut out = Mat::<f64>::zeros(n, e_count);
     for e in 0..e_count {
         let energy = lo + step * e as f64;
-        let w: Vec<f64> = logs.iter().map(|l| (-(energy - l).powi(2) / (2.0 * sigma * sigma)).exp()).collect();
+        let w: Vec<f64> = logs
+            .iter()
+            .map(|l| (-(energy - l).powi(2) / (2.0 * sigma * sigma)).exp())
+            .collect();
         let total: f64 = w.iter().sum();
         for (k, wk) in w.iter().enumerate() {
             let c = wk / total;
@@ -165,10 +218,19 @@ pub fn wks_vertices(pairs: &Eigenpairs, options: &WksOptions) -> Mat<f64> {
 }
 
 /// Per-face WKS (`F x energies`): the mean of the face's three vertices.
-pub fn wks_faces(positions: &[DVec3], faces: &[[u32; 3]], components: usize, options: &WksOptions) -> Result<Mat<f64>, MeshError> {
+pub fn wks_faces(
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+    components: usize,
+    options: &WksOptions,
+) -> Result<Mat<f64>, MeshError> {
     let pairs = eigenpairs(positions, faces, options.eigenpairs, components)?;
     let per_vertex = wks_vertices(&pairs, options);
     Ok(Mat::from_fn(faces.len(), per_vertex.ncols(), |f, e| {
-        faces[f].iter().map(|&v| per_vertex[(v as usize, e)]).sum::<f64>() / 3.0
+        faces[f]
+            .iter()
+            .map(|&v| per_vertex[(v as usize, e)])
+            .sum::<f64>()
+            / 3.0
     }))
 }

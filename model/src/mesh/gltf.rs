@@ -9,11 +9,16 @@ use glam::{DMat4, DVec3};
 use gltf::mesh::Mode;
 use std::path::Path;
 
-pub(super) fn load_gltf_bytes(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, MeshError> {
+pub(super) fn load_gltf_bytes(
+    bytes: &[u8],
+    base: Option<&Path>,
+) -> Result<ImportedMesh, MeshError> {
     // The gltf crate validates the JSON but a hostile file can still reach arithmetic that
     // panics deep inside it; turn any such panic into an error rather than take down the app.
     std::panic::catch_unwind(|| load_unguarded(bytes, base)).unwrap_or_else(|_| {
-        Err(MeshError::Gltf("the glTF parser failed on this file (internal panic caught)".into()))
+        Err(MeshError::Gltf(
+            "the glTF parser failed on this file (internal panic caught)".into(),
+        ))
     })
 }
 
@@ -22,7 +27,11 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
         gltf::Gltf::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
     check_sizes(&document, blob.as_ref().map(|b| b.len()))?;
     let buffers = gltf::import_buffers(&document, base, blob).map_err(|e| match e {
-        gltf::Error::BufferLength { buffer, expected, actual } => MeshError::Truncated {
+        gltf::Error::BufferLength {
+            buffer,
+            expected,
+            actual,
+        } => MeshError::Truncated {
             what: format!("buffer {buffer}"),
             claimed: expected as u64,
             available: actual as u64,
@@ -36,11 +45,17 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
     let mut warnings = Vec::new();
     let mut ignored = 0usize;
     let mut parts = Vec::new();
-    let roots: Vec<gltf::Node> = match document.default_scene().or_else(|| document.scenes().next()) {
+    let roots: Vec<gltf::Node> = match document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+    {
         Some(scene) => scene.nodes().collect(),
         None => {
             let has_parent = has_parent(&document);
-            document.nodes().filter(|n| !has_parent[n.index()]).collect()
+            document
+                .nodes()
+                .filter(|n| !has_parent[n.index()])
+                .collect()
         }
     };
     let mut stack = roots;
@@ -50,13 +65,19 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
         let first = mesh.triangles.len();
         for primitive in gmesh.primitives() {
             let mode = primitive.mode();
-            if !matches!(mode, Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan) {
+            if !matches!(
+                mode,
+                Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+            ) {
                 ignored += 1;
                 continue;
             }
             let reader = primitive.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let Some(positions) = reader.read_positions() else {
-                warnings.push(format!("mesh {:?}: a primitive without positions was skipped", gmesh.name()));
+                warnings.push(format!(
+                    "mesh {:?}: a primitive without positions was skipped",
+                    gmesh.name()
+                ));
                 continue;
             };
             let local: Vec<DVec3> = positions.map(|p| DVec3::from(p.map(f64::from))).collect();
@@ -69,7 +90,11 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                     };
                     let joint_mats: Vec<DMat4> = skin
                         .joints()
-                        .zip(inverse_bind.iter().chain(std::iter::repeat(&DMat4::IDENTITY)))
+                        .zip(
+                            inverse_bind
+                                .iter()
+                                .chain(std::iter::repeat(&DMat4::IDENTITY)),
+                        )
                         .map(|(j, ibm)| globals[j.index()] * *ibm)
                         .collect();
                     let joints: Vec<[u16; 4]> = joints.into_u16().collect();
@@ -97,7 +122,11 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                             total += w[k] as f64;
                         }
                         // Unweighted vertices stay where the file put them.
-                        out.push(if total > 1e-8 { (m * (1.0 / total)).transform_point3(*p) } else { *p });
+                        out.push(if total > 1e-8 {
+                            (m * (1.0 / total)).transform_point3(*p)
+                        } else {
+                            *p
+                        });
                     }
                     Some(out)
                 }
@@ -105,7 +134,10 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
             };
             let world: Vec<DVec3> = match skinned {
                 Some(p) => p,
-                None => local.iter().map(|&p| globals[node.index()].transform_point3(p)).collect(),
+                None => local
+                    .iter()
+                    .map(|&p| globals[node.index()].transform_point3(p))
+                    .collect(),
             };
             let count = world.len();
             let indices: Vec<u32> = match reader.read_indices() {
@@ -124,22 +156,35 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                 }
                 let [a, b, c] = tri.map(|i| base + i);
                 // A mirroring transform turns the winding inside out; undo it.
-                mesh.triangles.push(if flip { [a, c, b] } else { [a, b, c] });
+                mesh.triangles
+                    .push(if flip { [a, c, b] } else { [a, b, c] });
             }
             mesh.positions.extend(world);
         }
         let name = gmesh.name().or(node.name()).unwrap_or_default().to_string();
-        parts.push(Part { name, triangles: first..mesh.triangles.len() });
+        parts.push(Part {
+            name,
+            triangles: first..mesh.triangles.len(),
+        });
     }
     if ignored > 0 {
         warnings.push(format!("ignored {ignored} point or line primitives"));
     }
     if mesh.triangles.is_empty() {
-        let detail = if ignored > 0 { format!(" ({ignored} point or line primitives ignored)") } else { String::new() };
+        let detail = if ignored > 0 {
+            format!(" ({ignored} point or line primitives ignored)")
+        } else {
+            String::new()
+        };
         return Err(MeshError::Empty { detail });
     }
     mesh.validate()?;
-    Ok(ImportedMesh { mesh, convention: AxisConvention::default(), parts, warnings })
+    Ok(ImportedMesh {
+        mesh,
+        convention: AxisConvention::default(),
+        parts,
+        warnings,
+    })
 }
 
 fn mat4(m: [[f32; 4]; 4]) -> DMat4 {
@@ -160,8 +205,11 @@ fn has_parent(document: &gltf::Document) -> Vec<bool> {
 fn node_globals(document: &gltf::Document) -> Vec<DMat4> {
     let has_parent = has_parent(document);
     let mut global: Vec<Option<DMat4>> = vec![None; has_parent.len()];
-    let mut stack: Vec<(gltf::Node, DMat4)> =
-        document.nodes().filter(|n| !has_parent[n.index()]).map(|n| (n, DMat4::IDENTITY)).collect();
+    let mut stack: Vec<(gltf::Node, DMat4)> = document
+        .nodes()
+        .filter(|n| !has_parent[n.index()])
+        .map(|n| (n, DMat4::IDENTITY))
+        .collect();
     while let Some((node, parent)) = stack.pop() {
         // A node reached twice (malformed file) keeps its first transform; no endless loop.
         if global[node.index()].is_some() {
@@ -171,7 +219,10 @@ fn node_globals(document: &gltf::Document) -> Vec<DMat4> {
         global[node.index()] = Some(g);
         stack.extend(node.children().map(|c| (c, g)));
     }
-    global.into_iter().map(|g| g.unwrap_or(DMat4::IDENTITY)).collect()
+    global
+        .into_iter()
+        .map(|g| g.unwrap_or(DMat4::IDENTITY))
+        .collect()
 }
 
 /// Rejects byte lengths that the file cannot hold before anything is allocated for them.
@@ -198,7 +249,11 @@ fn check_views(document: &gltf::Document, buffers: &[gltf::buffer::Data]) -> Res
         let available = buffers.get(view.buffer().index()).map_or(0, |b| b.len()) as u64;
         let end = (view.offset() as u64).saturating_add(view.length() as u64);
         if end > available {
-            return Err(MeshError::Truncated { what: format!("buffer view {}", view.index()), claimed: end, available });
+            return Err(MeshError::Truncated {
+                what: format!("buffer view {}", view.index()),
+                claimed: end,
+                available,
+            });
         }
     }
     for accessor in document.accessors() {
@@ -206,17 +261,25 @@ fn check_views(document: &gltf::Document, buffers: &[gltf::buffer::Data]) -> Res
         if accessor.count() == 0 {
             return Err(MeshError::Gltf(format!("{what} has zero elements")));
         }
-        let Some(view) = accessor.view() else { continue };
+        let Some(view) = accessor.view() else {
+            continue;
+        };
         let element = accessor.size() as u64;
         let stride = view.stride().map_or(element, |s| s as u64);
         let claimed = (accessor.offset() as u64)
             .saturating_add(stride.saturating_mul(accessor.count() as u64 - 1))
             .saturating_add(element);
         if claimed > view.length() as u64 {
-            return Err(MeshError::Truncated { what, claimed, available: view.length() as u64 });
+            return Err(MeshError::Truncated {
+                what,
+                claimed,
+                available: view.length() as u64,
+            });
         }
         if accessor.sparse().is_some() {
-            return Err(MeshError::Gltf(format!("{what} is sparse, which is not supported for geometry")));
+            return Err(MeshError::Gltf(format!(
+                "{what} is sparse, which is not supported for geometry"
+            )));
         }
     }
     Ok(())
@@ -231,7 +294,12 @@ fn triangles(mode: Mode, indices: &[u32]) -> Vec<[u32; 3]> {
                 if i % 2 == 0 { [a, b, c] } else { [b, a, c] }
             })
             .collect(),
-        Mode::TriangleFan => (2..indices.len()).map(|i| [indices[0], indices[i - 1], indices[i]]).collect(),
-        _ => indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+        Mode::TriangleFan => (2..indices.len())
+            .map(|i| [indices[0], indices[i - 1], indices[i]])
+            .collect(),
+        _ => indices
+            .chunks_exact(3)
+            .map(|t| [t[0], t[1], t[2]])
+            .collect(),
     }
 }

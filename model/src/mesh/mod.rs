@@ -16,7 +16,7 @@ pub mod shapes;
 mod surface;
 
 pub use error::MeshError;
-pub use normalize::{Axis, AxisConvention, Normalization, CANONICAL_HEIGHT};
+pub use normalize::{Axis, AxisConvention, CANONICAL_HEIGHT, Normalization};
 pub use surface::{Components, PrepareOptions, PrepareReport, Surface, VertexLink};
 
 use glam::DVec3;
@@ -79,10 +79,20 @@ impl ImportedMesh {
             })
             .collect();
         if triangles.is_empty() {
-            let names: Vec<&str> = self.parts.iter().map(|p| p.name.as_str()).take(20).collect();
-            return Err(MeshError::Empty { detail: format!(" in the selected parts (parts are: {})", names.join(", ")) });
+            let names: Vec<&str> = self
+                .parts
+                .iter()
+                .map(|p| p.name.as_str())
+                .take(20)
+                .collect();
+            return Err(MeshError::Empty {
+                detail: format!(" in the selected parts (parts are: {})", names.join(", ")),
+            });
         }
-        Ok(TriMesh { positions, triangles })
+        Ok(TriMesh {
+            positions,
+            triangles,
+        })
     }
 }
 
@@ -90,15 +100,29 @@ impl TriMesh {
     /// Checks that the mesh has triangles, finite positions and in-range indices.
     pub fn validate(&self) -> Result<(), MeshError> {
         if self.triangles.is_empty() {
-            return Err(MeshError::Empty { detail: String::new() });
+            return Err(MeshError::Empty {
+                detail: String::new(),
+            });
         }
-        if let Some((index, p)) = self.positions.iter().enumerate().find(|(_, p)| !p.is_finite()) {
-            return Err(MeshError::NonFinite { index, position: p.to_array() });
+        if let Some((index, p)) = self
+            .positions
+            .iter()
+            .enumerate()
+            .find(|(_, p)| !p.is_finite())
+        {
+            return Err(MeshError::NonFinite {
+                index,
+                position: p.to_array(),
+            });
         }
         let count = self.positions.len();
         for (triangle, t) in self.triangles.iter().enumerate() {
             if let Some(&index) = t.iter().find(|&&i| i as usize >= count) {
-                return Err(MeshError::IndexOutOfRange { triangle, index: index.into(), count });
+                return Err(MeshError::IndexOutOfRange {
+                    triangle,
+                    index: index.into(),
+                    count,
+                });
             }
         }
         Ok(())
@@ -113,7 +137,11 @@ impl TriMesh {
 /// Axis-aligned bounding box of points; `None` when empty.
 pub fn bounds(points: &[DVec3]) -> Option<(DVec3, DVec3)> {
     let first = *points.first()?;
-    Some(points.iter().fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p))))
+    Some(
+        points
+            .iter()
+            .fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p))),
+    )
 }
 
 /// Loads an OBJ, glTF or GLB file by its extension. The result is validated.
@@ -123,7 +151,10 @@ pub fn load(path: impl AsRef<Path>) -> Result<ImportedMesh, MeshError> {
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    let bytes = std::fs::read(path).map_err(|source| MeshError::Io { path: path.into(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
+        path: path.into(),
+        source,
+    })?;
     match extension.as_str() {
         "obj" => obj::load_obj_bytes(&bytes),
         "gltf" | "glb" => gltf::load_gltf_bytes(&bytes, path.parent()),

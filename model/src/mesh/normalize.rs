@@ -65,7 +65,10 @@ pub struct AxisConvention {
 impl Default for AxisConvention {
     /// glTF's convention (Y up, front along +Z), also the de-facto convention of OBJ exports.
     fn default() -> Self {
-        Self { up: Axis::PosY, forward: Axis::PosZ }
+        Self {
+            up: Axis::PosY,
+            forward: Axis::PosZ,
+        }
     }
 }
 
@@ -100,26 +103,44 @@ pub struct Normalization {
 
 impl Normalization {
     /// The identity map (for data already in the canonical frame).
-    pub const IDENTITY: Self = Self { rotation: DMat3::IDENTITY, scale: 1.0, translation: DVec3::ZERO };
+    pub const IDENTITY: Self = Self {
+        rotation: DMat3::IDENTITY,
+        scale: 1.0,
+        translation: DVec3::ZERO,
+    };
 
     /// Fits the map for `positions` under `convention` so the result is `height` tall.
-    pub fn fit(positions: &[DVec3], convention: AxisConvention, height: f64) -> Result<Self, MeshError> {
+    pub fn fit(
+        positions: &[DVec3],
+        convention: AxisConvention,
+        height: f64,
+    ) -> Result<Self, MeshError> {
         if !(height.is_finite() && height > 0.0) {
-            return Err(MeshError::InvalidOption(format!("canonical height must be positive, got {height}")));
+            return Err(MeshError::InvalidOption(format!(
+                "canonical height must be positive, got {height}"
+            )));
         }
         let rotation = convention.rotation()?;
         let rotated: Vec<DVec3> = positions.iter().map(|&p| rotation * p).collect();
-        let (lo, hi) = bounds(&rotated).ok_or(MeshError::Empty { detail: String::new() })?;
+        let (lo, hi) = bounds(&rotated).ok_or(MeshError::Empty {
+            detail: String::new(),
+        })?;
         let extent = hi - lo;
         // Anything below this is a point or a line, not a character (and would overflow the
         // scale); f64 keeps the rest exact from micrometres to kilometres.
         if !(extent.y.is_finite() && extent.y > 0.0 && extent.y >= 1e-9 * extent.max_element()) {
-            return Err(MeshError::DegenerateExtent { extent: extent.to_array() });
+            return Err(MeshError::DegenerateExtent {
+                extent: extent.to_array(),
+            });
         }
         let scale = height / extent.y;
         let centre = (lo + hi) * 0.5 * scale;
         let translation = DVec3::new(-centre.x, -lo.y * scale, -centre.z);
-        Ok(Self { rotation, scale, translation })
+        Ok(Self {
+            rotation,
+            scale,
+            translation,
+        })
     }
 
     /// A file point in the canonical frame.
@@ -144,12 +165,19 @@ mod tests {
 
     #[test]
     fn z_up_file_is_rotated_to_y_up_and_round_trips() {
-        let convention = AxisConvention { up: Axis::PosZ, forward: Axis::NegY };
+        let convention = AxisConvention {
+            up: Axis::PosZ,
+            forward: Axis::NegY,
+        };
         let r = convention.rotation().unwrap();
         assert!((r * DVec3::Z - DVec3::Y).length() < 1e-12);
         assert!((r * DVec3::NEG_Y - DVec3::Z).length() < 1e-12);
         assert!((r.determinant() - 1.0).abs() < 1e-12);
-        let pts = [DVec3::new(0.0, 0.0, 2.0), DVec3::new(1.0, -1.0, 10.0), DVec3::new(-3.0, 2.0, 5.0)];
+        let pts = [
+            DVec3::new(0.0, 0.0, 2.0),
+            DVec3::new(1.0, -1.0, 10.0),
+            DVec3::new(-3.0, 2.0, 5.0),
+        ];
         let n = Normalization::fit(&pts, convention, 1.7).unwrap();
         let mapped: Vec<DVec3> = pts.iter().map(|&p| n.apply_point(p)).collect();
         let (lo, hi) = bounds(&mapped).unwrap();
@@ -162,7 +190,10 @@ mod tests {
 
     #[test]
     fn parallel_axes_and_flat_meshes_are_errors() {
-        let bad = AxisConvention { up: Axis::PosY, forward: Axis::NegY };
+        let bad = AxisConvention {
+            up: Axis::PosY,
+            forward: Axis::NegY,
+        };
         assert!(matches!(bad.rotation(), Err(MeshError::InvalidOption(_))));
         let flat = [DVec3::ZERO, DVec3::X, DVec3::Z];
         assert!(matches!(

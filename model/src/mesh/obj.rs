@@ -20,7 +20,9 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
         warnings.push(format!("ignored {points} point and {lines} line elements"));
     }
     if ngons > 0 {
-        warnings.push(format!("triangulated {ngons} faces with more than three corners"));
+        warnings.push(format!(
+            "triangulated {ngons} faces with more than three corners"
+        ));
     }
     let options = tobj::LoadOptions {
         triangulate: true,
@@ -30,9 +32,10 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
     };
     let mut reader = std::io::BufReader::new(bytes);
     // Materials are irrelevant to geometry; a missing .mtl must not fail the import.
-    let (models, _materials) =
-        tobj::load_obj_buf(&mut reader, &options, |_| Err(tobj::LoadError::OpenFileFailed))
-            .map_err(|e| MeshError::Obj(e.to_string()))?;
+    let (models, _materials) = tobj::load_obj_buf(&mut reader, &options, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| MeshError::Obj(e.to_string()))?;
     let mut mesh = TriMesh::default();
     let mut parts = Vec::new();
     for model in &models {
@@ -40,7 +43,10 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
         let base = mesh.positions.len() as u64;
         let m = &model.mesh;
         if m.positions.len() % 3 != 0 {
-            return Err(MeshError::Obj(format!("object {:?} has a partial position", model.name)));
+            return Err(MeshError::Obj(format!(
+                "object {:?} has a partial position",
+                model.name
+            )));
         }
         mesh.positions.extend(
             m.positions
@@ -58,7 +64,10 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
             }
             mesh.triangles.push(tri.map(|i| i as u32));
         }
-        parts.push(Part { name: model.name.clone(), triangles: first..mesh.triangles.len() });
+        parts.push(Part {
+            name: model.name.clone(),
+            triangles: first..mesh.triangles.len(),
+        });
     }
     if mesh.triangles.is_empty() {
         let detail = if points + lines > 0 {
@@ -69,5 +78,10 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
         return Err(MeshError::Empty { detail });
     }
     mesh.validate()?;
-    Ok(ImportedMesh { mesh, convention: AxisConvention::default(), parts, warnings })
+    Ok(ImportedMesh {
+        mesh,
+        convention: AxisConvention::default(),
+        parts,
+        warnings,
+    })
 }

@@ -100,17 +100,27 @@ impl Surface {
     pub fn prepare(mesh: &TriMesh, options: &PrepareOptions) -> Result<Self, MeshError> {
         mesh.validate()?;
         if !(options.weld_tolerance >= 0.0 && options.degenerate_area >= 0.0) {
-            return Err(MeshError::InvalidOption("tolerances must be non-negative".into()));
+            return Err(MeshError::InvalidOption(
+                "tolerances must be non-negative".into(),
+            ));
         }
         let normalization = match options.height {
             Some(h) => Normalization::fit(&mesh.positions, options.convention, h)?,
             None => Normalization::IDENTITY,
         };
-        let canonical: Vec<DVec3> = mesh.positions.iter().map(|&p| normalization.apply_point(p)).collect();
-        let (lo, hi) = bounds(&canonical).ok_or(MeshError::Empty { detail: String::new() })?;
+        let canonical: Vec<DVec3> = mesh
+            .positions
+            .iter()
+            .map(|&p| normalization.apply_point(p))
+            .collect();
+        let (lo, hi) = bounds(&canonical).ok_or(MeshError::Empty {
+            detail: String::new(),
+        })?;
         let diagonal = (hi - lo).length();
         if !(diagonal.is_finite() && diagonal > 0.0) {
-            return Err(MeshError::DegenerateExtent { extent: (hi - lo).to_array() });
+            return Err(MeshError::DegenerateExtent {
+                extent: (hi - lo).to_array(),
+            });
         }
 
         let welded_of = weld(&canonical, options.weld_tolerance * diagonal);
@@ -150,11 +160,19 @@ impl Surface {
                 }
             }
         }
-        let faces: Vec<[u32; 3]> = kept.iter().map(|f| f.map(|w| surface_of[w as usize])).collect();
-        let unreferenced: Vec<usize> = (0..welded_count).filter(|&w| surface_of[w] == u32::MAX).collect();
+        let faces: Vec<[u32; 3]> = kept
+            .iter()
+            .map(|f| f.map(|w| surface_of[w as usize]))
+            .collect();
+        let unreferenced: Vec<usize> = (0..welded_count)
+            .filter(|&w| surface_of[w] == u32::MAX)
+            .collect();
         let mut welded_link: Vec<VertexLink> = surface_of
             .iter()
-            .map(|&s| VertexLink { vertex: s, offset: DVec3::ZERO })
+            .map(|&s| VertexLink {
+                vertex: s,
+                offset: DVec3::ZERO,
+            })
             .collect();
         for &w in &unreferenced {
             let p = welded_pos[w];
@@ -162,8 +180,14 @@ impl Surface {
                 .iter()
                 .enumerate()
                 .map(|(i, q)| (i, q.distance_squared(p)))
-                .fold((0, f64::INFINITY), |best, x| if x.1 < best.1 { x } else { best });
-            welded_link[w] = VertexLink { vertex: nearest as u32, offset: p - positions[nearest] };
+                .fold(
+                    (0, f64::INFINITY),
+                    |best, x| if x.1 < best.1 { x } else { best },
+                );
+            welded_link[w] = VertexLink {
+                vertex: nearest as u32,
+                offset: p - positions[nearest],
+            };
         }
         let links = welded_of.iter().map(|&w| welded_link[w as usize]).collect();
 
@@ -178,13 +202,23 @@ impl Surface {
             boundary_edges,
             nonmanifold_edges,
         };
-        Ok(Self { positions, faces, links, components, normalization, report })
+        Ok(Self {
+            positions,
+            faces,
+            links,
+            components,
+            normalization,
+            report,
+        })
     }
 
     /// Surface positions expanded to the imported vertex buffer, in the canonical frame.
     /// `deformed` gives one position per surface vertex.
     pub fn expand(&self, deformed: &[DVec3]) -> Vec<DVec3> {
-        self.links.iter().map(|l| deformed[l.vertex as usize] + l.offset).collect()
+        self.links
+            .iter()
+            .map(|l| deformed[l.vertex as usize] + l.offset)
+            .collect()
     }
 
     /// Area-weighted centroid of the main component (component 0).
@@ -231,7 +265,9 @@ fn weld(points: &[DVec3], tolerance: f64) -> Vec<u32> {
     } else {
         let mut exact: HashMap<[u64; 3], u32> = HashMap::new();
         for (i, p) in points.iter().enumerate() {
-            let j = *exact.entry(p.to_array().map(f64::to_bits)).or_insert(i as u32);
+            let j = *exact
+                .entry(p.to_array().map(f64::to_bits))
+                .or_insert(i as u32);
             union(&mut parent, i as u32, j);
         }
     }
@@ -271,15 +307,22 @@ fn components(positions: &[DVec3], faces: &[[u32; 3]]) -> Components {
         union(&mut parent, f[0], f[1]);
         union(&mut parent, f[1], f[2]);
     }
-    let roots: Vec<u32> = (0..positions.len() as u32).map(|v| find(&mut parent, v)).collect();
+    let roots: Vec<u32> = (0..positions.len() as u32)
+        .map(|v| find(&mut parent, v))
+        .collect();
     let mut area_of_root: HashMap<u32, f64> = HashMap::new();
     for f in faces {
         let [a, b, c] = f.map(|i| positions[i as usize]);
-        *area_of_root.entry(roots[f[0] as usize]).or_default() += 0.5 * (b - a).cross(c - a).length();
+        *area_of_root.entry(roots[f[0] as usize]).or_default() +=
+            0.5 * (b - a).cross(c - a).length();
     }
     let mut order: Vec<(u32, f64)> = area_of_root.into_iter().collect();
     order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    let index: HashMap<u32, u32> = order.iter().enumerate().map(|(i, &(r, _))| (r, i as u32)).collect();
+    let index: HashMap<u32, u32> = order
+        .iter()
+        .enumerate()
+        .map(|(i, &(r, _))| (r, i as u32))
+        .collect();
     Components {
         of_vertex: roots.iter().map(|r| index[r]).collect(),
         areas: order.iter().map(|&(_, a)| a).collect(),

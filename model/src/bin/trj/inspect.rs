@@ -37,7 +37,8 @@ pub struct Args {
 /// Runs `trj inspect`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let t = Instant::now();
-    let imported = mesh::load(&args.mesh).with_context(|| format!("cannot import {}", args.mesh.display()))?;
+    let imported =
+        mesh::load(&args.mesh).with_context(|| format!("cannot import {}", args.mesh.display()))?;
     let load_ms = ms(t);
     for w in &imported.warnings {
         println!("warning: {w}");
@@ -47,7 +48,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         None => imported.mesh.clone(),
     };
     let options = PrepareOptions {
-        convention: AxisConvention { up: args.up, forward: args.forward },
+        convention: AxisConvention {
+            up: args.up,
+            forward: args.forward,
+        },
         height: Some(args.height),
         weld_tolerance: args.weld,
         ..Default::default()
@@ -58,9 +62,20 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let r = &surface.report;
     let (lo, hi) = source.bounds().context("no vertices")?;
     println!("file           {}", args.mesh.display());
-    println!("parts          {} ({})", imported.parts.len(), summarise_parts(&imported.parts));
-    println!("imported       {} vertices, {} triangles ({load_ms:.1} ms)", r.imported_vertices, r.imported_triangles);
-    println!("welded         {} vertices ({} seam duplicates merged)", r.welded_vertices, r.imported_vertices - r.welded_vertices);
+    println!(
+        "parts          {} ({})",
+        imported.parts.len(),
+        summarise_parts(&imported.parts)
+    );
+    println!(
+        "imported       {} vertices, {} triangles ({load_ms:.1} ms)",
+        r.imported_vertices, r.imported_triangles
+    );
+    println!(
+        "welded         {} vertices ({} seam duplicates merged)",
+        r.welded_vertices,
+        r.imported_vertices - r.welded_vertices
+    );
     println!(
         "surface        {} vertices, {} faces; {} degenerate triangles removed, {} unreferenced vertices",
         surface.positions.len(),
@@ -68,17 +83,33 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         r.degenerate_triangles,
         r.unreferenced_vertices
     );
-    println!("edges          {} boundary (holes/borders), {} non-manifold", r.boundary_edges, r.nonmanifold_edges);
+    println!(
+        "edges          {} boundary (holes/borders), {} non-manifold",
+        r.boundary_edges, r.nonmanifold_edges
+    );
     let total: f64 = surface.components.areas.iter().sum();
-    let shares: Vec<String> =
-        surface.components.areas.iter().take(6).map(|a| format!("{:.1}%", 100.0 * a / total)).collect();
+    let shares: Vec<String> = surface
+        .components
+        .areas
+        .iter()
+        .take(6)
+        .map(|a| format!("{:.1}%", 100.0 * a / total))
+        .collect();
     println!(
         "components     {} (area share: {}{})",
         surface.components.count(),
         shares.join(", "),
-        if surface.components.count() > 6 { ", ..." } else { "" }
+        if surface.components.count() > 6 {
+            ", ..."
+        } else {
+            ""
+        }
     );
-    println!("bounds (file)  min {:.4?} max {:.4?}", lo.to_array(), hi.to_array());
+    println!(
+        "bounds (file)  min {:.4?} max {:.4?}",
+        lo.to_array(),
+        hi.to_array()
+    );
     let n = &surface.normalization;
     println!(
         "normalisation  up {:?}, forward {:?}, scale {:.6}, translation {:.4?} (to {} m tall)",
@@ -98,23 +129,46 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let rebuilt = solver.solve(op.rest(), solver.centroid(&surface.positions));
     let solve_ms = ms(t);
     let frames = 32;
-    let batch: Vec<_> = (0..frames).flat_map(|_| op.rest().iter().copied()).collect();
+    let batch: Vec<_> = (0..frames)
+        .flat_map(|_| op.rest().iter().copied())
+        .collect();
     let centroids = vec![solver.centroid(&surface.positions); frames];
     let t = Instant::now();
     let _ = solver.solve_frames(&batch, &centroids);
     let batch_ms = ms(t);
     let diag = (hi - lo).length() * n.scale;
-    let max_err = rebuilt.iter().zip(&surface.positions).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
+    let max_err = rebuilt
+        .iter()
+        .zip(&surface.positions)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0, f64::max);
     println!(
         "poisson        factorisation {factor_ms:.1} ms ({} factor non-zeros), one solve {solve_ms:.2} ms, {frames} frames {batch_ms:.1} ms",
         solver.factor_nonzeros()
     );
-    println!("rest rebuild   max error {:.3e} m ({:.3e} of the diagonal)", max_err, max_err / diag);
+    println!(
+        "rest rebuild   max error {:.3e} m ({:.3e} of the diagonal)",
+        max_err,
+        max_err / diag
+    );
     if args.wks_k > 0 {
         let t = Instant::now();
-        let opts = WksOptions { eigenpairs: args.wks_k, ..Default::default() };
-        match wks::wks_faces(&surface.positions, &surface.faces, surface.components.count(), &opts) {
-            Ok(w) => println!("wks            k = {}, {} energies, {:.1} ms", args.wks_k, w.ncols(), ms(t)),
+        let opts = WksOptions {
+            eigenpairs: args.wks_k,
+            ..Default::default()
+        };
+        match wks::wks_faces(
+            &surface.positions,
+            &surface.faces,
+            surface.components.count(),
+            &opts,
+        ) {
+            Ok(w) => println!(
+                "wks            k = {}, {} energies, {:.1} ms",
+                args.wks_k,
+                w.ncols(),
+                ms(t)
+            ),
             Err(e) => println!("wks            failed: {e}"),
         }
     }
@@ -131,6 +185,10 @@ fn summarise_parts(parts: &[mesh::Part]) -> String {
         .take(5)
         .map(|p| format!("{:?}: {} triangles", p.name, p.triangles.len()))
         .collect();
-    let more = if parts.len() > 5 { format!(", {} more", parts.len() - 5) } else { String::new() };
+    let more = if parts.len() > 5 {
+        format!(", {} more", parts.len() - 5)
+    } else {
+        String::new()
+    };
     names.join(", ") + &more
 }

@@ -1,0 +1,478 @@
+//! The spatial integrator on closed-form and real meshes: Poisson round trips, the adjoint,
+//! attached parts, WKS against a dense solver, and the malformed-mesh corpus.
+
+use faer::Mat;
+use glam::{DMat3, DVec3};
+use trj::geometry;
+use trj::jacobians::JacobianOperator;
+use trj::mesh::{self, MeshError, PrepareOptions, Surface, TriMesh, shapes};
+use trj::poisson::PoissonSolver;
+use trj::wks::{self, WksOptions};
+
+/// A smooth non-rigid deformation: twist about Y, a bend in the XY plane, and a varying
+/// anisotropic scale. Defined on the canonical frame (about 1.7 m tall).
+fn deform(p: DVec3) -> DVec3 {
+    let twist = DMat3::from_rotation_y(0.8 * p.y);
+    let q = twist * p;
+    let s = DVec3::new(
+        1.0 + 0.2 * (2.0 * p.y).sin(),
+        1.0 + 0.1 * p.x,
+        1.0 - 0.15 * (1.5 * p.z).cos(),
+    );
+    let q = q * s;
+    let bend = DMat3::from_rotation_z(0.4 * p.y * p.y);
+    bend * q + DVec3::new(0.3, -0.2, 1.1)
+}
+
+fn prepared(mesh: &TriMesh) -> Surface {
+    Surface::prepare(mesh, &PrepareOptions::default()).expect("prepares")
+}
+
+/// Relative error of the main component and the max error over the others.
+fn round_trip(surface: &Surface) -> (f64, f64) {
+    let solver =
+        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+    let op = JacobianOperator::new(&surface.positions, &surface.faces);
+    let target: Vec<DVec3> = surface.positions.iter().map(|&p| deform(p)).collect();
+    let rebuilt = solver.solve(&op.jacobians(&target), solver.centroid(&target));
+    let c = solver.centroid(&target);
+    let (mut err, mut norm, mut other) = (0.0, 0.0, 0.0f64);
+    for (v, (&a, &b)) in rebuilt.iter().zip(&target).enumerate() {
+        if surface.components.of_vertex[v] == 0 {
+            err += a.distance_squared(b);
+            norm += b.distance_squared(c);
+        } else {
+            other = other.max(a.distance(b));
+        }
+    }
+    ((err / norm).sqrt(), other)
+}
+
+#[test]
+fn jacobians_of_a_smooth_deformation_integrate_back_exactly() {
+    let surface = prepared(&shapes::icosphere(3, 1.0));
+    let (rel, _) = round_trip(&surface);
+    assert!(rel < 1e-10, "relative error {rel}");
+}
+
+#[test]
+fn real_meshes_round_trip_and_import_as_one_main_part() {
+    let cases = [
+        ("characters/CesiumMan.glb", None),
+        ("characters/Fox.glb", None),
+        ("characters/RiggedSimple.glb", None),
+        ("meshes/spot.obj", None),
+        ("meshes/bob_tri.obj", None),
+        ("meshes/makehuman_base_hm08.obj", Some("body")),
+    ];
+    for (file, part) in cases {
+        let Some(path) = trj::data::shared_file(file) else {
+            return;
+        };
+        let imported = mesh::load(&path).unwrap();
+        let source = match part {
+            Some(name) => imported.select_parts(|n| n == name).unwrap(),
+            None => imported.mesh.clone(),
+        };
+        let surface = prepared(&source);
+        let (rel, other) = round_trip(&surface);
+        assert!(rel < 1e-5, "{file}: relative error {rel}");
+        let total: f64 = surface.components.areas.iter().sum();
+        let main_share = surface.components.areas[0] / total;
+        // Characters with seams must weld to one body: the main component carries the mesh.
+        assert!(
+            main_share > 0.9,
+            "{file}: main component only {main_share:.3} of the area"
+        );
+        assert!(other < 0.05, "{file}: a secondary part drifted {other} m");
+        if file.contains("CesiumMan") || part.is_some() {
+            assert_eq!(
+                surface.components.count(),
+                1,
+                "{file} welds into one component"
+            );
+        }
+        if file.contains("CesiumMan") {
+            assert!(
+                surface.report.welded_vertices < surface.report.imported_vertices,
+                "{file} had seams to weld"
+            );
+        }
+    }
+}
+
+/// A head with two eyes: separate components that must stay attached.
+fn head_with_eyes() -> TriMesh {
+    let head = shapes::icosphere(3, 0.5);
+    let eye = shapes::icosphere(1, 0.06);
+    shapes::concat(&[
+        shapes::translated(&head, DVec3::new(0.0, 1.0, 0.0)),
+        shapes::translated(&eye, DVec3::new(0.18, 1.1, 0.5)),
+        shapes::translated(&eye, DVec3::new(-0.18, 1.1, 0.5)),
+    ])
+}
+
+#[test]
+fn separate_parts_follow_the_main_component() {
+    let surface = Surface::prepare(
+        &head_with_eyes(),
+        &PrepareOptions {
+            height: None,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(surface.components.count(), 3);
+    let solver =
+        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+    let op = JacobianOperator::new(&surface.positions, &surface.faces);
+    // A rigid motion moves the eyes exactly with the head.
+    let r = DMat3::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), 0.9);
+    let rigid: Vec<DVec3> = surface
+        .positions
+        .iter()
+        .map(|&p| r * p + DVec3::new(1.0, 0.5, -2.0))
+        .collect();
+    let x = solver.solve(&op.jacobians(&rigid), solver.centroid(&rigid));
+    let worst = x
+        .iter()
+        .zip(&rigid)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "rigid motion error {worst}");
+    // Under a smooth non-rigid deformation they stay close to where it takes them.
+    let target: Vec<DVec3> = surface.positions.iter().map(|&p| deform(p)).collect();
+    let x = solver.solve(&op.jacobians(&target), solver.centroid(&target));
+    for (v, (a, b)) in x.iter().zip(&target).enumerate() {
+        if surface.components.of_vertex[v] > 0 {
+            assert!(
+                a.distance(*b) < 0.02,
+                "eye vertex {v} off by {}",
+                a.distance(*b)
+            );
+        }
+    }
+}
+
+/// A deterministic pseudo-random sequence in [-1, 1].
+fn noise(i: usize) -> f64 {
+    let x = ((i as f64 + 1.0) * 12.9898).sin() * 43758.5453;
+    2.0 * (x - x.floor()) - 1.0
+}
+
+#[test]
+fn adjoint_is_the_transpose_and_matches_finite_differences() {
+    let surface = Surface::prepare(
+        &head_with_eyes(),
+        &PrepareOptions {
+            height: None,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let solver =
+        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+    let op = JacobianOperator::new(&surface.positions, &surface.faces);
+    let f = op.face_count();
+    let j: Vec<DMat3> = op.jacobians(
+        &surface
+            .positions
+            .iter()
+            .map(|&p| deform(p))
+            .collect::<Vec<_>>(),
+    );
+    let dj: Vec<DMat3> = (0..f)
+        .map(|i| DMat3::from_cols_array(&std::array::from_fn(|k| noise(9 * i + k))))
+        .collect();
+    let g: Vec<DVec3> = (0..solver.vertex_count())
+        .map(|v| DVec3::new(noise(3 * v + 7), noise(3 * v + 8), noise(3 * v + 9)))
+        .collect();
+    // Linear part: <g, S dJ> = <S^T g, dJ>.
+    let sdj = solver.solve(&dj, DVec3::ZERO);
+    let lhs: f64 = g.iter().zip(&sdj).map(|(a, b)| a.dot(*b)).sum();
+    let adj = solver.adjoint(&g);
+    let rhs: f64 = adj.iter().zip(&dj).map(|(a, b)| dot(a, b)).sum();
+    assert!(
+        (lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0),
+        "{lhs} vs {rhs}"
+    );
+    // A nonlinear loss: |X - T|^2 against a target, by central differences.
+    let target: Vec<DVec3> = surface.positions.iter().map(|&p| p * 1.1).collect();
+    let loss = |j: &[DMat3]| -> f64 {
+        let x = solver.solve(j, DVec3::new(0.0, 1.0, 0.0));
+        x.iter()
+            .zip(&target)
+            .map(|(a, b)| a.distance_squared(*b))
+            .sum()
+    };
+    let x = solver.solve(&j, DVec3::new(0.0, 1.0, 0.0));
+    let grad_x: Vec<DVec3> = x
+        .iter()
+        .zip(&target)
+        .map(|(a, b)| 2.0 * (*a - *b))
+        .collect();
+    let grad_j = solver.adjoint(&grad_x);
+    // The loss is quadratic in J, so central differences are exact up to rounding: a large
+    // step keeps rounding small.
+    let h = 1e-2;
+    for probe in 0..12 {
+        let face = (probe * 7919) % f;
+        let (col, row) = (probe % 3, (probe / 3) % 3);
+        let mut plus = j.clone();
+        let mut minus = j.clone();
+        plus[face].col_mut(col)[row] += h;
+        minus[face].col_mut(col)[row] -= h;
+        let fd = (loss(&plus) - loss(&minus)) / (2.0 * h);
+        let an = grad_j[face].col(col)[row];
+        assert!(
+            (fd - an).abs() < 1e-7 * an.abs().max(1e-3),
+            "face {face} ({row},{col}): fd {fd} vs adjoint {an}"
+        );
+    }
+}
+
+fn dot(a: &DMat3, b: &DMat3) -> f64 {
+    a.to_cols_array()
+        .iter()
+        .zip(b.to_cols_array())
+        .map(|(x, y)| x * y)
+        .sum()
+}
+
+#[test]
+fn batched_frames_equal_single_solves() {
+    let surface = prepared(&shapes::icosphere(2, 1.0));
+    let solver =
+        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+    let op = JacobianOperator::new(&surface.positions, &surface.faces);
+    let frames: Vec<Vec<DVec3>> = (0..4)
+        .map(|t| {
+            surface
+                .positions
+                .iter()
+                .map(|&p| deform(p * (1.0 + 0.1 * t as f64)))
+                .collect()
+        })
+        .collect();
+    let js: Vec<DMat3> = frames.iter().flat_map(|x| op.jacobians(x)).collect();
+    let cs: Vec<DVec3> = frames.iter().map(|x| solver.centroid(x)).collect();
+    let batch = solver.solve_frames(&js, &cs);
+    for (t, x) in frames.iter().enumerate() {
+        let single = solver.solve(&op.jacobians(x), cs[t]);
+        let n = solver.vertex_count();
+        for (a, b) in batch[t * n..(t + 1) * n].iter().zip(&single) {
+            assert!(a.distance(*b) < 1e-12);
+        }
+    }
+}
+
+/// An irregular blob: a sphere with a smooth random radial bump, so no eigenvalue is exactly
+/// repeated (Lanczos from one start vector cannot see exact multiplicities).
+fn blob() -> TriMesh {
+    let mut m = shapes::icosphere(2, 1.0);
+    for p in &mut m.positions {
+        let bump = 1.0 + 0.15 * (3.0 * p.x + 1.0).sin() * (2.0 * p.y).cos() + 0.1 * p.z * p.z;
+        *p = DVec3::new(1.3 * p.x, 0.8 * p.y, p.z) * bump;
+    }
+    m
+}
+
+#[test]
+fn wks_eigenvalues_match_a_dense_solver() {
+    let m = blob();
+    let (pos, faces) = (&m.positions, &m.triangles);
+    let k = 20;
+    let sparse = wks::eigenpairs(pos, faces, k, 1).unwrap();
+    // Dense reference on the same unit-area scaling: M^{-1/2} L M^{-1/2}.
+    let area: f64 = geometry::face_areas(pos, faces).iter().sum();
+    let scaled: Vec<DVec3> = pos.iter().map(|&p| p / area.sqrt()).collect();
+    let l = geometry::cotan_laplacian(&scaled, faces);
+    let mass = geometry::lumped_mass(&scaled, faces);
+    let n = pos.len();
+    let mut a = Mat::<f64>::zeros(n, n);
+    for j in 0..n {
+        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
+            a[(i, j)] += v / (mass[i] * mass[j]).sqrt();
+        }
+    }
+    let dense = a.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
+    let mut dense: Vec<f64> = dense.to_vec();
+    dense.sort_by(f64::total_cmp);
+    assert!(dense[0].abs() < 1e-9);
+    for i in 0..k {
+        let (s, d) = (sparse.values[i], dense[i + 1]);
+        assert!(
+            (s - d).abs() < 1e-6 * d,
+            "eigenvalue {i}: sparse {s} dense {d}"
+        );
+    }
+    // M-orthonormal eigenvectors.
+    for i in 0..3 {
+        let norm: f64 = (0..n)
+            .map(|v| mass[v] * sparse.vectors[(v, i)].powi(2))
+            .sum();
+        assert!(
+            (norm - 1.0).abs() < 1e-6,
+            "eigenvector {i} has M-norm {norm}"
+        );
+    }
+}
+
+#[test]
+fn wks_is_invariant_under_rigid_motion_and_uniform_scale() {
+    let m = blob();
+    let opts = WksOptions {
+        eigenpairs: 24,
+        energies: 32,
+        ..Default::default()
+    };
+    let a = wks::wks_faces(&m.positions, &m.triangles, 1, &opts).unwrap();
+    let r = DMat3::from_axis_angle(DVec3::new(1.0, -0.4, 0.3).normalize(), 2.1);
+    let moved: Vec<DVec3> = m
+        .positions
+        .iter()
+        .map(|&p| 3.7 * (r * p) + DVec3::new(5.0, -2.0, 9.0))
+        .collect();
+    let b = wks::wks_faces(&moved, &m.triangles, 1, &opts).unwrap();
+    let mut worst = 0.0f64;
+    for i in 0..a.nrows() {
+        for e in 0..a.ncols() {
+            worst = worst.max((a[(i, e)] - b[(i, e)]).abs() / a[(i, e)].abs().max(1e-12));
+        }
+    }
+    assert!(worst < 1e-6, "relative WKS change {worst}");
+    // The signature is informative: it varies over the surface.
+    let col: Vec<f64> = (0..a.nrows()).map(|i| a[(i, 5)]).collect();
+    let (lo, hi) = col
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(l, h), &x| (l.min(x), h.max(x)));
+    assert!(hi > 1.1 * lo, "WKS is flat: {lo}..{hi}");
+}
+
+#[test]
+fn malformed_meshes_give_their_errors() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mesh_bad");
+    let expect: &[(&str, fn(&MeshError) -> bool)] = &[
+        ("empty.obj", |e| matches!(e, MeshError::Empty { .. })),
+        ("index_out_of_range.obj", |e| {
+            matches!(e, MeshError::IndexOutOfRange { .. } | MeshError::Obj(_))
+        }),
+        ("nan_position.obj", |e| {
+            matches!(e, MeshError::NonFinite { .. } | MeshError::Obj(_))
+        }),
+        ("inf_position.obj", |e| {
+            matches!(e, MeshError::NonFinite { .. } | MeshError::Obj(_))
+        }),
+        (
+            "lines_only.obj",
+            |e| matches!(e, MeshError::Empty { detail } if detail.contains("lines")),
+        ),
+        ("all_degenerate.obj", |e| {
+            matches!(e, MeshError::AllDegenerate(1))
+        }),
+        ("garbage_number.obj", |e| matches!(e, MeshError::Obj(_))),
+        ("single_point.obj", |e| {
+            matches!(e, MeshError::DegenerateExtent { .. })
+        }),
+        ("huge_claim.gltf", |e| {
+            matches!(
+                e,
+                MeshError::Truncated {
+                    claimed: 2_000_000_000,
+                    ..
+                }
+            )
+        }),
+        ("truncated_json.gltf", |e| matches!(e, MeshError::Gltf(_))),
+        ("bad_header.glb", |e| matches!(e, MeshError::Gltf(_))),
+        ("not_a_mesh.gltf", |e| matches!(e, MeshError::Gltf(_))),
+        ("accessor_overrun.gltf", |e| {
+            matches!(e, MeshError::Truncated { .. })
+        }),
+        ("index_out_of_range.gltf", |e| {
+            matches!(e, MeshError::IndexOutOfRange { index: 9, .. })
+        }),
+        (
+            "points_only.gltf",
+            |e| matches!(e, MeshError::Empty { detail } if detail.contains("point")),
+        ),
+        ("missing_buffer.gltf", |e| matches!(e, MeshError::Gltf(_))),
+        ("short_bin_chunk.glb", |e| {
+            matches!(e, MeshError::Truncated { .. })
+        }),
+        ("unsupported.stl", |e| {
+            matches!(
+                e,
+                MeshError::Io { .. } | MeshError::UnsupportedFormat { .. }
+            )
+        }),
+    ];
+    for (name, check) in expect {
+        let result = mesh::load(dir.join(name))
+            .and_then(|m| Surface::prepare(&m.mesh, &PrepareOptions::default()));
+        match result {
+            Ok(s) => panic!("{name}: accepted ({} faces)", s.faces.len()),
+            Err(e) => {
+                assert!(check(&e), "{name}: unexpected error {e:?}");
+                assert!(!e.to_string().is_empty());
+                eprintln!("{name}: {e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn welding_merges_seams_and_keeps_the_map_back() {
+    // A grid whose two halves are split along a seam (duplicated vertices).
+    let left = shapes::grid(4, 4, 1.0, 1.0);
+    let right = shapes::translated(&shapes::grid(4, 4, 1.0, 1.0), DVec3::X);
+    let mut seamed = shapes::concat(&[left, right]);
+    // Lift it so the normalisation has a height to work with.
+    for (i, p) in seamed.positions.iter_mut().enumerate() {
+        p.y = 0.1 * (p.x * 3.0).sin() + 0.01 * (i % 2) as f64 * 0.0;
+    }
+    let surface = Surface::prepare(
+        &seamed,
+        &PrepareOptions {
+            height: None,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(surface.report.imported_vertices, 50);
+    assert_eq!(
+        surface.report.welded_vertices, 45,
+        "the five seam vertices merge"
+    );
+    assert_eq!(surface.components.count(), 1);
+    let expanded = surface.expand(&surface.positions);
+    for (a, b) in expanded.iter().zip(&seamed.positions) {
+        assert!(a.distance(*b) < 1e-12);
+    }
+    // Degenerate triangles drop out, and their lone vertex follows its neighbour.
+    let mut with_sliver = seamed.clone();
+    // A vertex on the edge 0-1: the triangle through it has no area.
+    with_sliver
+        .positions
+        .push(seamed.positions[0].lerp(seamed.positions[1], 1e-3));
+    let extra = (with_sliver.positions.len() - 1) as u32;
+    with_sliver.triangles.push([0, 1, extra]);
+    with_sliver.triangles.push([0, 0, 1]);
+    let s = Surface::prepare(
+        &with_sliver,
+        &PrepareOptions {
+            height: None,
+            weld_tolerance: 1e-12,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(s.report.degenerate_triangles, 2);
+    assert_eq!(s.report.unreferenced_vertices, 1);
+    let link = s.links[extra as usize];
+    assert!(
+        (s.positions[link.vertex as usize] + link.offset - with_sliver.positions[extra as usize])
+            .length()
+            < 1e-15
+    );
+}
