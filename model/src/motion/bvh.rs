@@ -357,6 +357,9 @@ impl Bvh {
         }
         let (joints, channel_count) = parse_hierarchy(&mut t, limits)?;
         let (tok, line) = t.expect("MOTION")?;
+        if tok.eq_ignore_ascii_case("ROOT") {
+            return Err(syntax(line, "more than one ROOT is not supported"));
+        }
         if !tok.eq_ignore_ascii_case("MOTION") {
             return Err(syntax(
                 line,
@@ -503,16 +506,19 @@ impl Bvh {
         out
     }
 
-    /// Writes the file as BVH text (6 decimals, tabs, LF).
+    /// Writes the file as BVH text (6 decimals, tabs, LF). Joints are written depth-first,
+    /// and each frame's values in that same order, so the text is valid whatever order
+    /// `joints` and their `channel_start`s are in.
     pub fn to_bvh_string(&self) -> String {
         let mut s = String::with_capacity(self.values.len() * 10 + 4096);
         s.push_str("HIERARCHY\n");
         let children = self.children();
-        // Iterative depth-first write so deep hierarchies cannot overflow the stack.
+        // Iterative depth-first walk so deep hierarchies cannot overflow the stack.
         enum Step {
             Open(usize, usize),
             Close(usize),
         }
+        let mut order = Vec::with_capacity(self.joints.len());
         let mut stack: Vec<Step> = self
             .joints
             .iter()
@@ -524,6 +530,7 @@ impl Bvh {
         while let Some(step) = stack.pop() {
             match step {
                 Step::Open(i, depth) => {
+                    order.push(i);
                     let j = &self.joints[i];
                     let ind = "\t".repeat(depth);
                     let kw = if j.parent.is_none() { "ROOT" } else { "JOINT" };
@@ -554,16 +561,22 @@ impl Bvh {
         }
         s.push_str("MOTION\n");
         let _ = writeln!(s, "Frames: {}", self.frame_count);
-        let _ = writeln!(s, "Frame Time: {:.8}", self.frame_time);
+        let _ = writeln!(s, "Frame Time: {:.10}", self.frame_time);
         for f in 0..self.frame_count {
             let row = self.frame(f);
-            for (k, v) in row.iter().enumerate() {
-                if k > 0 {
-                    s.push(' ');
+            let mut first = true;
+            for &i in &order {
+                let j = &self.joints[i];
+                for k in 0..j.channels.len() {
+                    let v = row.get(j.channel_start + k).copied().unwrap_or(0.0);
+                    if !first {
+                        s.push(' ');
+                    }
+                    first = false;
+                    // Avoid writing "-0.000000", which some importers dislike.
+                    let v = if v.abs() < 5e-7 { 0.0 } else { v };
+                    let _ = write!(s, "{v:.6}");
                 }
-                // Avoid writing "-0.000000", which some importers dislike.
-                let v = if v.abs() < 5e-7 { 0.0 } else { *v };
-                let _ = write!(s, "{v:.6}");
             }
             s.push('\n');
         }

@@ -286,13 +286,14 @@ impl Motion {
         if !fps.is_finite() || fps <= 0.0 || fps > 10_000.0 {
             return Err(MotionError::InvalidFps(fps));
         }
-        if (fps - self.fps).abs() < 1e-9 {
+        // Rates equal to a millionth (e.g. a file's rounded Frame Time) count as equal.
+        if (fps - self.fps).abs() <= 1e-6 * fps {
             return Ok(self.clone());
         }
         let count = if self.looping.is_some() {
             ((self.duration() * fps).round() as usize).max(1)
         } else {
-            (self.duration() * fps + 1e-6).floor() as usize + 1
+            (self.duration() * fps + 1e-3).floor() as usize + 1
         };
         let mut frames = Vec::with_capacity(count);
         for k in 0..count {

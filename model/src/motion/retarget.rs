@@ -342,6 +342,9 @@ pub struct ImportReport {
     pub source_height: f64,
     /// The file's up axis, e.g. `+Y` or `+Z`.
     pub up_axis: String,
+    /// Vertical shift applied to put the feet on the ground, metres (small when the file's
+    /// floor is at zero and the units are right).
+    pub ground_lift: f64,
 }
 
 /// An imported motion with its report.
@@ -771,6 +774,51 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
         align[j] = Some(a);
     }
 
+    // A leaf that takes its rest from its parent assumes the zero pose holds it in line
+    // with the parent. Some rigs carry a constant offset there instead (Rokoko's head turns
+    // its bone 90 degrees sideways in every frame): when the leaf's own bone points more
+    // than 45 degrees away from its parent's bone on average, its rest becomes its mean
+    // orientation relative to the parent over the clip.
+    if !rest_from_reference {
+        let samples: Vec<Vec<(DVec3, DQuat)>> = (first..bvh.frame_count)
+            .step_by(step)
+            .map(|f| bvh.global_pose(Some(f)))
+            .collect();
+        for leaf in [Joint::Head, Joint::LeftWrist, Joint::RightWrist] {
+            let j = leaf.index();
+            let p = PARENTS[j].unwrap_or(0);
+            let (Some(d), Some(dp), Some(ap)) = (driver[j], driver[p], align[p]) else {
+                continue;
+            };
+            if dp == d {
+                continue;
+            }
+            // Mean rotation of the leaf relative to its parent's driver (sign-aligned sum).
+            let mut sum = glam::DVec4::ZERO;
+            let mut reference: Option<DQuat> = None;
+            for g in &samples {
+                let q = (g[dp].1.inverse() * g[d].1).normalize();
+                let r = *reference.get_or_insert(q);
+                sum += glam::DVec4::from(if q.dot(r) < 0.0 { -q } else { q });
+            }
+            let Some(mean) = sum.try_normalize().map(DQuat::from_vec4) else {
+                continue;
+            };
+            let mean_angle = mean.angle_between(DQuat::IDENTITY).to_degrees();
+            if mean_angle > 45.0 {
+                {
+                    align[j] = Some((mean.inverse() * ap).normalize());
+                    warnings.push(format!(
+                        "{}: the source's `{}` is turned {mean_angle:.0} degrees from its \
+                         parent on average; its rest is its mean pose over the clip",
+                        leaf.name(),
+                        bvh.joints[d].name
+                    ));
+                }
+            }
+        }
+    }
+
     if let (true, Some(g)) = (rest_from_reference, &ref_pose) {
         // R_j(t) = C G(t) G_ref^-1 C^-1: the stick is exactly in its T-pose at the reference.
         for j in 0..JOINT_COUNT {
@@ -810,9 +858,10 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
         let r = motion.frames()[0].root;
         motion = motion.translated(DVec3::new(-r.x, 0.0, -r.z));
     }
+    let mut ground_lift = 0.0;
     if options.ground {
-        let lift = ground_offset(&motion);
-        motion = motion.translated(DVec3::new(0.0, lift, 0.0));
+        ground_lift = ground_offset(&motion);
+        motion = motion.translated(DVec3::new(0.0, ground_lift, 0.0));
     }
     let output_fps = options.output_fps.unwrap_or(source_fps);
     let motion = motion.resample(output_fps)?;
@@ -880,6 +929,7 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
             metres_per_unit,
             source_height,
             up_axis: axis_name(up_axis),
+            ground_lift,
         },
     })
 }
@@ -964,8 +1014,10 @@ fn reference_is_tpose(
 }
 
 /// Vertical shift that puts the feet on the ground: per frame, how far the lower of the
-/// heels (ankles) and balls (foot joints) is above its rest height; the 5th percentile of
-/// that over the clip goes to zero (robust to a few noisy frames and to jumps).
+/// heels (ankles) and balls (foot joints) is above its rest height; the ground is where
+/// those heights cluster most densely (a 4 cm window) among the lowest 30% of the frames.
+/// Robust to jumps and runs (airborne frames are higher) and to noisy captures whose feet
+/// dip through the floor now and then (a low percentile would follow the dips).
 fn ground_offset(motion: &Motion) -> f64 {
     let sk = motion.skeleton();
     let rest = sk.rest_positions();
@@ -985,6 +1037,16 @@ fn ground_offset(motion: &Motion) -> f64 {
         })
         .collect();
     lows.sort_by(f64::total_cmp);
-    let k = (lows.len() as f64 * 0.05) as usize;
-    -lows[k.min(lows.len() - 1)]
+    let half = &lows[..(lows.len() * 3).div_ceil(10)];
+    let (mut best, mut best_count, mut lo) = ((0, 0), 0, 0);
+    for hi in 0..half.len() {
+        while half[hi] - half[lo] > 0.04 {
+            lo += 1;
+        }
+        if hi + 1 - lo > best_count {
+            best_count = hi + 1 - lo;
+            best = (lo, hi);
+        }
+    }
+    -half[(best.0 + best.1) / 2]
 }

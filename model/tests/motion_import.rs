@@ -1,0 +1,420 @@
+//! BVH import on real mocap: every family, plausibility, cross-skeleton consistency, export
+//! round trip, unknown and partial skeletons.
+
+mod motion_common;
+
+use std::path::Path;
+
+use motion_common::{angle_deg, mocap_files, shared_data, source_fps_override};
+use trj::motion::export::to_bvh_string;
+use trj::motion::retarget::{
+    Family, ImportError, ImportOptions, Imported, import_bvh_file, import_bvh_str,
+};
+use trj::motion::{JOINT_COUNT, Joint, Motion, PARENTS};
+
+fn import(path: &Path) -> Imported {
+    let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    let options = ImportOptions {
+        source_fps: source_fps_override(&name),
+        ..ImportOptions::default()
+    };
+    import_bvh_file(path, &options).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// Per frame, how far the lower of heels (ankles) and balls (foot joints) is above its rest
+/// height: ~0 when a foot is planted.
+fn contact_heights(m: &Motion) -> Vec<f64> {
+    let rest = m.skeleton().rest_positions();
+    (0..m.len())
+        .map(|i| {
+            let p = m.pose(i).positions;
+            [
+                Joint::LeftAnkle,
+                Joint::RightAnkle,
+                Joint::LeftFoot,
+                Joint::RightFoot,
+            ]
+            .iter()
+            .map(|j| p[j.index()].y - rest[j.index()].y)
+            .fold(f64::INFINITY, f64::min)
+        })
+        .collect()
+}
+
+fn percentile(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * q) as usize]
+}
+
+fn expected_family(name: &str) -> Family {
+    if name.ends_with("_mb.bvh") {
+        Family::MotionBuilder
+    } else if name.ends_with("_daz.bvh") {
+        Family::Daz
+    } else if name.contains("_max") {
+        Family::Max
+    } else if name.contains("_amc") {
+        Family::AmcNamed
+    } else if name.starts_with("rokoko") {
+        Family::Mixamo
+    } else if name.starts_with("meta") {
+        Family::Meta27
+    } else {
+        panic!("no expected family for {name}")
+    }
+}
+
+#[test]
+fn every_shared_clip_imports_plausibly() {
+    let Some(data) = shared_data() else { return };
+    let files = mocap_files(&data);
+    assert!(files.len() >= 20, "expected the 24 shared clips");
+    for path in files {
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let category = path
+            .parent()
+            .and_then(|p| p.file_name())
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
+        let imp = import(&path);
+        let (m, r) = (&imp.motion, &imp.report);
+        assert_eq!(r.family, expected_family(&name), "{name}");
+        assert!(
+            r.mapping.iter().all(|j| j.source.is_some()),
+            "{name}: all 22 map"
+        );
+        assert_eq!(m.fps(), 30.0, "{name}");
+        assert!(m.len() >= 30, "{name}: {} frames", m.len());
+        // cgspeed files carry a T-pose reference frame 0 that must go.
+        if matches!(r.family, Family::MotionBuilder) {
+            assert!(
+                r.dropped_reference_frame && r.rest_from_reference_frame,
+                "{name}"
+            );
+        }
+        // Units: a human, and the feet near the file's floor already.
+        assert!(
+            (1.4..2.1).contains(&r.source_height),
+            "{name}: height {}",
+            r.source_height
+        );
+        // cgspeed's DAZ figure stands lower than its legs are long, and the acLSTM copies
+        // (salsa, oiduki) had their root height shifted: up to ~26 cm. Wrong units would be
+        // off by metres.
+        assert!(
+            r.ground_lift.abs() < 0.3,
+            "{name}: ground lift {}",
+            r.ground_lift
+        );
+        // Feet touch the ground and do not sink into it.
+        let h = contact_heights(m);
+        // Rokoko's is a video-based capture whose feet dip through its floor now and then;
+        // the 5th percentile lets a glitch frame pass (the first motion frame of some
+        // cgspeed DAZ clips is ~10 cm off).
+        let sink = if name.starts_with("rokoko") {
+            -0.2
+        } else {
+            -0.05
+        };
+        assert!(
+            percentile(&h, 0.05) > sink,
+            "{name}: feet sink {}",
+            percentile(&h, 0.05)
+        );
+        let planted = h.iter().filter(|&&x| x < 0.04).count() as f64 / h.len() as f64;
+        let min_planted = if category == "jump" || category == "dance" {
+            0.2
+        } else {
+            0.4
+        };
+        assert!(
+            planted > min_planted,
+            "{name}: feet planted in {planted:.2} of frames"
+        );
+        // The body stays upright-ish: head above pelvis on most frames.
+        let upright = (0..m.len())
+            .filter(|&i| {
+                let p = m.pose(i).positions;
+                p[Joint::Head.index()].y > p[Joint::Pelvis.index()].y
+            })
+            .count();
+        assert!(upright * 10 > m.len() * 9, "{name}: upside down?");
+        // Root speed.
+        let speed = m.root_travel() / m.duration();
+        let first = m.frames()[0].root;
+        let last = m.frames()[m.len() - 1].root;
+        match category.as_str() {
+            "walk" => {
+                assert!(
+                    (0.5..2.0).contains(&speed),
+                    "{name}: walk at {speed:.2} m/s"
+                );
+                // Forward: the clip starts facing +Z.
+                assert!(last.z - first.z > 0.5 * (last - first).length(), "{name}");
+            }
+            "run" => assert!((2.0..6.0).contains(&speed), "{name}: run at {speed:.2} m/s"),
+            _ => assert!(speed < 3.0, "{name}: {speed:.2} m/s"),
+        }
+    }
+}
+
+#[test]
+fn header_fps_override_and_reference_frame() {
+    let Some(data) = shared_data() else { return };
+    let salsa = data.join("mocap/dance/cmu_salsa_aclstm10_daz.bvh");
+    let header = import_bvh_file(&salsa, &ImportOptions::default()).unwrap();
+    let fixed = import(&salsa);
+    assert_eq!(header.report.source_fps.round(), 120.0);
+    assert_eq!(fixed.report.source_fps, 60.0);
+    assert!((fixed.motion.duration() / header.motion.duration() - 2.0).abs() < 0.01);
+    let mb = import(&data.join("mocap/walk/cmu_02_01_walk_mb.bvh"));
+    assert!(mb.report.dropped_reference_frame);
+    assert_eq!(mb.report.source_frames, 344);
+    // 343 frames at 120 fps -> 2.85 s -> 86 frames at 30 fps.
+    assert_eq!(mb.motion.len(), 86);
+    let keep = ImportOptions {
+        drop_reference_frame: Some(false),
+        output_fps: None,
+        ..ImportOptions::default()
+    };
+    let all = import_bvh_file(data.join("mocap/walk/cmu_02_01_walk_mb.bvh"), &keep).unwrap();
+    assert_eq!(all.motion.len(), 344);
+}
+
+/// Mean angle (degrees) between the world bone directions of two imports, frame by frame.
+fn mean_bone_angle(a: &Motion, b: &Motion) -> (f64, [f64; JOINT_COUNT]) {
+    let n = a.len().min(b.len());
+    let mut per = [0.0; JOINT_COUNT];
+    for i in 0..n {
+        let pa = a.pose(i).positions;
+        let pb = b.pose(i).positions;
+        for j in 1..JOINT_COUNT {
+            let p = PARENTS[j].unwrap();
+            per[j] += angle_deg(pa[j] - pa[p], pb[j] - pb[p]) / n as f64;
+        }
+    }
+    (per.iter().sum::<f64>() / (JOINT_COUNT - 1) as f64, per)
+}
+
+#[test]
+fn motionbuilder_and_daz_conversions_agree() {
+    let Some(data) = shared_data() else { return };
+    // Same placement for both so only the poses are compared.
+    let options = ImportOptions {
+        face_forward: false,
+        recenter: false,
+        ..ImportOptions::default()
+    };
+    for (mb, daz) in [
+        ("walk/cmu_02_01_walk_mb.bvh", "walk/cmu_02_01_walk_daz.bvh"),
+        (
+            "dance/cmu_05_20_modern_dance_mb.bvh",
+            "dance/cmu_05_20_modern_dance_daz.bvh",
+        ),
+    ] {
+        let a = import_bvh_file(data.join("mocap").join(mb), &options).unwrap();
+        let b = import_bvh_file(data.join("mocap").join(daz), &options).unwrap();
+        assert_eq!(a.report.family, Family::MotionBuilder);
+        assert_eq!(b.report.family, Family::Daz);
+        assert_eq!(
+            a.motion.len(),
+            b.motion.len(),
+            "{mb}: same trial, same frames"
+        );
+        let (mean, per) = mean_bone_angle(&a.motion, &b.motion);
+        println!("{mb} vs {daz}: mean bone-direction angle {mean:.2} deg; per bone {per:.1?}");
+        assert!(mean < 3.0, "{mb} vs {daz}: mean {mean:.2} deg");
+        for (j, a) in per.iter().enumerate() {
+            assert!(
+                *a < 12.0,
+                "{mb}: bone {} off by {a:.1} deg",
+                Joint::ALL[j].name()
+            );
+        }
+        // The root moves the same way (units converted right); the two figures place their
+        // root joints a few centimetres apart, so compare displacements from frame 0.
+        let n = a.motion.len();
+        let (a0, b0) = (a.motion.frames()[0].root, b.motion.frames()[0].root);
+        let mut d = 0.0;
+        for i in 0..n {
+            let p = a.motion.frames()[i].root - a0;
+            let q = b.motion.frames()[i].root - b0;
+            d += ((p.x - q.x).powi(2) + (p.z - q.z).powi(2)).sqrt() / n as f64;
+        }
+        println!("{mb}: root displacements differ by {d:.3} m on average");
+        assert!(
+            d < 0.05,
+            "{mb}: root displacements differ by {d:.3} m on average"
+        );
+    }
+}
+
+#[test]
+fn export_then_import_reproduces_the_motion() {
+    let Some(data) = shared_data() else { return };
+    for file in [
+        "walk/cmu_02_01_walk_mb.bvh",
+        "jump/meta_fair1_jumping.bvh",
+        "dance/rokoko_jesse_dance.bvh",
+    ] {
+        let a = import(&data.join("mocap").join(file)).motion;
+        let text = to_bvh_string(&a);
+        // Placement is already done; re-grounding would re-estimate the floor.
+        let options = ImportOptions {
+            ground: false,
+            ..ImportOptions::default()
+        };
+        let b = import_bvh_str(&text, &options).unwrap();
+        assert_eq!(b.report.family, Family::Trj, "{file}");
+        assert!(!b.report.dropped_reference_frame);
+        assert!(
+            b.report.warnings.is_empty(),
+            "{file}: {:?}",
+            b.report.warnings
+        );
+        let b = b.motion;
+        assert_eq!(a.len(), b.len());
+        assert!((a.skeleton().height() - b.skeleton().height()).abs() < 1e-5);
+        for (i, (fa, fb)) in a.frames().iter().zip(b.frames()).enumerate() {
+            assert!(
+                fa.root.distance(fb.root) < 1e-5,
+                "{file} frame {i} root {} vs {}",
+                fa.root,
+                fb.root
+            );
+            for j in 0..JOINT_COUNT {
+                let e = fa.rotations[j].angle_between(fb.rotations[j]);
+                assert!(e < 1e-5, "{file} frame {i} joint {j}: {e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn export_round_trip_without_shared_data() {
+    // A synthetic motion so this runs everywhere.
+    use glam::{DQuat, DVec3, EulerRot};
+    use trj::motion::{Frame, Skeleton};
+    let sk = Skeleton::with_height(1.6).unwrap();
+    let frames: Vec<Frame> = (0..40)
+        .map(|i| {
+            let t = i as f64 / 30.0;
+            let mut f = Frame::rest(&sk);
+            f.root += DVec3::new(0.0, 0.0, t);
+            for j in 1..JOINT_COUNT {
+                let a = 0.4 * (3.0 * t + j as f64).sin();
+                f.rotations[j] = DQuat::from_euler(EulerRot::XYZ, a, -0.5 * a, 0.3 * a);
+            }
+            f
+        })
+        .collect();
+    let m = Motion::new(30.0, sk, frames).unwrap();
+    let options = ImportOptions {
+        ground: false,
+        ..ImportOptions::default()
+    };
+    let b = import_bvh_str(&to_bvh_string(&m), &options).unwrap().motion;
+    assert_eq!(b.len(), m.len());
+    for (fa, fb) in m.frames().iter().zip(b.frames()) {
+        assert!(fa.root.distance(fb.root) < 1e-5);
+        for j in 0..JOINT_COUNT {
+            assert!(fa.rotations[j].angle_between(fb.rotations[j]) < 1e-5);
+        }
+    }
+}
+
+const UNKNOWN: &str = "HIERARCHY
+ROOT body
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT wing_l
+  {
+    OFFSET 10 0 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 10 0 0
+    }
+  }
+  JOINT tail
+  {
+    OFFSET 0 0 -10
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 0 -10
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.1
+0 10 0 0 0 0 0 0 0 0 0 0
+0 10 0 0 0 0 0 0 0 0 0 0
+";
+
+#[test]
+fn unknown_skeleton_lists_what_did_not_map() {
+    let err = import_bvh_str(UNKNOWN, &ImportOptions::default()).unwrap_err();
+    assert!(matches!(err, ImportError::UnknownSkeleton { .. }));
+    let msg = err.to_string();
+    assert!(msg.contains("unknown skeleton"), "{msg}");
+    assert!(msg.contains("left_knee"), "{msg}");
+    assert!(msg.contains("wing_l") && msg.contains("tail"), "{msg}");
+}
+
+#[test]
+fn partial_skeleton_holds_missing_joints_at_rest() {
+    use glam::DQuat;
+    use trj::motion::{Frame, Skeleton};
+    let sk = Skeleton::canonical();
+    let mut f = Frame::rest(&sk);
+    f.rotations[Joint::LeftWrist.index()] = DQuat::from_rotation_z(0.7);
+    f.rotations[Joint::LeftElbow.index()] = DQuat::from_rotation_y(0.5);
+    let m = Motion::new(30.0, sk, vec![f; 10]).unwrap();
+    // Rename the wrists so they are not recognised.
+    let text = to_bvh_string(&m)
+        .replace("JOINT left_wrist", "JOINT gadget_l")
+        .replace("JOINT right_wrist", "JOINT gadget_r");
+    let imp = import_bvh_str(&text, &ImportOptions::default()).unwrap();
+    assert_eq!(imp.report.family, Family::Trj);
+    let warn = imp.report.warnings.join("; ");
+    assert!(
+        warn.contains("held at rest: left_wrist, right_wrist"),
+        "{warn}"
+    );
+    assert!(warn.contains("gadget_l"), "{warn}");
+    let g = imp.motion.frames()[0];
+    assert_eq!(g.rotations[Joint::LeftWrist.index()], DQuat::IDENTITY);
+    let e = g.rotations[Joint::LeftElbow.index()].angle_between(DQuat::from_rotation_y(0.5));
+    assert!(
+        e < 1e-5,
+        "elbow off by {e}: {:?}",
+        g.rotations[Joint::LeftElbow.index()]
+    );
+    assert!(
+        imp.report.mapping[Joint::LeftWrist.index()]
+            .source
+            .is_none()
+    );
+}
+
+#[test]
+fn mapping_report_names_merged_and_dropped_joints() {
+    let Some(data) = shared_data() else { return };
+    let r = import(&data.join("mocap/walk/cmu_02_01_walk_mb.bvh")).report;
+    let hip = &r.mapping[Joint::LeftHip.index()];
+    assert_eq!(hip.source.as_deref(), Some("LeftUpLeg"));
+    assert_eq!(hip.merged, vec!["LHipJoint".to_string()]);
+    assert!(r.dropped.iter().any(|d| d == "LeftHandIndex1"));
+    assert!(r.unrecognised.is_empty());
+    let meta = import(&data.join("mocap/jump/meta_fair1_jumping.bvh")).report;
+    assert_eq!(meta.up_axis, "+Z");
+    assert_eq!(
+        meta.mapping[Joint::Spine3.index()].merged,
+        vec!["Spine2".to_string()]
+    );
+}
