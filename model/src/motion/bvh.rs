@@ -108,11 +108,12 @@ impl Default for BvhLimits {
 #[derive(Debug, thiserror::Error)]
 pub enum BvhError {
     /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The underlying error.
+        #[source]
         source: std::io::Error,
     },
     /// The file is not UTF-8 text.

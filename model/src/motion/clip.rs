@@ -286,9 +286,11 @@ impl Motion {
         if !fps.is_finite() || fps <= 0.0 || fps > 10_000.0 {
             return Err(MotionError::InvalidFps(fps));
         }
-        // Rates equal to a millionth (e.g. a file's rounded Frame Time) count as equal.
+        // Rates equal to a millionth (e.g. a file's rounded Frame Time) count as equal: relabel.
         if (fps - self.fps).abs() <= 1e-6 * fps {
-            return Ok(self.clone());
+            let mut same = self.clone();
+            same.fps = fps;
+            return Ok(same);
         }
         let count = if self.looping.is_some() {
             ((self.duration() * fps).round() as usize).max(1)

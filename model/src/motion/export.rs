@@ -18,11 +18,12 @@ use super::skeleton::{JOINT_COUNT, JOINT_NAMES, Joint, PARENTS};
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
     /// The file could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file.
         path: std::path::PathBuf,
         /// The underlying error.
+        #[source]
         source: std::io::Error,
     },
 }

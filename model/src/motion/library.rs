@@ -76,11 +76,12 @@ pub struct LibraryFailure {
 #[derive(Debug, thiserror::Error)]
 pub enum LibraryError {
     /// The folder could not be listed.
-    #[error("cannot read clip folder {path}: {source}")]
+    #[error("cannot read clip folder {path}")]
     Io {
         /// The folder.
         path: PathBuf,
         /// The underlying error.
+        #[source]
         source: std::io::Error,
     },
 }
@@ -133,7 +134,7 @@ impl Library {
                 }),
                 Err(e) => lib.failures.push(LibraryFailure {
                     path: path.clone(),
-                    error: e.to_string(),
+                    error: error_chain(&e),
                 }),
             }
         }
@@ -179,4 +180,16 @@ fn collect(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(), Libra
         }
     }
     Ok(())
+}
+
+/// An error and its sources as one line.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cur = c.source();
+    }
+    s
 }

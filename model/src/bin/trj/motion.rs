@@ -32,6 +32,9 @@ pub struct Args {
     /// Write the imported motion as BVH on the 22-joint skeleton.
     #[arg(long, value_name = "OUT.bvh")]
     pub export: Option<PathBuf>,
+    /// Keep only the part between two times (seconds) for the export and the strip.
+    #[arg(long, num_args = 2, value_names = ["START", "END"])]
+    pub trim: Option<Vec<f64>>,
 }
 
 /// Runs `trj motion`.
@@ -104,6 +107,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for w in &r.warnings {
         println!("warning:         {w}");
     }
+    let trimmed;
+    let m = match args.trim.as_deref() {
+        Some([a, b]) => {
+            trimmed = m.trim(*a, *b)?;
+            println!(
+                "trimmed:         {a:.2} s to {b:.2} s, {} frames",
+                trimmed.len()
+            );
+            &trimmed
+        }
+        _ => m,
+    };
     if let Some(path) = &args.export {
         export::write_bvh(m, path)?;
         println!("wrote {}", path.display());
