@@ -9,15 +9,27 @@
 //! - [`jacobians`]: per-face Jacobians of a deformation (paper eq. 1);
 //! - [`poisson`]: integrating Jacobians back into vertex positions and its adjoint (paper eq. 2);
 //! - [`wks`]: the Wave Kernel Signature used in the per-face features;
-//! - [`motion`]: the 22-joint stick figure, BVH import and the clip library.
+//! - [`motion`]: the 22-joint stick figure, BVH import and the clip library;
+//! - [`synth`]: synthetic ground truth (parametric bodies, skinning, soft tissue, dataset);
+//! - the networks, one module each: [`pointnet`] (features `C`, `beta`), [`primary`]
+//!   (`f_P`, eq. 4-5), [`attention`] (`A^P`, `A^R`, eq. 10-11), [`residual_ode`] (`f_R`,
+//!   eq. 6-9), wired together with the differentiable Poisson op in [`model`].
 //!
 //! Conventions (units, axes, face frames) are those of the project's design notes: metres,
 //! Y up, characters face +Z, feet on `y = 0`.
 
+pub mod attention;
 pub mod data;
 pub mod geometry;
 pub mod jacobians;
 pub mod mesh;
+pub mod model;
 pub mod motion;
+pub mod pointnet;
 pub mod poisson;
+pub mod primary;
+pub mod residual_ode;
+pub mod synth;
 pub mod wks;
+
+pub(crate) use model::zeros_linear;

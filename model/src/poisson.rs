@@ -383,3 +383,98 @@ impl PoissonSolver {
         grad_j
     }
 }
+
+/// The Poisson solve as a differentiable candle operation (paper eq. 2 inside the network).
+///
+/// Input: Jacobians `(T, F, 9)`, each row-major 3x3 (`[3 r + c] = J[r][c]`, column `c` the
+/// image of `e1`, `e2`, `n`). Output: positions `(T, V, 3)` with the main component's
+/// centroid at the origin (callers add the root trajectory). The backward pass is
+/// [`PoissonSolver::adjoint_frames`]: the same factorisation on the incoming gradient.
+#[derive(Debug, Clone)]
+pub struct PoissonOp {
+    /// The factorised solver of the mesh.
+    pub solver: std::sync::Arc<PoissonSolver>,
+}
+
+/// Row-major 3x3 values to a matrix.
+pub fn mat3_from_row_major(v: &[f32]) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(v[0] as f64, v[3] as f64, v[6] as f64),
+        DVec3::new(v[1] as f64, v[4] as f64, v[7] as f64),
+        DVec3::new(v[2] as f64, v[5] as f64, v[8] as f64),
+    )
+}
+
+/// A matrix to row-major 3x3 values.
+pub fn mat3_to_row_major(m: &DMat3) -> [f32; 9] {
+    let r = m.transpose().to_cols_array();
+    r.map(|x| x as f32)
+}
+
+impl PoissonOp {
+    fn frames_of(&self, dims: &[usize]) -> candle_core::Result<usize> {
+        match dims {
+            [t, f, 9] if *f == self.solver.face_count() => Ok(*t),
+            _ => candle_core::bail!(
+                "poisson: expected Jacobians of shape (T, {}, 9), got {dims:?}",
+                self.solver.face_count()
+            ),
+        }
+    }
+}
+
+impl candle_core::CustomOp1 for PoissonOp {
+    fn name(&self) -> &'static str {
+        "poisson"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let t = self.frames_of(layout.dims())?;
+        let data = match storage {
+            candle_core::CpuStorage::F32(d) => d,
+            _ => candle_core::bail!("poisson: Jacobians must be f32"),
+        };
+        let data = match layout.contiguous_offsets() {
+            Some((a, b)) => &data[a..b],
+            None => candle_core::bail!("poisson: Jacobians must be contiguous"),
+        };
+        let jacobians: Vec<DMat3> = data.chunks_exact(9).map(mat3_from_row_major).collect();
+        let x = self.solver.solve_frames(&jacobians, &vec![DVec3::ZERO; t]);
+        let out: Vec<f32> = x
+            .iter()
+            .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect();
+        Ok((
+            candle_core::CpuStorage::F32(out),
+            (t, self.solver.vertex_count(), 3).into(),
+        ))
+    }
+
+    fn bwd(
+        &self,
+        arg: &candle_core::Tensor,
+        _res: &candle_core::Tensor,
+        grad_res: &candle_core::Tensor,
+    ) -> candle_core::Result<Option<candle_core::Tensor>> {
+        let t = self.frames_of(arg.dims())?;
+        let g: Vec<f32> = grad_res
+            .flatten_all()?
+            .to_dtype(candle_core::DType::F32)?
+            .to_vec1()?;
+        let g: Vec<DVec3> = g
+            .chunks_exact(3)
+            .map(|v| DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+            .collect();
+        let gj = self.solver.adjoint_frames(&g, t);
+        let flat: Vec<f32> = gj.iter().flat_map(mat3_to_row_major).collect();
+        Ok(Some(candle_core::Tensor::from_vec(
+            flat,
+            arg.dims(),
+            arg.device(),
+        )?))
+    }
+}

@@ -44,7 +44,9 @@ impl Default for WksOptions {
 /// Smallest eigenpairs of `L phi = lambda M phi`.
 #[derive(Debug, Clone)]
 pub struct Eigenpairs {
-    /// Eigenvalues, ascending, zero modes (one per connected component) removed.
+    /// Eigenvalues, ascending, zero modes (one per connected component) removed. Fewer than
+    /// asked when the solver could not converge on all within its restart budget (meshes with
+    /// exactly repeated eigenvalues).
     pub values: Vec<f64>,
     /// `M`-orthonormal eigenvectors, one column per eigenvalue.
     pub vectors: Mat<f64>,
@@ -123,6 +125,11 @@ pub fn eigenpairs(
     let p = unit_area(positions, faces);
     let l = geometry::cotan_laplacian(&p, faces);
     let mass = geometry::lumped_mass(&p, faces);
+    // Lanczos needs a Krylov space smaller than the matrix (faer panics otherwise); small
+    // meshes are solved densely, which is also exact.
+    if n <= DENSE_LIMIT.max(2 * wanted + 33) {
+        return dense_eigenpairs(&l, &mass, count, components);
+    }
     // A shift well below lambda_1 (about 25 for a unit-area sphere) keeps L + sM definite
     // without blurring the small eigenvalues.
     let shift = 1e-3;
@@ -167,8 +174,39 @@ pub fn eigenpairs(
     let kept = &pairs[components..];
     let values = kept.iter().map(|&(l, _)| l.max(0.0)).collect();
     // y = M^{1/2} phi, so phi = M^{-1/2} y is M-orthonormal.
-    let vectors = Mat::from_fn(n, count, |i, j| vectors[(i, kept[j].1)] / op.sqrt_mass[i]);
+    let vectors = Mat::from_fn(n, kept.len(), |i, j| {
+        vectors[(i, kept[j].1)] / op.sqrt_mass[i]
+    });
     Ok(Eigenpairs { values, vectors })
+}
+
+/// Meshes up to this many vertices take the dense eigensolver.
+const DENSE_LIMIT: usize = 600;
+
+fn dense_eigenpairs(
+    l: &SparseMatrix,
+    mass: &[f64],
+    count: usize,
+    components: usize,
+) -> Result<Eigenpairs, MeshError> {
+    let n = mass.len();
+    let mut a = Mat::<f64>::zeros(n, n);
+    for j in 0..n {
+        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
+            a[(i, j)] += v / (mass[i] * mass[j]).sqrt();
+        }
+    }
+    let evd = a
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|e| MeshError::InvalidOption(format!("dense eigensolver failed: {e:?}")))?;
+    let (s, u) = (evd.S(), evd.U());
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&i, &j| s[i].total_cmp(&s[j]));
+    let kept = &order[components..(components + count).min(n)];
+    Ok(Eigenpairs {
+        values: kept.iter().map(|&i| s[i].max(0.0)).collect(),
+        vectors: Mat::from_fn(n, kept.len(), |r, c| u[(r, kept[c])] / mass[r].sqrt()),
+    })
 }
 
 fn add_diagonal(l: &SparseMatrix, diag: &[f64], s: f64) -> SparseMatrix {

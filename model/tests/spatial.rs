@@ -268,8 +268,9 @@ fn batched_frames_equal_single_solves() {
 
 /// An irregular blob: a sphere with a smooth random radial bump, so no eigenvalue is exactly
 /// repeated (Lanczos from one start vector cannot see exact multiplicities).
+/// Large enough (642 vertices) for the sparse Lanczos path rather than the dense fallback.
 fn blob() -> TriMesh {
-    let mut m = shapes::icosphere(2, 1.0);
+    let mut m = shapes::icosphere(3, 1.0);
     for p in &mut m.positions {
         let bump = 1.0 + 0.15 * (3.0 * p.x + 1.0).sin() * (2.0 * p.y).cos() + 0.1 * p.z * p.z;
         *p = DVec3::new(1.3 * p.x, 0.8 * p.y, p.z) * bump;

@@ -120,3 +120,74 @@ pub fn translated(mesh: &TriMesh, offset: DVec3) -> TriMesh {
         triangles: mesh.triangles.clone(),
     }
 }
+
+/// A UV sphere with `rings` latitude bands and `segments` longitude segments:
+/// `2 * segments * (rings - 1)` triangles, any size (for benchmarks of a given face count).
+pub fn uv_sphere(rings: u32, segments: u32, radius: f64) -> TriMesh {
+    let (rings, segments) = (rings.max(2), segments.max(3));
+    let mut positions = vec![DVec3::new(0.0, radius, 0.0)];
+    for r in 1..rings {
+        let theta = std::f64::consts::PI * r as f64 / rings as f64;
+        for s in 0..segments {
+            let phi = std::f64::consts::TAU * s as f64 / segments as f64;
+            positions.push(
+                radius
+                    * DVec3::new(
+                        theta.sin() * phi.cos(),
+                        theta.cos(),
+                        -theta.sin() * phi.sin(),
+                    ),
+            );
+        }
+    }
+    positions.push(DVec3::new(0.0, -radius, 0.0));
+    let south = positions.len() as u32 - 1;
+    let ring = |r: u32, s: u32| 1 + (r - 1) * segments + s % segments;
+    let mut triangles = Vec::new();
+    for s in 0..segments {
+        triangles.push([0, ring(1, s), ring(1, s + 1)]);
+        triangles.push([south, ring(rings - 1, s + 1), ring(rings - 1, s)]);
+    }
+    for r in 1..rings - 1 {
+        for s in 0..segments {
+            let (a, b, c, d) = (
+                ring(r, s),
+                ring(r, s + 1),
+                ring(r + 1, s),
+                ring(r + 1, s + 1),
+            );
+            triangles.push([a, c, b]);
+            triangles.push([b, c, d]);
+        }
+    }
+    TriMesh {
+        positions,
+        triangles,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::face_normals;
+
+    #[test]
+    fn closed_shapes_have_outward_normals_and_the_advertised_size() {
+        for (mesh, faces) in [
+            (icosphere(2, 1.0), 320),
+            (uv_sphere(10, 12, 1.0), 2 * 12 * 9),
+        ] {
+            assert_eq!(mesh.triangles.len(), faces);
+            let centroids = mesh
+                .triangles
+                .iter()
+                .map(|t| t.iter().map(|&i| mesh.positions[i as usize]).sum::<DVec3>() / 3.0);
+            for (n, c) in face_normals(&mesh.positions, &mesh.triangles)
+                .iter()
+                .zip(centroids)
+            {
+                assert!(n.dot(c) > 0.0, "normal points outward");
+            }
+        }
+    }
+}

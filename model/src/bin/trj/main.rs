@@ -2,6 +2,7 @@
 
 mod inspect;
 mod motion;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -19,6 +20,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Import a BVH clip onto the 22-joint stick figure and report the mapping.
     Motion(motion::Args),
+    /// Build the synthetic ground-truth dataset (bodies x clips) or preview it.
+    Synth(synth::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -26,6 +29,7 @@ fn main() -> std::process::ExitCode {
     let result = match &cli.command {
         Command::Inspect(args) => inspect::run(args),
         Command::Motion(args) => motion::run(args),
+        Command::Synth(args) => synth::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,180 @@
+//! `trj synth`: build the synthetic ground-truth dataset and its preview sheets.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args as ClapArgs;
+use rayon::prelude::*;
+use trj::synth::dataset::{self, DatasetOptions, Split};
+use trj::synth::preview::{self, View};
+use trj::synth::sequence::{SequenceIds, SequenceOptions};
+use trj::synth::{Body, BodyOptions, Sequence};
+
+/// Arguments of `trj synth`.
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// Folder of BVH clips, one subfolder per category (default: the shared mocap folder).
+    #[arg(long)]
+    pub clips: Option<PathBuf>,
+    /// Number of bodies, the non-human variants included.
+    #[arg(long, default_value_t = 20)]
+    pub bodies: usize,
+    /// How many of the bodies are non-human variants (four arms, tail, big head, stubby).
+    #[arg(long, default_value_t = 4)]
+    pub variants: usize,
+    /// Output folder.
+    #[arg(long, default_value = "data/synth")]
+    pub out: PathBuf,
+    /// Seed of everything random.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Face budget per body.
+    #[arg(long, default_value_t = 4000)]
+    pub faces: usize,
+    /// Clips longer than this are cut, seconds.
+    #[arg(long, default_value_t = 20.0)]
+    pub max_seconds: f64,
+    /// Also write preview sheets (bodies at rest, frames of one sequence) to the output.
+    #[arg(long)]
+    pub preview: bool,
+    /// Only write the preview sheets, not the dataset.
+    #[arg(long)]
+    pub preview_only: bool,
+    /// Clip (file stem) of the sequence preview.
+    #[arg(long, default_value = "cmu_jumping_jacks_max30")]
+    pub preview_clip: String,
+}
+
+/// Runs `trj synth`.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let clips = match &args.clips {
+        Some(c) => c.clone(),
+        None => trj::data::shared_data_dir()
+            .map(|d| d.join("mocap"))
+            .context("no --clips given and the shared data folder was not found")?,
+    };
+    let options = DatasetOptions {
+        clips: clips.clone(),
+        out: args.out.clone(),
+        bodies: args.bodies,
+        variants: args.variants,
+        seed: args.seed,
+        faces: args.faces,
+        max_clip_seconds: args.max_seconds,
+        progress: true,
+        ..DatasetOptions::default()
+    };
+    if !args.preview_only {
+        let start = Instant::now();
+        let manifest = dataset::build(&options)
+            .with_context(|| format!("building the dataset in {}", args.out.display()))?;
+        let bytes = dir_size(&args.out.join("sequences"));
+        println!(
+            "wrote {} sequences ({} frames, {:.2} GB) for {} bodies x {} clips to {} in {:.1} s",
+            manifest.sequences.len(),
+            manifest.total_frames,
+            bytes as f64 / 1e9,
+            manifest.bodies.len(),
+            manifest.clips.len(),
+            args.out.display(),
+            start.elapsed().as_secs_f64()
+        );
+        for (split, n) in &manifest.splits {
+            println!("  {split}: {n} sequences");
+        }
+        let worst = manifest
+            .sequences
+            .iter()
+            .map(|s| s.poisson_error)
+            .fold(0.0, f64::max);
+        let soft = manifest
+            .sequences
+            .iter()
+            .map(|s| s.max_soft_offset)
+            .fold(0.0, f64::max);
+        println!(
+            "  Jacobians integrate back to within {:.2e} m; largest soft-tissue offset {:.1} cm",
+            worst,
+            soft * 100.0
+        );
+        for f in &manifest.failures {
+            println!("  skipped clip {f}");
+        }
+    }
+    if args.preview || args.preview_only {
+        write_previews(args, &options)?;
+    }
+    Ok(())
+}
+
+fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let plans = dataset::plan_bodies(options.seed, options.bodies, options.variants)?;
+    let bodies: Vec<Body> = plans
+        .par_iter()
+        .map(|p| {
+            Body::generate(&BodyOptions {
+                beta: p.beta,
+                variant: p.variant,
+                faces: options.faces,
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    let refs: Vec<&Body> = bodies.iter().collect();
+    let sheet = preview::bodies_sheet(&refs, 6, &View::default())?;
+    let path = args.out.join("preview_bodies.png");
+    preview::save_png(&sheet, &path)?;
+    println!("wrote {}", path.display());
+
+    let library = trj::motion::Library::load(&options.clips, &dataset::library_options())?;
+    let clips = dataset::plan_clips(&library, options.seed, options.max_clip_seconds)?;
+    let (clip, motion) = clips
+        .iter()
+        .find(|(c, _)| c.id.starts_with(&args.preview_clip))
+        .or_else(|| clips.first())
+        .context("no clip to preview")?;
+    let body_index = plans
+        .iter()
+        .position(|p| p.split == Split::Train)
+        .unwrap_or(0);
+    let sequence = Sequence::simulate(
+        &bodies[body_index],
+        motion,
+        SequenceIds {
+            body: plans[body_index].id.clone(),
+            clip: clip.id.clone(),
+            category: clip.category.clone(),
+            split: "preview".into(),
+        },
+        &SequenceOptions::default(),
+    )?;
+    let n = 8usize;
+    let frames: Vec<usize> = (0..n)
+        .map(|k| k * (sequence.frames() - 1) / (n - 1).max(1))
+        .collect();
+    let strip = preview::sequence_strip(&sequence, &frames, n, &View::default())?;
+    let path = args.out.join("preview_sequence.png");
+    preview::save_png(&strip, &path)?;
+    println!(
+        "wrote {} ({} on {}, frames {:?})",
+        path.display(),
+        clip.id,
+        plans[body_index].id,
+        frames
+    );
+    Ok(())
+}
+
+fn dir_size(dir: &std::path::Path) -> u64 {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter_map(|e| e.metadata().ok())
+                .map(|m| m.len())
+                .sum()
+        })
+        .unwrap_or(0)
+}

@@ -1,0 +1,541 @@
+//! The TRJ model: per-face features, primary posing, the two attention encoders and the
+//! residual ODE, wired as in paper eq. 4-11, plus the weights file format.
+//!
+//! One code path serves training, evaluation and the engine: prepare a character once
+//! ([`CharacterGeometry`], weight-independent; [`CharacterTensors`], per set of weights), then
+//! call [`TrjModel::forward_window`] on each 32-frame window of motion features with the
+//! carried [`WindowState`].
+
+use crate::attention::{WindowEncoder, time_encoding};
+use crate::geometry;
+use crate::jacobians::JacobianOperator;
+use crate::mesh::{MeshError, Surface};
+use crate::pointnet::{BetaPredictor, PointNet, face_features};
+use crate::poisson::{PoissonOp, PoissonSolver, mat3_to_row_major};
+use crate::primary::PrimaryNet;
+use crate::residual_ode::{ResidualOde, integrate};
+use crate::wks::{self, WksOptions};
+use candle_core::{D, DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Version of the weights file layout; loading refuses any other.
+pub const WEIGHTS_FORMAT_VERSION: u32 = 1;
+
+/// Errors of the model: bad weights, bad shapes, bad meshes.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A tensor operation failed (shape mismatch and the like).
+    #[error("tensor error: {0}")]
+    Tensor(#[from] candle_core::Error),
+    /// The mesh could not be prepared.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// The weights file is unusable.
+    #[error("weights file {path}: {reason}")]
+    Weights {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Inputs do not fit the model.
+    #[error("invalid input: {0}")]
+    Input(String),
+}
+
+/// Which network family: the full method or a baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ModelKind {
+    /// Primary posing plus the temporal residual (the method).
+    Trj,
+    /// The primary network alone, frame by frame (the NJF(M_t) baseline).
+    Njf,
+}
+
+/// Architecture sizes; stored in every weights file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Network family.
+    pub kind: ModelKind,
+    /// Width of the per-frame pose features `M_t`.
+    pub pose_dim: usize,
+    /// Width of the shape code `beta`.
+    pub beta_dim: usize,
+    /// WKS energies used as features.
+    pub wks_energies: usize,
+    /// Eigenpairs behind the WKS.
+    pub wks_eigenpairs: usize,
+    /// PointNet hidden width.
+    pub pointnet_hidden: usize,
+    /// PointNet per-face output width (the global feature has the same width).
+    pub pointnet_out: usize,
+    /// Hidden widths of `f_P`.
+    pub primary_widths: [usize; 3],
+    /// Hidden widths of `f_R`.
+    pub residual_widths: [usize; 2],
+    /// Attention keys/values width.
+    pub attention_dim: usize,
+    /// Attention heads.
+    pub attention_heads: usize,
+    /// Attention feed-forward width.
+    pub attention_ff: usize,
+    /// Time-encoding width.
+    pub time_dim: usize,
+    /// Frames per window.
+    pub window: usize,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            kind: ModelKind::Trj,
+            pose_dim: 63,
+            beta_dim: 10,
+            wks_energies: 16,
+            wks_eigenpairs: 32,
+            pointnet_hidden: 64,
+            pointnet_out: 32,
+            primary_widths: [128, 128, 64],
+            residual_widths: [64, 64],
+            attention_dim: 32,
+            attention_heads: 2,
+            attention_ff: 32,
+            time_dim: 8,
+            window: 32,
+        }
+    }
+}
+
+impl ModelConfig {
+    fn features_dim(&self) -> usize {
+        2 * self.pointnet_out + self.wks_energies
+    }
+}
+
+/// A linear layer whose weights and bias start at zero (so the network starts at the rest
+/// pose, as the reference implementation does).
+pub(crate) fn zeros_linear(
+    input: usize,
+    output: usize,
+    vb: VarBuilder,
+) -> candle_core::Result<candle_nn::Linear> {
+    let w = vb.get_with_hints((output, input), "weight", candle_nn::Init::Const(0.0))?;
+    let b = vb.get_with_hints(output, "bias", candle_nn::Init::Const(0.0))?;
+    Ok(candle_nn::Linear::new(w, Some(b)))
+}
+
+/// The networks.
+#[derive(Debug, Clone)]
+pub struct TrjModel {
+    /// Architecture.
+    pub config: ModelConfig,
+    pointnet: PointNet,
+    beta: BetaPredictor,
+    primary: PrimaryNet,
+    encoder_p: Option<WindowEncoder>,
+    encoder_r: Option<WindowEncoder>,
+    residual: Option<ResidualOde>,
+    device: Device,
+}
+
+/// Everything about a character that does not depend on the weights: the surface, its
+/// operators and factorisation, and the precomputed geometric features.
+#[derive(Debug, Clone)]
+pub struct CharacterGeometry {
+    /// The prepared surface (canonical frame).
+    pub surface: Surface,
+    /// Jacobians of deformations of the rest pose.
+    pub jacobians: JacobianOperator,
+    /// The factorised Poisson solver.
+    pub solver: Arc<PoissonSolver>,
+    /// Face centroids and normals `(F, 6)`.
+    pub points: Tensor,
+    /// Per-face WKS `(F, energies)`.
+    pub wks: Tensor,
+    /// Rest Jacobians, row-major `(F, 9)`.
+    pub j0: Tensor,
+}
+
+impl CharacterGeometry {
+    /// Builds operators, factorisation and features for a surface.
+    pub fn new(
+        surface: Surface,
+        config: &ModelConfig,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
+        let (pos, faces) = (&surface.positions, &surface.faces);
+        let jacobians = JacobianOperator::new(pos, faces);
+        let solver = Arc::new(PoissonSolver::new(pos, faces, &surface.components)?);
+        let normals = geometry::face_normals(pos, faces);
+        let mut points = Vec::with_capacity(faces.len() * 6);
+        for (f, n) in faces.iter().zip(&normals) {
+            let c = geometry::corners(pos, *f).iter().sum::<glam::DVec3>() / 3.0;
+            points.extend([c.x, c.y, c.z, n.x, n.y, n.z].map(|x| x as f32));
+        }
+        let k = config
+            .wks_eigenpairs
+            .min(pos.len().saturating_sub(surface.components.count() + 1));
+        let options = WksOptions {
+            eigenpairs: k.max(2),
+            energies: config.wks_energies,
+            ..Default::default()
+        };
+        let w = wks::wks_faces(pos, faces, surface.components.count(), &options)?;
+        let wks_flat: Vec<f32> = (0..w.nrows())
+            .flat_map(|i| (0..w.ncols()).map(move |e| (i, e)))
+            .map(|(i, e)| w[(i, e)] as f32)
+            .collect();
+        let j0: Vec<f32> = jacobians
+            .rest()
+            .iter()
+            .flat_map(mat3_to_row_major)
+            .collect();
+        let f = faces.len();
+        Ok(Self {
+            points: Tensor::from_vec(points, (f, 6), device)?,
+            wks: Tensor::from_vec(wks_flat, (f, config.wks_energies), device)?,
+            j0: Tensor::from_vec(j0, (f, 9), device)?,
+            surface,
+            jacobians,
+            solver,
+        })
+    }
+
+    /// Faces of the character.
+    pub fn face_count(&self) -> usize {
+        self.surface.faces.len()
+    }
+}
+
+/// Weight-dependent per-character tensors, computed once per character.
+#[derive(Debug, Clone)]
+pub struct CharacterTensors {
+    /// Per-face features `C`, `(F, |C|)`.
+    pub features: Tensor,
+    /// Predicted shape code, `(1, beta)`.
+    pub beta: Tensor,
+    /// First-layer per-face part of `f_P`, `(F, w0)`.
+    pub primary_face: Tensor,
+}
+
+/// The state carried from one window to the next.
+#[derive(Debug, Clone)]
+pub struct WindowState {
+    /// `J^R` at the start of the next window, `(F, 9)`.
+    pub carry: Tensor,
+    /// The previous window's residuals `(F, W, 9)`, `None` at a sequence start.
+    pub previous: Option<Tensor>,
+}
+
+impl WindowState {
+    /// The state at the start of a sequence: no residual, no history.
+    pub fn start(faces: usize, device: &Device) -> candle_core::Result<Self> {
+        Ok(Self {
+            carry: Tensor::zeros((faces, 9), DType::F32, device)?,
+            previous: None,
+        })
+    }
+
+    /// The same state with the autograd history cut (training truncates there).
+    pub fn detach(&self) -> Self {
+        Self {
+            carry: self.carry.detach(),
+            previous: self.previous.as_ref().map(Tensor::detach),
+        }
+    }
+}
+
+/// One window's predictions.
+#[derive(Debug, Clone)]
+pub struct WindowOutput {
+    /// `J^P`, `(T, F, 9)`.
+    pub primary: Tensor,
+    /// `J^R`, `(T, F, 9)`.
+    pub residual: Tensor,
+    /// `J = J^P + J^R`, `(T, F, 9)`.
+    pub jacobians: Tensor,
+    /// Poisson positions, main centroid at the origin, `(T, V, 3)`.
+    pub positions: Tensor,
+}
+
+impl TrjModel {
+    /// Builds the networks from a variable builder (a `VarMap` for training, a weights file
+    /// for inference).
+    pub fn new(config: ModelConfig, vb: VarBuilder) -> Result<Self, ModelError> {
+        let c = &config;
+        let encoder_input = 9 + c.time_dim;
+        let trj = c.kind == ModelKind::Trj;
+        let encoder = |name: &str| {
+            WindowEncoder::new(
+                encoder_input,
+                c.attention_dim,
+                c.attention_heads,
+                c.attention_ff,
+                vb.pp(name),
+            )
+        };
+        Ok(Self {
+            pointnet: PointNet::new(c.pointnet_hidden, c.pointnet_out, vb.pp("pointnet"))?,
+            beta: BetaPredictor::new(c.pointnet_out, c.pointnet_hidden, c.beta_dim, vb.pp("beta"))?,
+            primary: PrimaryNet::new(
+                9 + c.features_dim(),
+                c.pose_dim,
+                c.primary_widths,
+                vb.pp("primary"),
+            )?,
+            encoder_p: if trj {
+                Some(encoder("attention_p")?)
+            } else {
+                None
+            },
+            encoder_r: if trj {
+                Some(encoder("attention_r")?)
+            } else {
+                None
+            },
+            residual: if trj {
+                Some(ResidualOde::new(
+                    9 + 2 * c.attention_dim + c.beta_dim,
+                    c.time_dim,
+                    c.residual_widths,
+                    vb.pp("residual"),
+                )?)
+            } else {
+                None
+            },
+            device: vb.device().clone(),
+            config,
+        })
+    }
+
+    /// The device the weights live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Features, shape code and the per-face part of `f_P` for a character.
+    pub fn character(&self, geometry: &CharacterGeometry) -> Result<CharacterTensors, ModelError> {
+        let (local, global) = self.pointnet.forward(&geometry.points)?;
+        let features = face_features(&local, &global, &geometry.wks)?;
+        let beta = self.beta.forward(&global)?;
+        let primary_face = self
+            .primary
+            .face_part(&Tensor::cat(&[&geometry.j0, &features], D::Minus1)?)?;
+        Ok(CharacterTensors {
+            features,
+            beta,
+            primary_face,
+        })
+    }
+
+    /// Times of the frames of a window, `(T, time_dim)`.
+    fn window_times(&self, frames: usize) -> candle_core::Result<Tensor> {
+        let w = self.config.window as f32;
+        let t: Vec<f32> = (0..frames).map(|k| k as f32 / w).collect();
+        time_encoding(&t, self.config.time_dim, &self.device)
+    }
+
+    /// One window: `poses (T, pose_dim)` with `T <= window`. Returns the predictions and the
+    /// state for the next window.
+    pub fn forward_window(
+        &self,
+        geometry: &CharacterGeometry,
+        character: &CharacterTensors,
+        poses: &Tensor,
+        state: &WindowState,
+    ) -> Result<(WindowOutput, WindowState), ModelError> {
+        let (t, p) = poses.dims2()?;
+        if p != self.config.pose_dim || t == 0 || t > self.config.window {
+            return Err(ModelError::Input(format!(
+                "expected 1..={} frames of {} pose features, got ({t}, {p})",
+                self.config.window, self.config.pose_dim
+            )));
+        }
+        let f = geometry.face_count();
+        let primary = self
+            .primary
+            .forward(&character.primary_face, poses, &geometry.j0)?;
+        let (residual, next) = match (&self.encoder_p, &self.encoder_r, &self.residual) {
+            (Some(enc_p), Some(enc_r), Some(ode)) => {
+                let times = self.window_times(t)?;
+                let e_p = enc_p.forward(&primary.transpose(0, 1)?.contiguous()?, &times)?;
+                let previous = match &state.previous {
+                    Some(prev) => prev.clone(),
+                    None => Tensor::zeros((f, self.config.window, 9), DType::F32, &self.device)?,
+                };
+                let e_r = enc_r.forward(&previous, &self.window_times(previous.dim(1)?)?)?;
+                let beta = character.beta.broadcast_as((f, self.config.beta_dim))?;
+                let face_inputs = Tensor::cat(&[&geometry.j0, &e_p, &e_r, &beta], D::Minus1)?;
+                let velocity = ode.velocity(&face_inputs, &times)?;
+                let (states, carry) =
+                    integrate(&velocity, &state.carry, 1.0 / self.config.window as f64)?;
+                let previous = Some(states.transpose(0, 1)?.contiguous()?);
+                (states, WindowState { carry, previous })
+            }
+            _ => (primary.zeros_like()?, state.clone()),
+        };
+        let jacobians = (&primary + &residual)?;
+        let positions = jacobians.apply_op1(PoissonOp {
+            solver: geometry.solver.clone(),
+        })?;
+        Ok((
+            WindowOutput {
+                primary,
+                residual,
+                jacobians,
+                positions,
+            },
+            next,
+        ))
+    }
+
+    /// Loads weights written by [`save_weights`], checking the format version and that every
+    /// tensor is present with the right shape.
+    pub fn load(path: &Path, device: &Device) -> Result<(Self, WeightsMetadata), ModelError> {
+        let bad = |reason: String| ModelError::Weights {
+            path: path.display().to_string(),
+            reason,
+        };
+        let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+        let metadata = read_metadata(&bytes).map_err(bad)?;
+        let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, device)
+            .map_err(|e| bad(format!("unreadable tensors: {e}")))?;
+        let model = Self::new(metadata.config.clone(), vb)
+            .map_err(|e| bad(format!("does not match its architecture: {e}")))?;
+        Ok((model, metadata))
+    }
+}
+
+/// What a weights file says about itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeightsMetadata {
+    /// Layout version ([`WEIGHTS_FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Architecture.
+    pub config: ModelConfig,
+    /// Free-form training record: command, data hash, epochs, time, losses (JSON object).
+    pub training: serde_json::Value,
+}
+
+fn read_metadata(bytes: &[u8]) -> Result<WeightsMetadata, String> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+        .map_err(|e| format!("not a safetensors file ({e})"))?;
+    let map = header
+        .metadata()
+        .as_ref()
+        .ok_or("no metadata: not a TRJ weights file")?;
+    let version: u32 = map
+        .get("format_version")
+        .ok_or("no format_version: not a TRJ weights file")?
+        .parse()
+        .map_err(|_| "unreadable format_version")?;
+    if version != WEIGHTS_FORMAT_VERSION {
+        return Err(format!(
+            "format version {version}, this build reads version {WEIGHTS_FORMAT_VERSION}"
+        ));
+    }
+    let config = serde_json::from_str(map.get("config").ok_or("no config")?)
+        .map_err(|e| format!("bad config: {e}"))?;
+    let training = map
+        .get("training")
+        .map(|t| serde_json::from_str(t))
+        .transpose()
+        .map_err(|e| format!("bad training record: {e}"))?;
+    Ok(WeightsMetadata {
+        format_version: version,
+        config,
+        training: training.unwrap_or(serde_json::Value::Null),
+    })
+}
+
+/// Writes the variables of a `VarMap` with the metadata to a safetensors file (atomically:
+/// a temporary file renamed into place, so a crash never leaves a truncated file).
+pub fn save_weights(
+    varmap: &candle_nn::VarMap,
+    metadata: &WeightsMetadata,
+    path: &Path,
+) -> Result<(), ModelError> {
+    let bad = |reason: String| ModelError::Weights {
+        path: path.display().to_string(),
+        reason,
+    };
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| bad("variable map poisoned".into()))?;
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, var) in data.iter() {
+        let t = var.as_tensor().to_dtype(DType::F32)?;
+        let values: Vec<f32> = t.flatten_all()?.to_vec1()?;
+        tensors.push((
+            name.clone(),
+            t.dims().to_vec(),
+            values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        ));
+    }
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, s, b)| {
+            Ok((
+                n.clone(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                    .map_err(|e| bad(e.to_string()))?,
+            ))
+        })
+        .collect::<Result<_, ModelError>>()?;
+    let mut meta = HashMap::new();
+    meta.insert(
+        "format_version".to_string(),
+        metadata.format_version.to_string(),
+    );
+    meta.insert(
+        "config".to_string(),
+        serde_json::to_string(&metadata.config).map_err(|e| bad(e.to_string()))?,
+    );
+    meta.insert("training".to_string(), metadata.training.to_string());
+    let tmp = path.with_extension("safetensors.tmp");
+    safetensors::serialize_to_file(views, Some(meta), &tmp).map_err(|e| bad(e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| bad(e.to_string()))?;
+    Ok(())
+}
+
+/// Re-initialises every variable of a freshly built model from a seeded generator, so training
+/// is reproducible (candle's CPU generator cannot be seeded). Linear weights get Xavier-normal
+/// values and biases zero; layers built as zero (the last layers of `f_P` and `f_R`) and layer
+/// norms keep their values.
+pub fn seed_variables(varmap: &candle_nn::VarMap, seed: u64) -> Result<(), ModelError> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Input("variable map poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    for name in names {
+        let var = &data[name];
+        let t = var.as_tensor();
+        let is_zero = t.abs()?.sum_all()?.to_scalar::<f32>()? == 0.0;
+        if name.contains("norm") || is_zero {
+            continue;
+        }
+        let values: Vec<f32> = match t.dims() {
+            [out, input] => {
+                let std = (2.0 / (*out + *input) as f64).sqrt();
+                let normal = Normal::new(0.0, std).map_err(|e| ModelError::Input(e.to_string()))?;
+                (0..out * input)
+                    .map(|_| normal.sample(&mut rng) as f32)
+                    .collect()
+            }
+            dims => vec![0.0; dims.iter().product()],
+        };
+        var.set(&Tensor::from_vec(values, t.dims(), t.device())?)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,368 @@
+//! The networks on tiny inputs: shapes, Euler integration, window = frame-by-frame reference,
+//! the Poisson op's gradient, seeded determinism, weights round trip and their errors.
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use glam::DVec3;
+use trj::mesh::{PrepareOptions, Surface, shapes};
+use trj::model::{
+    CharacterGeometry, ModelConfig, ModelKind, TrjModel, WeightsMetadata, WindowState,
+    save_weights, seed_variables,
+};
+use trj::residual_ode::integrate;
+
+fn tiny_config(kind: ModelKind) -> ModelConfig {
+    ModelConfig {
+        kind,
+        pose_dim: 5,
+        beta_dim: 3,
+        wks_energies: 4,
+        wks_eigenpairs: 8,
+        pointnet_hidden: 8,
+        pointnet_out: 4,
+        primary_widths: [16, 12, 8],
+        residual_widths: [8, 8],
+        attention_dim: 8,
+        attention_heads: 2,
+        attention_ff: 8,
+        time_dim: 4,
+        window: 8,
+    }
+}
+
+fn geometry(config: &ModelConfig) -> CharacterGeometry {
+    let mut mesh = shapes::icosphere(1, 0.5);
+    for p in &mut mesh.positions {
+        *p = DVec3::new(p.x * 1.2, p.y + 0.1 * p.x * p.x, p.z * 0.9);
+    }
+    let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
+    CharacterGeometry::new(surface, config, &Device::Cpu).unwrap()
+}
+
+/// A model whose zero-initialised output layers are randomised too, so every path is live.
+fn live_model(kind: ModelKind, seed: u64) -> (TrjModel, VarMap) {
+    let varmap = VarMap::new();
+    let model = TrjModel::new(
+        tiny_config(kind),
+        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    seed_variables(&varmap, seed).unwrap();
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        if name.ends_with("out.weight") {
+            let t = (Tensor::ones(var.dims(), DType::F32, &Device::Cpu).unwrap() * 0.05).unwrap();
+            let wiggle = Tensor::arange(0u32, t.elem_count() as u32, &Device::Cpu)
+                .unwrap()
+                .to_dtype(DType::F32)
+                .unwrap()
+                .reshape(var.dims())
+                .unwrap()
+                .sin()
+                .unwrap();
+            var.set(&(t * wiggle).unwrap()).unwrap();
+        }
+    }
+    (model, varmap)
+}
+
+fn poses(t: usize, offset: f32) -> Tensor {
+    let v: Vec<f32> = (0..t * 5)
+        .map(|i| ((i as f32) * 0.37 + offset).sin())
+        .collect();
+    Tensor::from_vec(v, (t, 5), &Device::Cpu).unwrap()
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar()
+        .unwrap()
+}
+
+#[test]
+fn euler_integration_of_a_constant_velocity_is_linear() {
+    let v = Tensor::ones((4, 2, 9), DType::F32, &Device::Cpu).unwrap();
+    let carry = (Tensor::ones((2, 9), DType::F32, &Device::Cpu).unwrap() * 3.0).unwrap();
+    let (states, next) = integrate(&v, &carry, 0.25).unwrap();
+    let s: Vec<f32> = states
+        .narrow(1, 0, 1)
+        .unwrap()
+        .narrow(2, 0, 1)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(s, vec![3.0, 3.25, 3.5, 3.75], "J^R_k = carry + dt * k");
+    let n: Vec<f32> = next.flatten_all().unwrap().to_vec1().unwrap();
+    assert!(n.iter().all(|&x| (x - 4.0).abs() < 1e-6));
+}
+
+#[test]
+fn fresh_model_starts_at_the_rest_pose_with_the_right_shapes() {
+    let config = tiny_config(ModelKind::Trj);
+    let geo = geometry(&config);
+    let varmap = VarMap::new();
+    let model = TrjModel::new(
+        config,
+        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    let ch = model.character(&geo).unwrap();
+    let state = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+    let (out, next) = model
+        .forward_window(&geo, &ch, &poses(6, 0.0), &state)
+        .unwrap();
+    let (f, v) = (geo.face_count(), geo.surface.positions.len());
+    assert_eq!(out.jacobians.dims(), &[6, f, 9]);
+    assert_eq!(out.positions.dims(), &[6, v, 3]);
+    assert_eq!(next.carry.dims(), &[f, 9]);
+    // Zero-initialised output layers: J = J_0 and the positions are the (centred) rest pose.
+    assert!(
+        max_diff(
+            &out.jacobians,
+            &geo.j0
+                .unsqueeze(0)
+                .unwrap()
+                .broadcast_as((6, f, 9))
+                .unwrap()
+        ) < 1e-6
+    );
+    let c = geo.solver.centroid(&geo.surface.positions);
+    let rest: Vec<f32> = geo
+        .surface
+        .positions
+        .iter()
+        .flat_map(|p| (*p - c).to_array().map(|x| x as f32))
+        .collect();
+    let rest = Tensor::from_vec(rest, (1, v, 3), &Device::Cpu).unwrap();
+    assert!(max_diff(&out.positions, &rest.broadcast_as((6, v, 3)).unwrap()) < 1e-5);
+    // Bad input is an error, not a panic.
+    assert!(
+        model
+            .forward_window(&geo, &ch, &poses(9, 0.0), &state)
+            .is_err()
+    );
+}
+
+#[test]
+fn window_equals_the_frame_by_frame_reference() {
+    let (model, _vm) = live_model(ModelKind::Trj, 7);
+    let geo = geometry(&model.config);
+    let ch = model.character(&geo).unwrap();
+    let p = poses(8, 0.3);
+    let start = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+    let (out, next) = model.forward_window(&geo, &ch, &p, &start).unwrap();
+    // Primary: frame by frame.
+    for k in 0..8 {
+        let (single, _) = model
+            .forward_window(&geo, &ch, &p.narrow(0, k, 1).unwrap(), &start)
+            .unwrap();
+        assert!(
+            max_diff(&single.primary, &out.primary.narrow(0, k, 1).unwrap()) < 1e-5,
+            "J^P frame {k}"
+        );
+    }
+    // Residual: J^R_0 is zero at a sequence start and increments are dt * f_R.
+    assert!(
+        out.residual
+            .get(0)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+            < 1e-7
+    );
+    let increments =
+        (out.residual.narrow(0, 1, 7).unwrap() - out.residual.narrow(0, 0, 7).unwrap()).unwrap();
+    assert!(
+        increments
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+            > 1e-4,
+        "the residual moves"
+    );
+    // Positions are the Poisson solve of J^P + J^R, frame by frame in f64.
+    let jac: Vec<f32> = out.jacobians.flatten_all().unwrap().to_vec1().unwrap();
+    let pos: Vec<f32> = out.positions.flatten_all().unwrap().to_vec1().unwrap();
+    let (f, v) = (geo.face_count(), geo.surface.positions.len());
+    for k in 0..8 {
+        let js: Vec<_> = jac[k * f * 9..(k + 1) * f * 9]
+            .chunks_exact(9)
+            .map(trj::poisson::mat3_from_row_major)
+            .collect();
+        let x = geo.solver.solve(&js, DVec3::ZERO);
+        for (i, p) in x.iter().enumerate() {
+            for d in 0..3 {
+                assert!((p[d] as f32 - pos[(k * v + i) * 3 + d]).abs() < 1e-5);
+            }
+        }
+    }
+    // Continuity: the next window starts from the carried residual, not from zero.
+    let (second, _) = model
+        .forward_window(&geo, &ch, &poses(8, 1.0), &next)
+        .unwrap();
+    assert!(max_diff(&second.residual.get(0).unwrap(), &next.carry) < 1e-6);
+}
+
+#[test]
+fn njf_baseline_has_no_residual() {
+    let (model, _vm) = live_model(ModelKind::Njf, 3);
+    let geo = geometry(&model.config);
+    let ch = model.character(&geo).unwrap();
+    let state = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+    let (out, _) = model
+        .forward_window(&geo, &ch, &poses(4, 0.0), &state)
+        .unwrap();
+    assert_eq!(
+        out.residual
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap(),
+        0.0
+    );
+    assert!(
+        max_diff(
+            &out.primary,
+            &geo.j0
+                .unsqueeze(0)
+                .unwrap()
+                .broadcast_as(out.primary.shape())
+                .unwrap()
+        ) > 1e-3
+    );
+}
+
+#[test]
+fn poisson_op_gradient_matches_finite_differences() {
+    let config = tiny_config(ModelKind::Njf);
+    let geo = geometry(&config);
+    let f = geo.face_count();
+    let j = Var::from_tensor(
+        &geo.j0
+            .unsqueeze(0)
+            .unwrap()
+            .broadcast_as((2, f, 9))
+            .unwrap()
+            .contiguous()
+            .unwrap(),
+    )
+    .unwrap();
+    let v = geo.surface.positions.len();
+    let w: Vec<f32> = (0..2 * v * 3).map(|i| ((i as f32) * 0.731).cos()).collect();
+    let w = Tensor::from_vec(w, (2, v, 3), &Device::Cpu).unwrap();
+    let loss_of = |j: &Tensor| -> Tensor {
+        let x = j
+            .apply_op1(trj::poisson::PoissonOp {
+                solver: geo.solver.clone(),
+            })
+            .unwrap();
+        (x * &w).unwrap().sqr().unwrap().sum_all().unwrap()
+    };
+    let loss = loss_of(j.as_tensor());
+    let grads = loss.backward().unwrap();
+    let g: Vec<f32> = grads
+        .get(j.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let base: Vec<f32> = j.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+    let h = 1e-2f32;
+    for probe in [0usize, 5, 13, 9 * f + 4, 9 * f + 100, 2 * 9 * f - 1] {
+        let bump = |s: f32| {
+            let mut b = base.clone();
+            b[probe] += s;
+            loss_of(&Tensor::from_vec(b, (2, f, 9), &Device::Cpu).unwrap())
+                .to_scalar::<f32>()
+                .unwrap() as f64
+        };
+        let fd = (bump(h) - bump(-h)) / (2.0 * h as f64);
+        assert!(
+            (fd - g[probe] as f64).abs() < 2e-3 * (g[probe] as f64).abs().max(0.05),
+            "entry {probe}: fd {fd} vs {}",
+            g[probe]
+        );
+    }
+}
+
+#[test]
+fn same_seed_same_model_and_weights_round_trip() {
+    let (a, vm_a) = live_model(ModelKind::Trj, 11);
+    let (b, _vm_b) = live_model(ModelKind::Trj, 11);
+    let (c, _vm_c) = live_model(ModelKind::Trj, 12);
+    let geo = geometry(&a.config);
+    let run = |m: &TrjModel| {
+        let ch = m.character(&geo).unwrap();
+        let s = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+        m.forward_window(&geo, &ch, &poses(8, 0.5), &s)
+            .unwrap()
+            .0
+            .positions
+    };
+    let (xa, xb, xc) = (run(&a), run(&b), run(&c));
+    assert_eq!(max_diff(&xa, &xb), 0.0, "same seed, same numbers");
+    assert!(max_diff(&xa, &xc) > 1e-4, "another seed differs");
+
+    let dir = std::env::temp_dir().join(format!("trj-weights-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tiny.safetensors");
+    let meta = WeightsMetadata {
+        format_version: trj::model::WEIGHTS_FORMAT_VERSION,
+        config: a.config.clone(),
+        training: serde_json::json!({"test": true}),
+    };
+    save_weights(&vm_a, &meta, &path).unwrap();
+    let (loaded, read) = TrjModel::load(&path, &Device::Cpu).unwrap();
+    assert_eq!(read, meta);
+    assert_eq!(
+        max_diff(&run(&loaded), &xa),
+        0.0,
+        "loaded weights give the same output"
+    );
+
+    // A truncated file and a wrong version are clear errors.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let err = TrjModel::load(&cut, &Device::Cpu).unwrap_err().to_string();
+    assert!(err.contains("cut.safetensors"), "{err}");
+    let old = dir.join("old.safetensors");
+    save_weights(
+        &vm_a,
+        &WeightsMetadata {
+            format_version: 0,
+            ..meta.clone()
+        },
+        &old,
+    )
+    .unwrap();
+    let err = TrjModel::load(&old, &Device::Cpu).unwrap_err().to_string();
+    assert!(err.contains("format version 0"), "{err}");
+    let mut other = meta.clone();
+    other.config.primary_widths = [32, 12, 8];
+    let wrong = dir.join("wrong.safetensors");
+    save_weights(&vm_a, &other, &wrong).unwrap();
+    let err = TrjModel::load(&wrong, &Device::Cpu)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("does not match its architecture"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
