@@ -30,6 +30,7 @@ pub mod poisson;
 pub mod primary;
 pub mod residual_ode;
 pub mod synth;
+pub mod train;
 pub mod wks;
 
 pub(crate) use model::zeros_linear;

@@ -221,6 +221,23 @@ impl Surface {
             .collect()
     }
 
+    /// The inverse of [`expand`](Self::expand): per surface vertex, the position of an
+    /// imported vertex welded to it (e.g. ground truth given in the imported order).
+    pub fn gather(&self, imported: &[DVec3]) -> Vec<DVec3> {
+        let mut out = vec![None; self.positions.len()];
+        for (i, l) in self.links.iter().enumerate() {
+            if l.offset == DVec3::ZERO && out[l.vertex as usize].is_none() {
+                out[l.vertex as usize] = Some(imported[i]);
+            }
+        }
+        // Every surface vertex has a welded imported vertex (offsets are only for vertices
+        // that lost all their triangles), so the fallback is never taken.
+        out.iter()
+            .zip(&self.positions)
+            .map(|(p, rest)| p.unwrap_or(*rest))
+            .collect()
+    }
+
     /// Area-weighted centroid of the main component (component 0).
     pub fn main_centroid(&self) -> DVec3 {
         let (mut sum, mut area) = (DVec3::ZERO, 0.0);

@@ -1,0 +1,314 @@
+//! Training (paper eq. 12-13): `|X_t - X_t^GT|^2 + alpha |J_t - J_t^GT|^2` through the
+//! differentiable Poisson solve, Adam, 32-frame windows in order with the residual state
+//! carried (and detached) across windows, as the reference implementation does.
+
+use crate::mesh::{PrepareOptions, Surface, TriMesh};
+use crate::model::{
+    CharacterGeometry, ModelConfig, ModelError, TrjModel, WindowState, seed_variables,
+};
+use crate::poisson::mat3_to_row_major;
+use crate::synth::Sequence;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use glam::DVec3;
+
+/// One training or evaluation sequence, with everything precomputed that does not depend on
+/// the weights.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// Sequence name (body and clip).
+    pub name: String,
+    /// Motion category.
+    pub category: String,
+    /// The rest mesh with operators and features.
+    pub geometry: CharacterGeometry,
+    /// Pose features `(T, pose_dim)`.
+    pub poses: Tensor,
+    /// Ground-truth positions in surface order, main centroid at the origin, `(T, V, 3)`.
+    pub positions: Tensor,
+    /// Ground-truth Jacobians `(T, F, 9)`.
+    pub jacobians: Tensor,
+    /// Ground-truth shape code `(1, beta)`, when known.
+    pub beta: Option<Tensor>,
+}
+
+impl Sample {
+    /// Prepares a synthetic sequence.
+    pub fn from_sequence(
+        seq: &Sequence,
+        config: &ModelConfig,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
+        let d3 = |p: &[f32; 3]| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let rest = TriMesh {
+            positions: seq.rest_positions.iter().map(d3).collect(),
+            triangles: seq.faces.clone(),
+        };
+        let surface = Surface::prepare(
+            &rest,
+            &PrepareOptions {
+                height: None,
+                ..Default::default()
+            },
+        )?;
+        let geometry = CharacterGeometry::new(surface, config, device)?;
+        let t = seq.frames();
+        let (v, f) = (geometry.surface.positions.len(), geometry.face_count());
+        let mut positions = Vec::with_capacity(t * v * 3);
+        let mut jacobians = Vec::with_capacity(t * f * 9);
+        for k in 0..t {
+            let frame = geometry.surface.gather(&seq.frame_positions_f64(k));
+            let c = geometry.solver.centroid(&frame);
+            positions.extend(
+                frame
+                    .iter()
+                    .flat_map(|p| (*p - c).to_array().map(|x| x as f32)),
+            );
+            jacobians.extend(
+                geometry
+                    .jacobians
+                    .jacobians(&frame)
+                    .iter()
+                    .flat_map(mat3_to_row_major),
+            );
+        }
+        let pose_dim = seq.pose_features.len() / t.max(1);
+        if pose_dim != config.pose_dim {
+            return Err(ModelError::Input(format!(
+                "sequence has {pose_dim} pose features, the model takes {}",
+                config.pose_dim
+            )));
+        }
+        let beta = (seq.beta_normalized.len() == config.beta_dim)
+            .then(|| Tensor::from_vec(seq.beta_normalized.to_vec(), (1, config.beta_dim), device))
+            .transpose()?;
+        Ok(Self {
+            name: format!("{}__{}", seq.ids.body, seq.ids.clip),
+            category: seq.ids.category.clone(),
+            poses: Tensor::from_vec(seq.pose_features.clone(), (t, pose_dim), device)?,
+            positions: Tensor::from_vec(positions, (t, v, 3), device)?,
+            jacobians: Tensor::from_vec(jacobians, (t, f, 9), device)?,
+            beta,
+            geometry,
+        })
+    }
+
+    /// Frames.
+    pub fn frames(&self) -> usize {
+        self.poses.dim(0).unwrap_or(0)
+    }
+}
+
+/// Training settings; recorded in the weights' metadata.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainOptions {
+    /// Passes over the training sequences.
+    pub epochs: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Weight `alpha` of the Jacobian term (paper: 0.05).
+    pub jacobian_weight: f64,
+    /// Weight of the shape-code term (the beta predictor's supervision).
+    pub beta_weight: f64,
+    /// Seed of the initialisation and of the sequence order.
+    pub seed: u64,
+    /// Stop after this many seconds (the run still ends on a finished window).
+    pub time_limit_s: Option<f64>,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            epochs: 10,
+            learning_rate: 1e-3,
+            jacobian_weight: 0.05,
+            beta_weight: 0.1,
+            seed: 1,
+            time_limit_s: None,
+        }
+    }
+}
+
+/// Loss terms of one window.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WindowLoss {
+    /// Mean squared vertex error, m^2.
+    pub vertex: f64,
+    /// Mean squared Jacobian error.
+    pub jacobian: f64,
+    /// Mean squared shape-code error.
+    pub beta: f64,
+}
+
+/// What training reports as it goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Epoch (from 0).
+    pub epoch: usize,
+    /// Windows done in this epoch.
+    pub window: usize,
+    /// Windows per epoch.
+    pub windows: usize,
+    /// The window's loss.
+    pub loss: WindowLoss,
+}
+
+/// A trainer: the model, its variables and the optimiser.
+pub struct Trainer {
+    /// The networks.
+    pub model: TrjModel,
+    /// Their variables.
+    pub varmap: VarMap,
+    optimizer: AdamW,
+    options: TrainOptions,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("config", &self.model.config)
+            .field("options", &self.options)
+            .finish()
+    }
+}
+
+impl Trainer {
+    /// A freshly initialised model (seeded) and its optimiser.
+    pub fn new(
+        config: ModelConfig,
+        options: TrainOptions,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
+        let varmap = VarMap::new();
+        let model = TrjModel::new(config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+        seed_variables(&varmap, options.seed)?;
+        Self::with_model(model, varmap, options)
+    }
+
+    /// Continues from existing variables (resume: the optimiser's moments restart).
+    pub fn with_model(
+        model: TrjModel,
+        varmap: VarMap,
+        options: TrainOptions,
+    ) -> Result<Self, ModelError> {
+        let params = ParamsAdamW {
+            lr: options.learning_rate,
+            weight_decay: 0.0,
+            ..Default::default()
+        };
+        let optimizer = AdamW::new(varmap.all_vars(), params)?;
+        Ok(Self {
+            model,
+            varmap,
+            optimizer,
+            options,
+        })
+    }
+
+    /// The loss of one window and the state after it (no optimiser step).
+    pub fn window_loss(
+        &self,
+        sample: &Sample,
+        start: usize,
+        state: &WindowState,
+    ) -> Result<(Tensor, WindowLoss, WindowState), ModelError> {
+        let len = (sample.frames() - start).min(self.model.config.window);
+        let ch = self.model.character(&sample.geometry)?;
+        let (out, next) = self.model.forward_window(
+            &sample.geometry,
+            &ch,
+            &sample.poses.narrow(0, start, len)?,
+            state,
+        )?;
+        let gt_x = sample.positions.narrow(0, start, len)?;
+        let gt_j = sample.jacobians.narrow(0, start, len)?;
+        // Squared error summed over xyz, mean over vertices and frames (eq. 12).
+        let vertex = (out.positions - gt_x)?.sqr()?.sum(2)?.mean_all()?;
+        let jacobian = (out.jacobians - gt_j)?.sqr()?.sum(2)?.mean_all()?;
+        let mut loss = (&vertex + (&jacobian * self.options.jacobian_weight)?)?;
+        let mut beta_loss = 0.0;
+        if let Some(beta) = &sample.beta {
+            let b = (&ch.beta - beta)?.sqr()?.mean_all()?;
+            beta_loss = b.to_scalar::<f32>()? as f64;
+            loss = (loss + (b * self.options.beta_weight)?)?;
+        }
+        let terms = WindowLoss {
+            vertex: vertex.to_scalar::<f32>()? as f64,
+            jacobian: jacobian.to_scalar::<f32>()? as f64,
+            beta: beta_loss,
+        };
+        Ok((loss, terms, next.detach()))
+    }
+
+    /// One pass over `samples` in a seeded order, one optimiser step per window. Returns the
+    /// mean loss terms over the windows, or `None` for the epoch if the time limit struck
+    /// before any window.
+    pub fn epoch(
+        &mut self,
+        samples: &[Sample],
+        epoch: usize,
+        deadline: Option<std::time::Instant>,
+        mut progress: impl FnMut(Progress),
+    ) -> Result<Option<WindowLoss>, ModelError> {
+        let w = self.model.config.window;
+        let windows: usize = samples.iter().map(|s| s.frames().div_ceil(w)).sum();
+        let order = shuffled(samples.len(), self.options.seed.wrapping_add(epoch as u64));
+        let (mut sum, mut count) = (WindowLoss::default(), 0usize);
+        for &i in &order {
+            let sample = &samples[i];
+            let mut state = WindowState::start(sample.geometry.face_count(), self.model.device())?;
+            for start in (0..sample.frames()).step_by(w) {
+                if deadline.is_some_and(|d| std::time::Instant::now() >= d) {
+                    return Ok((count > 0).then(|| scale(sum, count)));
+                }
+                let (loss, terms, next) = self.window_loss(sample, start, &state)?;
+                self.optimizer.backward_step(&loss)?;
+                state = next;
+                sum.vertex += terms.vertex;
+                sum.jacobian += terms.jacobian;
+                sum.beta += terms.beta;
+                count += 1;
+                progress(Progress {
+                    epoch,
+                    window: count,
+                    windows,
+                    loss: terms,
+                });
+            }
+        }
+        Ok((count > 0).then(|| scale(sum, count)))
+    }
+
+    /// The training options.
+    pub fn options(&self) -> &TrainOptions {
+        &self.options
+    }
+
+    /// Changes the learning rate (for a plateau schedule).
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.optimizer.set_learning_rate(lr);
+    }
+}
+
+fn scale(l: WindowLoss, n: usize) -> WindowLoss {
+    let n = n as f64;
+    WindowLoss {
+        vertex: l.vertex / n,
+        jacobian: l.jacobian / n,
+        beta: l.beta / n,
+    }
+}
+
+/// A seeded permutation of `0..n` (SplitMix64 keys, so it is stable across platforms).
+pub fn shuffled(n: usize, seed: u64) -> Vec<usize> {
+    let mut keyed: Vec<(u64, usize)> = (0..n)
+        .map(|i| {
+            let mut z = seed.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            (z ^ (z >> 31), i)
+        })
+        .collect();
+    keyed.sort();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
