@@ -20,6 +20,7 @@
 
 pub mod attention;
 pub mod data;
+pub mod eval;
 pub mod geometry;
 pub mod jacobians;
 pub mod mesh;

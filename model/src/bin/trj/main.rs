@@ -1,8 +1,11 @@
 //! The `trj` command-line tool: inspect meshes, import motions, build data, train, evaluate.
 
+mod eval;
 mod inspect;
 mod motion;
+mod plot;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -22,6 +25,10 @@ enum Command {
     Motion(motion::Args),
     /// Build the synthetic ground-truth dataset (bodies x clips) or preview it.
     Synth(synth::Args),
+    /// Train the networks on a synthetic dataset.
+    Train(train::Args),
+    /// Measure trained models against ground truth on held-out bodies and clips.
+    Eval(eval::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -30,6 +37,8 @@ fn main() -> std::process::ExitCode {
         Command::Inspect(args) => inspect::run(args),
         Command::Motion(args) => motion::run(args),
         Command::Synth(args) => synth::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

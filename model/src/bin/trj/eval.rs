@@ -1,0 +1,179 @@
+//! `trj eval`: TRJ against its baselines on held-out bodies and clips, the paper's Table 1
+//! per motion category, as markdown and PNG charts.
+
+use anyhow::Context;
+use candle_core::{Device, Tensor};
+use clap::Args as ClapArgs;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use trj::eval::{Metrics, metrics, ping_pong, rollout};
+use trj::model::TrjModel;
+use trj::synth::{Dataset, Split};
+use trj::train::Sample;
+
+/// Arguments of `trj eval`.
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// The dataset folder (from `trj synth`).
+    #[arg(long, default_value = "data/synth")]
+    pub data: PathBuf,
+    /// Models to compare, as NAME=WEIGHTS (the first is the method).
+    #[arg(long, num_args = 1.., default_values = ["TRJ=model/weights/trj.safetensors", "NJF=model/weights/njf.safetensors"])]
+    pub models: Vec<String>,
+    /// Which split to measure (test or test_variant).
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Folder for the table and charts.
+    #[arg(long, default_value = "docs")]
+    pub out: PathBuf,
+    /// Length of the drift sequence (a held-out clip played back and forth).
+    #[arg(long, default_value_t = 2000)]
+    pub drift_frames: usize,
+    /// Use at most this many sequences.
+    #[arg(long)]
+    pub max_sequences: Option<usize>,
+}
+
+/// Runs `trj eval`.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let device = Device::Cpu;
+    let dataset =
+        Dataset::open(&args.data).with_context(|| format!("opening {}", args.data.display()))?;
+    let split = match args.split.as_str() {
+        "test" => Split::Test,
+        "test_variant" => Split::TestVariant,
+        "train" => Split::Train,
+        other => anyhow::bail!("unknown split {other:?} (test, test_variant or train)"),
+    };
+    let mut models = Vec::new();
+    for spec in &args.models {
+        let (name, path) = spec
+            .split_once('=')
+            .with_context(|| format!("{spec:?} is not NAME=WEIGHTS"))?;
+        match TrjModel::load(path.as_ref(), &device) {
+            Ok((m, _)) => models.push((name.to_string(), m)),
+            Err(e) if models.is_empty() => return Err(e.into()),
+            Err(e) => eprintln!("skipping {name}: {e}"),
+        }
+    }
+    let mut entries: Vec<_> = dataset.sequences(split).cloned().collect();
+    if let Some(n) = args.max_sequences {
+        entries.truncate(n);
+    }
+    anyhow::ensure!(!entries.is_empty(), "no sequences in split {}", args.split);
+    // Per model, per category: the metrics of each sequence.
+    let mut table: Vec<BTreeMap<String, Vec<Metrics>>> = vec![BTreeMap::new(); models.len()];
+    let mut drift: Vec<f64> = vec![f64::NAN; models.len()];
+    for (n, entry) in entries.iter().enumerate() {
+        let seq = dataset.load(entry)?;
+        let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
+        for (m, (name, model)) in models.iter().enumerate() {
+            let pred = rollout(model, &sample, &sample.poses)?;
+            let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
+            println!(
+                "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}",
+                sample.name, r.v2v_cm, r.normal_deg, r.jitter
+            );
+            table[m].entry(sample.category.clone()).or_default().push(r);
+            if n == 0 {
+                let idx: Vec<u32> = ping_pong(sample.frames(), args.drift_frames)
+                    .iter()
+                    .map(|&i| i as u32)
+                    .collect();
+                let idx = Tensor::from_vec(idx, args.drift_frames, &device)?;
+                let poses = sample.poses.index_select(&idx, 0)?;
+                let long = rollout(model, &sample, &poses)?;
+                let r = metrics(
+                    &sample,
+                    &sample.positions.index_select(&idx, 0)?,
+                    &sample.jacobians.index_select(&idx, 0)?,
+                    &long,
+                )?;
+                println!(
+                    "{name:>5} drift over {} frames: last/first 10% v2v = {:.3}",
+                    args.drift_frames, r.drift_ratio
+                );
+                drift[m] = r.drift_ratio;
+            }
+        }
+    }
+    std::fs::create_dir_all(&args.out)?;
+    let names: Vec<&str> = models.iter().map(|(n, _)| n.as_str()).collect();
+    let categories: Vec<String> = table[0].keys().cloned().collect();
+    let mean =
+        |v: &[Metrics], f: fn(&Metrics) -> f64| v.iter().map(f).sum::<f64>() / v.len() as f64;
+    type Column = (&'static str, fn(&Metrics) -> f64);
+    let columns: [Column; 6] = [
+        ("v2v (cm)", |m| m.v2v_cm),
+        ("Jacobian L2", |m| m.jacobian_l2),
+        ("normal (deg)", |m| m.normal_deg),
+        ("jitter (cm/frame^2)", |m| m.jitter),
+        ("GT acceleration (cm/frame^2)", |m| m.gt_acceleration),
+        ("inverted faces/frame", |m| m.inverted_faces),
+    ];
+    let mut md = String::new();
+    writeln!(md, "# Evaluation on split `{}`\n", args.split)?;
+    writeln!(
+        md,
+        "Produced by `{}`.\n",
+        std::env::args().collect::<Vec<_>>().join(" ")
+    )?;
+    for (title, f) in &columns {
+        writeln!(
+            md,
+            "## {title}\n\n| category | {} |\n|---|{}",
+            names.join(" | "),
+            "---|".repeat(names.len())
+        )?;
+        for c in categories.iter().chain(std::iter::once(&"all".to_string())) {
+            let cells: Vec<String> = (0..models.len())
+                .map(|m| {
+                    let v: Vec<Metrics> = if c == "all" {
+                        table[m].values().flatten().copied().collect()
+                    } else {
+                        table[m].get(c).cloned().unwrap_or_default()
+                    };
+                    if v.is_empty() {
+                        "-".into()
+                    } else {
+                        format!("{:.3}", mean(&v, *f))
+                    }
+                })
+                .collect();
+            writeln!(md, "| {c} | {} |", cells.join(" | "))?;
+        }
+        writeln!(md)?;
+    }
+    writeln!(
+        md,
+        "## Drift\n\nv2v over the last 10% of a {}-frame sequence (a held-out clip played forwards and backwards) over the first 10%:\n",
+        args.drift_frames
+    )?;
+    for (m, name) in names.iter().enumerate() {
+        writeln!(md, "- {name}: {:.3}", drift[m])?;
+    }
+    let md_path = args.out.join(format!("eval_{}.md", args.split));
+    std::fs::write(&md_path, md)?;
+    for (title, f) in &columns[..4] {
+        let values: Vec<Vec<f64>> = (0..models.len())
+            .map(|m| {
+                categories
+                    .iter()
+                    .map(|c| table[m].get(c).map_or(f64::NAN, |v| mean(v, *f)))
+                    .collect()
+            })
+            .collect();
+        let slug: String = title.split(' ').next().unwrap_or("metric").to_lowercase();
+        crate::plot::grouped_bars(
+            &format!("{title} per category ({})", args.split),
+            title,
+            &categories,
+            &names,
+            &values,
+            &args.out.join(format!("eval_{}_{slug}.png", args.split)),
+        )?;
+    }
+    println!("wrote {} and charts", md_path.display());
+    Ok(())
+}

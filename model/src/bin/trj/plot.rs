@@ -1,0 +1,140 @@
+//! Charts people would rather look at than read: loss curves and error bars, as PNG.
+
+use plotters::prelude::*;
+use std::path::Path;
+
+/// The project's bundled font (DejaVu Sans), so charts render the same on any machine.
+static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
+
+fn register_font() -> anyhow::Result<()> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow::anyhow!("the bundled font could not be loaded"))
+}
+
+/// Training loss per epoch (vertex and Jacobian terms), log scale.
+pub fn loss_curve(history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
+    register_font()?;
+    let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let values: Vec<f64> = history
+        .iter()
+        .flat_map(|h| [h[0], h[1]])
+        .filter(|v| *v > 0.0)
+        .collect();
+    let lo = values
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min)
+        .max(1e-12);
+    let hi = values.iter().copied().fold(0.0, f64::max).max(lo * 10.0);
+    let mut chart = ChartBuilder::on(&root)
+        .caption("TRJ training loss", ("sans-serif", 26))
+        .margin(16)
+        .x_label_area_size(44)
+        .y_label_area_size(80)
+        .build_cartesian_2d(
+            1f64..(history.len().max(2) as f64),
+            (lo * 0.8..hi * 1.2).log_scale(),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc("mean squared error")
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    let series = [("vertex (m^2)", 0usize, BLUE), ("Jacobian", 1, RED)];
+    for (name, i, color) in series {
+        chart
+            .draw_series(LineSeries::new(
+                history
+                    .iter()
+                    .enumerate()
+                    .map(|(e, h)| ((e + 1) as f64, h[i].max(lo))),
+                color.stroke_width(2),
+            ))?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Grouped bars: one group per category, one bar per method, for one metric.
+pub fn grouped_bars(
+    title: &str,
+    unit: &str,
+    categories: &[String],
+    methods: &[&str],
+    values: &[Vec<f64>],
+    path: &Path,
+) -> anyhow::Result<()> {
+    register_font()?;
+    let root = BitMapBackend::new(path, (1000, 520)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let hi = values
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-9)
+        * 1.15;
+    let n = categories.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..n as f64, 0f64..hi)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            categories
+                .get(x.floor() as usize)
+                .cloned()
+                .unwrap_or_default()
+        })
+        .y_desc(unit)
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+    ];
+    let width = 0.8 / methods.len() as f64;
+    for (m, name) in methods.iter().enumerate() {
+        let color = palette[m % palette.len()];
+        chart
+            .draw_series(
+                values[m]
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, v)| v.is_finite())
+                    .map(|(c, &v)| {
+                        let x0 = c as f64 + 0.1 + m as f64 * width;
+                        Rectangle::new([(x0, 0.0), (x0 + width * 0.95, v)], color.filled())
+                    }),
+            )?
+            .label(*name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}

@@ -1,0 +1,213 @@
+//! `trj train`: train the networks on a synthetic dataset and write the weights.
+
+use anyhow::Context;
+use candle_core::Device;
+use clap::Args as ClapArgs;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use sha2::Digest;
+use std::path::PathBuf;
+use std::time::Instant;
+use trj::model::{
+    ModelConfig, ModelKind, TrjModel, WEIGHTS_FORMAT_VERSION, WeightsMetadata, save_weights,
+};
+use trj::synth::{Dataset, Split};
+use trj::train::{Sample, TrainOptions, Trainer};
+
+/// Arguments of `trj train`.
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// The dataset folder (from `trj synth`).
+    #[arg(long, default_value = "data/synth")]
+    pub data: PathBuf,
+    /// Where to write the weights (safetensors).
+    #[arg(long, default_value = "model/weights/trj.safetensors")]
+    pub out: PathBuf,
+    /// Train the NJF baseline (primary network alone) instead of TRJ.
+    #[arg(long)]
+    pub njf: bool,
+    /// Passes over the training sequences.
+    #[arg(long, default_value_t = 10)]
+    pub epochs: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Seed of initialisation and order.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop after this many minutes.
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Use at most this many training sequences.
+    #[arg(long)]
+    pub max_sequences: Option<usize>,
+    /// Resume from these weights instead of a fresh initialisation.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+}
+
+/// Runs `trj train`.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let device = Device::Cpu;
+    let dataset = Dataset::open(&args.data)
+        .with_context(|| format!("opening dataset {}", args.data.display()))?;
+    let mut entries: Vec<_> = dataset.sequences(Split::Train).cloned().collect();
+    if let Some(n) = args.max_sequences {
+        entries.truncate(n);
+    }
+    anyhow::ensure!(!entries.is_empty(), "the dataset has no training sequences");
+    let config = match &args.resume {
+        Some(path) => TrjModel::load(path, &device)?.1.config,
+        None => ModelConfig {
+            kind: if args.njf {
+                ModelKind::Njf
+            } else {
+                ModelKind::Trj
+            },
+            ..Default::default()
+        },
+    };
+    let started = Instant::now();
+    let bar = ProgressBar::new(entries.len() as u64).with_style(ProgressStyle::with_template(
+        "preparing {bar:30} {pos}/{len} {msg}",
+    )?);
+    let samples: Vec<Sample> = entries
+        .par_iter()
+        .map(|e| {
+            let seq = dataset.load(e)?;
+            let s = Sample::from_sequence(&seq, &config, &device)?;
+            bar.inc(1);
+            Ok(s)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    bar.finish_with_message(format!("{:.1} s", started.elapsed().as_secs_f64()));
+    let frames: usize = samples.iter().map(Sample::frames).sum();
+    println!("{} training sequences, {frames} frames", samples.len());
+
+    let options = TrainOptions {
+        epochs: args.epochs,
+        learning_rate: args.lr,
+        seed: args.seed,
+        time_limit_s: args.minutes.map(|m| m * 60.0),
+        ..Default::default()
+    };
+    let mut trainer = match &args.resume {
+        Some(path) => {
+            let varmap = candle_nn::VarMap::new();
+            let model = TrjModel::new(
+                config.clone(),
+                candle_nn::VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &device),
+            )?;
+            let mut vm = varmap;
+            vm.load(path)
+                .with_context(|| format!("resuming from {}", path.display()))?;
+            Trainer::with_model(model, vm, options.clone())?
+        }
+        None => Trainer::new(config.clone(), options.clone(), &device)?,
+    };
+    let deadline = options
+        .time_limit_s
+        .map(|s| Instant::now() + std::time::Duration::from_secs_f64(s));
+    let windows: usize = samples
+        .iter()
+        .map(|s| s.frames().div_ceil(config.window))
+        .sum();
+    let bar = ProgressBar::new((windows * args.epochs) as u64).with_style(
+        ProgressStyle::with_template("epoch {msg} {bar:30} {pos}/{len} windows, ETA {eta}")?,
+    );
+    let mut history: Vec<[f64; 3]> = Vec::new();
+    let (mut best, mut stale, mut lr) = (f64::INFINITY, 0, args.lr);
+    if let Some(parent) = args.out.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    let train_start = Instant::now();
+    for epoch in 0..args.epochs {
+        let Some(loss) = trainer.epoch(&samples, epoch, deadline, |p| {
+            bar.set_message(format!(
+                "{} v2v {:.2} cm",
+                p.epoch + 1,
+                100.0 * p.loss.vertex.sqrt()
+            ));
+            bar.inc(1);
+        })?
+        else {
+            break;
+        };
+        history.push([loss.vertex, loss.jacobian, loss.beta]);
+        bar.println(format!(
+            "epoch {:>3}: vertex {:.3e} (rms {:.2} cm), jacobian {:.3e}, beta {:.3e}, lr {lr:.1e}",
+            epoch + 1,
+            loss.vertex,
+            100.0 * loss.vertex.sqrt(),
+            loss.jacobian,
+            loss.beta
+        ));
+        // Reduce on plateau (x0.7, patience 2), as the reference implementation does.
+        if loss.vertex < best * 0.999 {
+            best = loss.vertex;
+            stale = 0;
+        } else {
+            stale += 1;
+            if stale >= 2 {
+                lr *= 0.7;
+                trainer.set_learning_rate(lr);
+                stale = 0;
+            }
+        }
+        write(
+            &trainer,
+            &config,
+            &options,
+            args,
+            &dataset,
+            &history,
+            train_start.elapsed().as_secs_f64(),
+        )?;
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            break;
+        }
+    }
+    bar.finish();
+    anyhow::ensure!(
+        !history.is_empty(),
+        "the time limit ended training before the first window"
+    );
+    let png = args.out.with_extension("loss.png");
+    crate::plot::loss_curve(&history, &png)?;
+    println!(
+        "weights: {} ({} epochs, {:.1} min); loss curve: {}",
+        args.out.display(),
+        history.len(),
+        train_start.elapsed().as_secs_f64() / 60.0,
+        png.display()
+    );
+    Ok(())
+}
+
+fn write(
+    trainer: &Trainer,
+    config: &ModelConfig,
+    options: &TrainOptions,
+    args: &Args,
+    dataset: &Dataset,
+    history: &[[f64; 3]],
+    seconds: f64,
+) -> anyhow::Result<()> {
+    let manifest = std::fs::read(dataset.root.join("manifest.json")).unwrap_or_default();
+    let metadata = WeightsMetadata {
+        format_version: WEIGHTS_FORMAT_VERSION,
+        config: config.clone(),
+        training: serde_json::json!({
+            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "options": options,
+            "dataset_manifest_sha256": format!("{:x}", sha2::Sha256::digest(&manifest)),
+            "dataset_seed": dataset.manifest.seed,
+            "epochs_done": history.len(),
+            "seconds": seconds,
+            "loss_history": history,
+            "sequences": args.max_sequences,
+        }),
+    };
+    save_weights(&trainer.varmap, &metadata, &args.out)?;
+    Ok(())
+}

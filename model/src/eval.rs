@@ -1,0 +1,146 @@
+//! Evaluation: roll a model over whole sequences and measure it the way the paper's Table 1
+//! does, plus what games need (design notes, section 6).
+
+use crate::geometry;
+use crate::model::{ModelError, TrjModel, WindowState};
+use crate::train::Sample;
+use candle_core::Tensor;
+use glam::DVec3;
+
+/// A model's predictions for a whole sequence.
+#[derive(Debug, Clone)]
+pub struct Rollout {
+    /// Positions per frame `(T, V, 3)`, main centroid at the origin.
+    pub positions: Tensor,
+    /// Jacobians per frame `(T, F, 9)`.
+    pub jacobians: Tensor,
+}
+
+/// Runs the model window after window over `poses (T, pose_dim)` with the state carried,
+/// exactly as the engine does.
+pub fn rollout(model: &TrjModel, sample: &Sample, poses: &Tensor) -> Result<Rollout, ModelError> {
+    let ch = model.character(&sample.geometry)?;
+    let mut state = WindowState::start(sample.geometry.face_count(), model.device())?;
+    let (mut xs, mut js) = (Vec::new(), Vec::new());
+    let t = poses.dim(0)?;
+    let w = model.config.window;
+    for start in (0..t).step_by(w) {
+        let len = (t - start).min(w);
+        let (out, next) =
+            model.forward_window(&sample.geometry, &ch, &poses.narrow(0, start, len)?, &state)?;
+        xs.push(out.positions);
+        js.push(out.jacobians);
+        state = next;
+    }
+    Ok(Rollout {
+        positions: Tensor::cat(&xs, 0)?,
+        jacobians: Tensor::cat(&js, 0)?,
+    })
+}
+
+/// The metrics of one sequence.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Metrics {
+    /// Mean vertex-to-vertex error, cm.
+    pub v2v_cm: f64,
+    /// Mean Frobenius norm of the Jacobian error.
+    pub jacobian_l2: f64,
+    /// Mean face-normal angle error, degrees.
+    pub normal_deg: f64,
+    /// Mean |acceleration(pred) - acceleration(GT)| per vertex, cm/frame^2.
+    pub jitter: f64,
+    /// The ground truth's own mean |acceleration| per vertex, cm/frame^2.
+    pub gt_acceleration: f64,
+    /// v2v over the last 10% of frames divided by v2v over the first 10%.
+    pub drift_ratio: f64,
+    /// Mean number of faces per frame whose normal points against the ground truth's.
+    pub inverted_faces: f64,
+    /// Frames measured.
+    pub frames: usize,
+}
+
+/// Compares predictions with ground truth `(T, V, 3)` / `(T, F, 9)`.
+pub fn metrics(
+    sample: &Sample,
+    gt_positions: &Tensor,
+    gt_jacobians: &Tensor,
+    pred: &Rollout,
+) -> Result<Metrics, ModelError> {
+    let to3 = |t: &Tensor| -> Result<Vec<DVec3>, ModelError> {
+        let v: Vec<f32> = t.flatten_all()?.to_vec1()?;
+        Ok(v.chunks_exact(3)
+            .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64))
+            .collect())
+    };
+    let (x, g) = (to3(&pred.positions)?, to3(gt_positions)?);
+    let v = sample.geometry.surface.positions.len();
+    let t = x.len() / v;
+    if g.len() != x.len() || t == 0 {
+        return Err(ModelError::Input(
+            "prediction and ground truth differ in size".into(),
+        ));
+    }
+    let faces = &sample.geometry.surface.faces;
+    let frame_v2v: Vec<f64> = (0..t)
+        .map(|k| {
+            (0..v)
+                .map(|i| x[k * v + i].distance(g[k * v + i]))
+                .sum::<f64>()
+                / v as f64
+        })
+        .collect();
+    let (mut normal, mut inverted) = (0.0, 0.0);
+    for k in 0..t {
+        let np = geometry::face_normals(&x[k * v..(k + 1) * v], faces);
+        let ng = geometry::face_normals(&g[k * v..(k + 1) * v], faces);
+        for (a, b) in np.iter().zip(&ng) {
+            let c = a.dot(*b).clamp(-1.0, 1.0);
+            normal += c.acos().to_degrees();
+            if c < 0.0 {
+                inverted += 1.0;
+            }
+        }
+    }
+    let (mut jitter, mut acc_gt) = (0.0, 0.0);
+    for k in 1..t.saturating_sub(1) {
+        for i in 0..v {
+            let acc = |p: &[DVec3]| p[(k + 1) * v + i] - 2.0 * p[k * v + i] + p[(k - 1) * v + i];
+            jitter += (acc(&x) - acc(&g)).length();
+            acc_gt += acc(&g).length();
+        }
+    }
+    let inner = (t.saturating_sub(2) * v).max(1) as f64;
+    let jd: f64 = (pred.jacobians.clone() - gt_jacobians)?
+        .sqr()?
+        .sum(2)?
+        .sqrt()?
+        .mean_all()?
+        .to_scalar::<f32>()? as f64;
+    let tenth = (t / 10).max(1);
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    Ok(Metrics {
+        v2v_cm: 100.0 * mean(&frame_v2v),
+        jacobian_l2: jd,
+        normal_deg: normal / (t * faces.len()) as f64,
+        jitter: 100.0 * jitter / inner,
+        gt_acceleration: 100.0 * acc_gt / inner,
+        drift_ratio: mean(&frame_v2v[t - tenth..]) / mean(&frame_v2v[..tenth]).max(1e-12),
+        inverted_faces: inverted / t as f64,
+        frames: t,
+    })
+}
+
+/// Frame indices of a long sequence made from a short one played forwards and backwards
+/// (no jump at the turns), for drift measurements over thousands of frames.
+pub fn ping_pong(frames: usize, length: usize) -> Vec<usize> {
+    if frames < 2 {
+        return vec![0; length];
+    }
+    let period = 2 * (frames - 1);
+    (0..length)
+        .map(|i| {
+            let p = i % period;
+            if p < frames { p } else { period - p }
+        })
+        .collect()
+}
