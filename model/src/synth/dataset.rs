@@ -1,0 +1,498 @@
+//! The dataset: bodies x clips with fixed splits, written in parallel, and its reader.
+//!
+//! Splits (fixed by the seed and the clip folder):
+//! - `train`: training human bodies x training clips;
+//! - `test`: held-out human bodies x held-out clips;
+//! - `test_variant`: the non-human bodies x held-out clips.
+//!
+//! Every category holds out clips the training never sees: with two or more clips, one of
+//! them (drawn from the seed); with one clip, its last 30 % (the first 70 % trains).
+//! The format of the files is described in the [`synth`](super) module docs.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::body::{Beta, Body, BodyOptions, Variant, sample_beta};
+use super::sequence::{Sequence, SequenceIds, SequenceOptions};
+use super::soft::SoftParams;
+use super::{FORMAT_VERSION, SplitMix64, SynthError};
+use crate::motion::{CANONICAL_FPS, Library, LibraryOptions, Motion};
+
+/// Which part of the dataset a body, clip or sequence belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// Training bodies x training clips.
+    Train,
+    /// Held-out human bodies x held-out clips.
+    Test,
+    /// Non-human bodies x held-out clips.
+    TestVariant,
+}
+
+impl Split {
+    /// Name in the manifest and file metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Test => "test",
+            Split::TestVariant => "test_variant",
+        }
+    }
+}
+
+/// Options of [`build`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetOptions {
+    /// Folder of BVH clips, one subfolder per category.
+    pub clips: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Number of bodies, the non-human variants included.
+    pub bodies: usize,
+    /// How many of the bodies are non-human variants (cycling through
+    /// [`Variant::NON_HUMAN`]).
+    pub variants: usize,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Face budget per body.
+    pub faces: usize,
+    /// Clips longer than this many seconds are cut (keeps the dataset small).
+    pub max_clip_seconds: f64,
+    /// Frames per sequence whose Jacobians are integrated back as a check.
+    pub check_frames: usize,
+    /// Show a progress bar on the terminal.
+    pub progress: bool,
+    /// Soft-tissue spring parameters.
+    pub soft: SoftParams,
+}
+
+impl Default for DatasetOptions {
+    fn default() -> Self {
+        DatasetOptions {
+            clips: PathBuf::new(),
+            out: PathBuf::from("data/synth"),
+            bodies: 20,
+            variants: 4,
+            seed: 0,
+            faces: 4000,
+            max_clip_seconds: 20.0,
+            check_frames: 3,
+            progress: false,
+            soft: SoftParams::default(),
+        }
+    }
+}
+
+/// A body of the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BodyEntry {
+    /// Id, e.g. `body_007`.
+    pub id: String,
+    /// Human or a non-human variant.
+    pub variant: Variant,
+    /// Split.
+    pub split: Split,
+    /// Shape parameters.
+    pub beta: Beta,
+    /// Vertices of the rest mesh.
+    pub vertices: usize,
+    /// Faces of the rest mesh.
+    pub faces: usize,
+}
+
+/// A clip (or part of a clip) of the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClipEntry {
+    /// Id: the file stem, with `_part1`/`_part2` for a clip cut in time.
+    pub id: String,
+    /// Category (subfolder).
+    pub category: String,
+    /// Source file relative to the clip folder.
+    pub source: String,
+    /// First frame (at 30 fps) taken from the imported clip.
+    pub start_frame: usize,
+    /// Frames taken.
+    pub frames: usize,
+    /// Split.
+    pub split: Split,
+}
+
+/// A sequence of the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SequenceEntry {
+    /// File relative to the dataset folder.
+    pub file: String,
+    /// Body id.
+    pub body: String,
+    /// Clip id.
+    pub clip: String,
+    /// Motion category.
+    pub category: String,
+    /// Split.
+    pub split: Split,
+    /// Frames `T`.
+    pub frames: usize,
+    /// Vertices `V`.
+    pub vertices: usize,
+    /// Faces `F`.
+    pub faces: usize,
+    /// Largest soft-tissue offset, metres.
+    pub max_soft_offset: f64,
+    /// Largest vertex error of the Jacobians integrated back (checked frames), metres.
+    pub poisson_error: f64,
+}
+
+/// The dataset's `manifest.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format version ([`FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Seed the dataset was built with.
+    pub seed: u64,
+    /// Face budget per body.
+    pub faces: usize,
+    /// Frame rate of every sequence.
+    pub fps: f64,
+    /// Bodies.
+    pub bodies: Vec<BodyEntry>,
+    /// Clips.
+    pub clips: Vec<ClipEntry>,
+    /// Sequences.
+    pub sequences: Vec<SequenceEntry>,
+    /// Number of sequences per split.
+    pub splits: BTreeMap<String, usize>,
+    /// Frames over all sequences.
+    pub total_frames: usize,
+    /// Clip files that could not be imported, with the reason.
+    pub failures: Vec<String>,
+}
+
+/// A planned body: id, variant, split and shape.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BodyPlan {
+    /// Id.
+    pub id: String,
+    /// Variant.
+    pub variant: Variant,
+    /// Split.
+    pub split: Split,
+    /// Shape parameters.
+    pub beta: Beta,
+}
+
+/// The bodies of a dataset: `bodies - variants` humans (the last fifth of them held out,
+/// at least one when there are two or more), then the variants.
+pub fn plan_bodies(seed: u64, bodies: usize, variants: usize) -> Result<Vec<BodyPlan>, SynthError> {
+    if bodies == 0 || variants > bodies {
+        return Err(SynthError::InvalidOption(format!(
+            "need at least one body and no more variants than bodies (bodies {bodies}, variants {variants})"
+        )));
+    }
+    let humans = bodies - variants;
+    let held_out = if humans >= 2 {
+        ((humans as f64 * 0.2).round() as usize).max(1)
+    } else {
+        0
+    };
+    Ok((0..bodies)
+        .map(|i| {
+            let (variant, split) = if i < humans {
+                let split = if i >= humans - held_out {
+                    Split::Test
+                } else {
+                    Split::Train
+                };
+                (Variant::Human, split)
+            } else {
+                (
+                    Variant::NON_HUMAN[(i - humans) % Variant::NON_HUMAN.len()],
+                    Split::TestVariant,
+                )
+            };
+            BodyPlan {
+                id: format!("body_{i:03}"),
+                variant,
+                split,
+                beta: sample_beta(seed, i as u64),
+            }
+        })
+        .collect())
+}
+
+/// Splits a library's clips into training and held-out clips (see the module docs), each
+/// cut to `max_seconds`. Returns the entries with their motions.
+pub fn plan_clips(
+    library: &Library,
+    seed: u64,
+    max_seconds: f64,
+) -> Result<Vec<(ClipEntry, Motion)>, SynthError> {
+    if !(max_seconds.is_finite() && max_seconds > 0.0) {
+        return Err(SynthError::InvalidOption(format!(
+            "maximum clip length {max_seconds} s must be positive"
+        )));
+    }
+    let mut out = Vec::new();
+    for (ci, category) in library.categories().into_iter().enumerate() {
+        let clips: Vec<_> = library.in_category(category).collect();
+        let held = SplitMix64::derive(seed, 2, ci as u64).next_u64() as usize % clips.len();
+        for (k, clip) in clips.iter().enumerate() {
+            let motion = clip.motion.resample(CANONICAL_FPS)?;
+            let limit = ((max_seconds * CANONICAL_FPS) as usize).max(2);
+            let len = motion.len().min(limit);
+            let entry = |id: String, start: usize, frames: usize, split: Split| ClipEntry {
+                id,
+                category: category.to_string(),
+                source: clip.source.clone(),
+                start_frame: start,
+                frames,
+                split,
+            };
+            if clips.len() >= 2 {
+                let split = if k == held { Split::Test } else { Split::Train };
+                out.push((
+                    entry(clip.name.clone(), 0, len, split),
+                    motion.trim_frames(0, len)?,
+                ));
+            } else {
+                // One clip: cut in time, unless a part would be shorter than a window.
+                let cut = (len as f64 * 0.7).round() as usize;
+                if cut >= 32 && len - cut >= 32 {
+                    out.push((
+                        entry(format!("{}_part1", clip.name), 0, cut, Split::Train),
+                        motion.trim_frames(0, cut)?,
+                    ));
+                    out.push((
+                        entry(format!("{}_part2", clip.name), cut, len - cut, Split::Test),
+                        motion.trim_frames(cut, len)?,
+                    ));
+                } else {
+                    out.push((
+                        entry(clip.name.clone(), 0, len, Split::Train),
+                        motion.trim_frames(0, len)?,
+                    ));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Library options for the shared mocap folder: the salsa clip's header says 120 fps but
+/// it was captured at 60 (see the data's SOURCES.md).
+pub fn library_options() -> LibraryOptions {
+    let mut options = LibraryOptions::default();
+    options
+        .source_fps
+        .insert("cmu_salsa_aclstm10_daz.bvh".to_string(), 60.0);
+    options
+}
+
+/// Builds the dataset: generates the bodies, drives each with its split's clips, writes one
+/// safetensors file per sequence and `manifest.json`. Deterministic for a seed.
+pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
+    if !(super::body::MIN_FACES..=super::body::MAX_FACES).contains(&options.faces) {
+        return Err(SynthError::InvalidFaces(options.faces));
+    }
+    let plans = plan_bodies(options.seed, options.bodies, options.variants)?;
+    let library = Library::load(&options.clips, &library_options())?;
+    if library.clips.is_empty() {
+        return Err(SynthError::InvalidOption(format!(
+            "no clip could be imported from {}",
+            options.clips.display()
+        )));
+    }
+    let clips = plan_clips(&library, options.seed, options.max_clip_seconds)?;
+    let sequences_dir = options.out.join("sequences");
+    std::fs::create_dir_all(&sequences_dir).map_err(|source| SynthError::Io {
+        path: sequences_dir.clone(),
+        source,
+    })?;
+
+    let bodies: Vec<Body> = plans
+        .par_iter()
+        .map(|plan| {
+            Body::generate(&BodyOptions {
+                beta: plan.beta,
+                variant: plan.variant,
+                faces: options.faces,
+            })
+        })
+        .collect::<Result<_, _>>()?;
+
+    // Pairs in a fixed order; held-out bodies only see held-out clips.
+    let mut pairs = Vec::new();
+    for (b, plan) in plans.iter().enumerate() {
+        for (c, (clip, _)) in clips.iter().enumerate() {
+            let wanted = match plan.split {
+                Split::Train => Split::Train,
+                Split::Test | Split::TestVariant => Split::Test,
+            };
+            if clip.split == wanted {
+                pairs.push((b, c));
+            }
+        }
+    }
+    let total_frames: usize = pairs.iter().map(|&(_, c)| clips[c].0.frames).sum();
+    let bar = if options.progress {
+        let bar = indicatif::ProgressBar::new(total_frames as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames ({eta} left) {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let done = AtomicUsize::new(0);
+    let sequence_options = SequenceOptions {
+        soft: options.soft,
+        soft_tissue: true,
+    };
+    let entries: Vec<SequenceEntry> = pairs
+        .par_iter()
+        .map(|&(b, c)| {
+            let (clip, motion) = &clips[c];
+            let plan = &plans[b];
+            let split = plan.split;
+            let ids = SequenceIds {
+                body: plan.id.clone(),
+                clip: clip.id.clone(),
+                category: clip.category.clone(),
+                split: split.name().to_string(),
+            };
+            let seq = Sequence::simulate(&bodies[b], motion, ids, &sequence_options)?;
+            let check: Vec<usize> = check_frames(seq.frames(), options.check_frames);
+            let poisson_error = seq.poisson_error(&check)?;
+            let file = format!("sequences/{}__{}.safetensors", plan.id, clip.id);
+            seq.save(&options.out.join(&file))?;
+            bar.inc(seq.frames() as u64);
+            let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+            bar.set_message(format!("{k}/{} sequences", pairs.len()));
+            Ok(SequenceEntry {
+                file,
+                body: plan.id.clone(),
+                clip: clip.id.clone(),
+                category: clip.category.clone(),
+                split,
+                frames: seq.frames(),
+                vertices: seq.vertex_count(),
+                faces: seq.face_count(),
+                max_soft_offset: seq.max_soft_offset,
+                poisson_error,
+            })
+        })
+        .collect::<Result<_, SynthError>>()?;
+    bar.finish_and_clear();
+
+    let mut splits = BTreeMap::new();
+    for e in &entries {
+        *splits.entry(e.split.name().to_string()).or_insert(0) += 1;
+    }
+    let manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        seed: options.seed,
+        faces: options.faces,
+        fps: CANONICAL_FPS,
+        bodies: plans
+            .iter()
+            .zip(&bodies)
+            .map(|(p, b)| BodyEntry {
+                id: p.id.clone(),
+                variant: p.variant,
+                split: p.split,
+                beta: p.beta,
+                vertices: b.mesh.positions.len(),
+                faces: b.mesh.triangles.len(),
+            })
+            .collect(),
+        clips: clips.iter().map(|(c, _)| c.clone()).collect(),
+        sequences: entries,
+        splits,
+        total_frames,
+        failures: library
+            .failures
+            .iter()
+            .map(|f| format!("{}: {}", f.path.display(), f.error))
+            .collect(),
+    };
+    let path = options.out.join("manifest.json");
+    let text = serde_json::to_string_pretty(&manifest).map_err(|e| SynthError::Format {
+        path: path.clone(),
+        detail: e.to_string(),
+    })?;
+    std::fs::write(&path, text).map_err(|source| SynthError::Io { path, source })?;
+    Ok(manifest)
+}
+
+/// `count` frames spread over a sequence of `frames` (first, last and evenly between).
+pub fn check_frames(frames: usize, count: usize) -> Vec<usize> {
+    if frames == 0 || count == 0 {
+        return Vec::new();
+    }
+    let count = count.min(frames);
+    if count == 1 {
+        return vec![frames / 2];
+    }
+    (0..count).map(|k| k * (frames - 1) / (count - 1)).collect()
+}
+
+/// A dataset on disk: its folder and manifest. Sequences are loaded one at a time, so
+/// training never needs the whole dataset in memory.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// The dataset folder.
+    pub root: PathBuf,
+    /// Its manifest.
+    pub manifest: Manifest,
+}
+
+impl Dataset {
+    /// Opens the dataset in `root` (reads `manifest.json`).
+    pub fn open(root: impl AsRef<Path>) -> Result<Dataset, SynthError> {
+        let root = root.as_ref().to_path_buf();
+        let path = root.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| SynthError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| SynthError::Format {
+            path: path.clone(),
+            detail: e.to_string(),
+        })?;
+        if manifest.format_version != FORMAT_VERSION {
+            return Err(SynthError::Format {
+                path,
+                detail: format!(
+                    "format version {}, this build reads {FORMAT_VERSION}",
+                    manifest.format_version
+                ),
+            });
+        }
+        Ok(Dataset { root, manifest })
+    }
+
+    /// The sequences of one split, in manifest order.
+    pub fn sequences(&self, split: Split) -> impl Iterator<Item = &SequenceEntry> + '_ {
+        self.manifest
+            .sequences
+            .iter()
+            .filter(move |e| e.split == split)
+    }
+
+    /// The file of a sequence.
+    pub fn path(&self, entry: &SequenceEntry) -> PathBuf {
+        self.root.join(&entry.file)
+    }
+
+    /// Loads one sequence.
+    pub fn load(&self, entry: &SequenceEntry) -> Result<Sequence, SynthError> {
+        Sequence::load(&self.path(entry))
+    }
+}

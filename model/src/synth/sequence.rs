@@ -1,0 +1,602 @@
+//! A body driven by a motion: the ground truth of one (body, clip) pair, its safetensors
+//! file, and its Jacobians.
+//!
+//! The body is posed in the world (root motion included, so soft tissue feels jumps and
+//! landings), then brought back in place: `p = q0^-1 (x - root) + rest_root`, with `q0` the
+//! root orientation and `root` the pelvis position scaled to the body (by the ratio of
+//! pelvis heights, so strides and jumps fit its legs). The networks see `p`; the world is
+//! `q0 (p - rest_root) + root` again.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use glam::{DMat3, DQuat, DVec3};
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+
+use super::body::{BETA_LEN, Body};
+use super::soft::{SoftParams, SoftTissue};
+use super::{FORMAT_VERSION, SynthError, skin};
+use crate::jacobians::JacobianOperator;
+use crate::mesh::Components;
+use crate::motion::features::{self, RootTransform, RotationEncoding};
+use crate::motion::skeleton::JOINT_COUNT;
+use crate::motion::{Frame, Motion};
+use crate::poisson::PoissonSolver;
+
+/// Length of one frame's pose features (Euler angles of joints 1..22).
+pub const POSE_FEATURES: usize = 3 * (JOINT_COUNT - 1);
+
+/// Options of [`Sequence::simulate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SequenceOptions {
+    /// Soft-tissue spring parameters.
+    pub soft: SoftParams,
+    /// Whether to add soft tissue at all (off gives plain skinning).
+    pub soft_tissue: bool,
+}
+
+impl Default for SequenceOptions {
+    fn default() -> Self {
+        SequenceOptions {
+            soft: SoftParams::default(),
+            soft_tissue: true,
+        }
+    }
+}
+
+/// Names of a sequence in its dataset.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct SequenceIds {
+    /// Body id, e.g. `body_003`.
+    pub body: String,
+    /// Clip id, e.g. `cmu_09_01_run_mb`.
+    pub clip: String,
+    /// Motion category, e.g. `run`.
+    pub category: String,
+    /// Split name (`train`, `test`, `test_variant`).
+    pub split: String,
+}
+
+/// Ground truth of one body driven by one clip. Positions are frame-major flat arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sequence {
+    /// Names in the dataset.
+    pub ids: SequenceIds,
+    /// Body variant name (`human`, `four_arms`, ...).
+    pub variant: String,
+    /// Frames per second.
+    pub fps: f64,
+    /// Body height, metres.
+    pub height: f64,
+    /// Rest vertices `[V]`.
+    pub rest_positions: Vec<[f32; 3]>,
+    /// Triangles `[F]`.
+    pub faces: Vec<[u32; 3]>,
+    /// In-place vertices per frame `[T * V]`.
+    pub positions: Vec<[f32; 3]>,
+    /// In-place stick-figure joints per frame `[T * 22]`.
+    pub joint_positions: Vec<[f32; 3]>,
+    /// Rest stick figure `[22]`.
+    pub rest_joints: Vec<[f32; 3]>,
+    /// Root orientation then local joint rotations per frame, `(x, y, z, w)`, `[T * 22]`.
+    pub joint_rotations: Vec<[f32; 4]>,
+    /// Pose features `M_t` per frame `[T * 63]`.
+    pub pose_features: Vec<f32>,
+    /// Pelvis world position per frame `[T]`.
+    pub root_translation: Vec<[f32; 3]>,
+    /// Pelvis world orientation per frame `[T]`, `(x, y, z, w)`.
+    pub root_orientation: Vec<[f32; 4]>,
+    /// Rest pelvis: the pivot of the root transform.
+    pub rest_root: [f32; 3],
+    /// Shape parameters in their own units.
+    pub beta: [f32; BETA_LEN],
+    /// Shape parameters mapped to `[-1, 1]`.
+    pub beta_normalized: [f32; BETA_LEN],
+    /// Largest soft-tissue offset over the sequence, metres (not stored in the file).
+    pub max_soft_offset: f64,
+}
+
+fn f3(v: DVec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn q4(q: DQuat) -> [f32; 4] {
+    [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
+}
+
+fn d3(v: [f32; 3]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+impl Sequence {
+    /// Drives `body` with `motion`. The motion's frames are used as they are (resample it to
+    /// 30 fps first for the canonical rate).
+    pub fn simulate(
+        body: &Body,
+        motion: &Motion,
+        ids: SequenceIds,
+        options: &SequenceOptions,
+    ) -> Result<Sequence, SynthError> {
+        let frames = motion.frames();
+        let t_count = frames.len();
+        let dt = 1.0 / motion.fps();
+        let rig = &body.rig;
+        let rest_root = rig.rest_root();
+        let motion_pelvis = motion.skeleton().rest_root().y;
+        if !(motion_pelvis > 0.0) {
+            return Err(SynthError::InvalidOption(
+                "the motion's skeleton has no pelvis height".into(),
+            ));
+        }
+        let root_scale = rest_root.y / motion_pelvis;
+        let rest = &body.mesh.positions;
+        let n = rest.len();
+        let skinned = |f: &Frame| {
+            let pose = rig.pose(f, f.root * root_scale);
+            let x = skin::linear_blend(rest, &body.weights, rig, &pose);
+            (pose, x)
+        };
+        let mut soft = SoftTissue::new(&body.softness, body.softness_scale(), options.soft);
+
+        let mut positions = Vec::with_capacity(t_count * n);
+        let mut joint_positions = Vec::with_capacity(t_count * JOINT_COUNT);
+        let mut joint_rotations = Vec::with_capacity(t_count * JOINT_COUNT);
+        let mut root_translation = Vec::with_capacity(t_count);
+        let mut root_orientation = Vec::with_capacity(t_count);
+        let mut max_soft_offset = 0.0f64;
+
+        // Before the clip the body is taken to move on at its first velocity, so the
+        // springs start in equilibrium instead of being kicked by a start-up jerk.
+        let (_, x0) = skinned(&frames[0]);
+        let (_, x1) = skinned(&frames[1.min(t_count - 1)]);
+        let mut prev1: Vec<DVec3> = x0.iter().zip(&x1).map(|(a, b)| *a * 2.0 - *b).collect();
+        let mut prev2: Vec<DVec3> = x0
+            .iter()
+            .zip(&x1)
+            .map(|(a, b)| *a * 3.0 - *b * 2.0)
+            .collect();
+        let mut accel = vec![DVec3::ZERO; n];
+        let mut offsets = Vec::with_capacity(n);
+        for f in frames {
+            let (pose, x) = skinned(f);
+            let root = f.root * root_scale;
+            let q0 = f.rotations[0];
+            let unturn = q0.inverse();
+            if options.soft_tissue {
+                for i in 0..n {
+                    accel[i] = (x[i] - prev1[i] * 2.0 + prev2[i]) / (dt * dt);
+                }
+                let vertex_frames = skin::blended_rotations(&body.weights, &pose);
+                soft.step(&accel, &vertex_frames, dt, &mut offsets);
+            } else {
+                offsets.clear();
+                offsets.resize(n, DVec3::ZERO);
+            }
+            for (xi, oi) in x.iter().zip(&offsets) {
+                max_soft_offset = max_soft_offset.max(oi.length());
+                positions.push(f3(unturn * (*xi + *oi - root) + rest_root));
+            }
+            for j in 0..JOINT_COUNT {
+                joint_positions.push(f3(unturn * (pose.heads[j] - root) + rest_root));
+                joint_rotations.push(q4(f.rotations[j]));
+            }
+            root_translation.push(f3(root));
+            root_orientation.push(q4(q0));
+            prev2 = std::mem::replace(&mut prev1, x);
+        }
+        let beta = body.beta.to_array();
+        let beta_n = body.beta.normalized();
+        Ok(Sequence {
+            ids,
+            variant: body.variant.name().to_string(),
+            fps: motion.fps(),
+            height: body.height(),
+            rest_positions: rest.iter().map(|&p| f3(p)).collect(),
+            faces: body.mesh.triangles.clone(),
+            positions,
+            joint_positions,
+            rest_joints: rig.rest_joints().iter().map(|&p| f3(p)).collect(),
+            joint_rotations,
+            pose_features: features::motion_features(motion, RotationEncoding::Euler),
+            root_translation,
+            root_orientation,
+            rest_root: f3(rest_root),
+            beta: beta.map(|b| b as f32),
+            beta_normalized: beta_n.map(|b| b as f32),
+            max_soft_offset,
+        })
+    }
+
+    /// Number of frames `T`.
+    pub fn frames(&self) -> usize {
+        self.root_translation.len()
+    }
+
+    /// Number of vertices `V`.
+    pub fn vertex_count(&self) -> usize {
+        self.rest_positions.len()
+    }
+
+    /// Number of faces `F`.
+    pub fn face_count(&self) -> usize {
+        self.faces.len()
+    }
+
+    /// In-place positions of frame `t` (`V` entries); empty past the end.
+    pub fn frame_positions(&self, t: usize) -> &[[f32; 3]] {
+        let n = self.vertex_count();
+        self.positions.get(t * n..(t + 1) * n).unwrap_or(&[])
+    }
+
+    /// In-place positions of frame `t` in double precision.
+    pub fn frame_positions_f64(&self, t: usize) -> Vec<DVec3> {
+        self.frame_positions(t).iter().map(|&p| d3(p)).collect()
+    }
+
+    /// Rest positions in double precision.
+    pub fn rest_positions_f64(&self) -> Vec<DVec3> {
+        self.rest_positions.iter().map(|&p| d3(p)).collect()
+    }
+
+    /// In-place stick-figure joints of frame `t`.
+    pub fn frame_joints(&self, t: usize) -> &[[f32; 3]] {
+        self.joint_positions
+            .get(t * JOINT_COUNT..(t + 1) * JOINT_COUNT)
+            .unwrap_or(&[])
+    }
+
+    /// Pose features `M_t` of frame `t`.
+    pub fn frame_features(&self, t: usize) -> &[f32] {
+        self.pose_features
+            .get(t * POSE_FEATURES..(t + 1) * POSE_FEATURES)
+            .unwrap_or(&[])
+    }
+
+    /// The root transform of frame `t` (clamped to the last frame).
+    pub fn root_transform(&self, t: usize) -> RootTransform {
+        let t = t.min(self.frames().saturating_sub(1));
+        let q = self.root_orientation[t];
+        RootTransform {
+            translation: d3(self.root_translation[t]),
+            orientation: DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64)
+                .normalize(),
+            rest_translation: d3(self.rest_root),
+        }
+    }
+
+    /// World positions of frame `t` (the root transform applied to the in-place ones).
+    pub fn world_positions(&self, t: usize) -> Vec<DVec3> {
+        let root = self.root_transform(t);
+        self.frame_positions(t)
+            .iter()
+            .map(|&p| root.apply(d3(p)))
+            .collect()
+    }
+
+    /// The Jacobian operator of the rest mesh (build once, then call
+    /// [`JacobianOperator::jacobians`] per frame).
+    pub fn jacobian_operator(&self) -> JacobianOperator {
+        JacobianOperator::new(&self.rest_positions_f64(), &self.faces)
+    }
+
+    /// Ground-truth Jacobians of frame `t` (`F` matrices), in place.
+    pub fn jacobians(&self, t: usize) -> Vec<DMat3> {
+        self.jacobian_operator()
+            .jacobians(&self.frame_positions_f64(t))
+    }
+
+    /// Integrates the ground-truth Jacobians of `frames` back through the Poisson solve
+    /// (main centroid from the ground truth) and returns the largest vertex error, metres.
+    pub fn poisson_error(&self, frames: &[usize]) -> Result<f64, SynthError> {
+        let rest = self.rest_positions_f64();
+        let components = components(&rest, &self.faces);
+        let solver = PoissonSolver::new(&rest, &self.faces, &components)
+            .map_err(|e| SynthError::Solver(format!("Poisson: {e}")))?;
+        let op = JacobianOperator::new(&rest, &self.faces);
+        let mut worst = 0.0f64;
+        for &t in frames {
+            if t >= self.frames() {
+                return Err(SynthError::InvalidOption(format!(
+                    "frame {t} is past the sequence's {} frames",
+                    self.frames()
+                )));
+            }
+            let x = self.frame_positions_f64(t);
+            let solved = solver.solve(&op.jacobians(&x), solver.centroid(&x));
+            for (a, b) in solved.iter().zip(&x) {
+                worst = worst.max(a.distance(*b));
+            }
+        }
+        Ok(worst)
+    }
+
+    /// Writes the sequence as one safetensors file (format in the module docs of
+    /// [`synth`](super)).
+    pub fn save(&self, path: &Path) -> Result<(), SynthError> {
+        let (t, n, f) = (self.frames(), self.vertex_count(), self.face_count());
+        let flat3 = |v: &[[f32; 3]]| -> Vec<u8> {
+            v.iter().flatten().flat_map(|x| x.to_le_bytes()).collect()
+        };
+        let flat4 = |v: &[[f32; 4]]| -> Vec<u8> {
+            v.iter().flatten().flat_map(|x| x.to_le_bytes()).collect()
+        };
+        let flat = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let faces: Vec<u8> = self
+            .faces
+            .iter()
+            .flatten()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        let j = JOINT_COUNT;
+        let buffers: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = vec![
+            (
+                "rest_positions",
+                Dtype::F32,
+                vec![n, 3],
+                flat3(&self.rest_positions),
+            ),
+            ("faces", Dtype::U32, vec![f, 3], faces),
+            (
+                "positions",
+                Dtype::F32,
+                vec![t, n, 3],
+                flat3(&self.positions),
+            ),
+            (
+                "joint_positions",
+                Dtype::F32,
+                vec![t, j, 3],
+                flat3(&self.joint_positions),
+            ),
+            (
+                "rest_joints",
+                Dtype::F32,
+                vec![j, 3],
+                flat3(&self.rest_joints),
+            ),
+            (
+                "joint_rotations",
+                Dtype::F32,
+                vec![t, j, 4],
+                flat4(&self.joint_rotations),
+            ),
+            (
+                "pose_features",
+                Dtype::F32,
+                vec![t, POSE_FEATURES],
+                flat(&self.pose_features),
+            ),
+            (
+                "root_translation",
+                Dtype::F32,
+                vec![t, 3],
+                flat3(&self.root_translation),
+            ),
+            (
+                "root_orientation",
+                Dtype::F32,
+                vec![t, 4],
+                flat4(&self.root_orientation),
+            ),
+            ("rest_root", Dtype::F32, vec![3], flat(&self.rest_root)),
+            ("beta", Dtype::F32, vec![BETA_LEN], flat(&self.beta)),
+            (
+                "beta_normalized",
+                Dtype::F32,
+                vec![BETA_LEN],
+                flat(&self.beta_normalized),
+            ),
+        ];
+        let format_error = |detail: String| SynthError::Format {
+            path: path.to_path_buf(),
+            detail,
+        };
+        let mut views = Vec::with_capacity(buffers.len());
+        for (name, dtype, shape, data) in &buffers {
+            let view = TensorView::new(*dtype, shape.clone(), data)
+                .map_err(|e| format_error(format!("tensor {name}: {e}")))?;
+            views.push((name.to_string(), view));
+        }
+        let metadata: HashMap<String, String> = [
+            ("format_version", FORMAT_VERSION.to_string()),
+            ("body_id", self.ids.body.clone()),
+            ("clip_id", self.ids.clip.clone()),
+            ("category", self.ids.category.clone()),
+            ("split", self.ids.split.clone()),
+            ("variant", self.variant.clone()),
+            ("fps", self.fps.to_string()),
+            ("height", self.height.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        // Write to a temporary name and rename, so an interrupted build leaves no file
+        // that looks complete.
+        let tmp = path.with_extension("safetensors.tmp");
+        safetensors::serialize_to_file(views, Some(metadata), &tmp)
+            .map_err(|e| format_error(e.to_string()))?;
+        std::fs::rename(&tmp, path).map_err(|source| SynthError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Reads a sequence written by [`Sequence::save`], checking every tensor's dtype and
+    /// shape.
+    pub fn load(path: &Path) -> Result<Sequence, SynthError> {
+        let bytes = std::fs::read(path).map_err(|source| SynthError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let err = |detail: String| SynthError::Format {
+            path: path.to_path_buf(),
+            detail,
+        };
+        let (_, meta) =
+            SafeTensors::read_metadata(&bytes).map_err(|e| err(format!("not safetensors: {e}")))?;
+        let tensors =
+            SafeTensors::deserialize(&bytes).map_err(|e| err(format!("not safetensors: {e}")))?;
+        let info = meta.metadata().clone().unwrap_or_default();
+        let text = |k: &str| -> Result<String, SynthError> {
+            info.get(k)
+                .cloned()
+                .ok_or_else(|| err(format!("metadata {k} missing")))
+        };
+        let version = text("format_version")?;
+        if version != FORMAT_VERSION.to_string() {
+            return Err(err(format!(
+                "format version {version}, this build reads {FORMAT_VERSION}"
+            )));
+        }
+        let number = |k: &str| -> Result<f64, SynthError> {
+            text(k)?
+                .parse::<f64>()
+                .map_err(|_| err(format!("metadata {k} is not a number")))
+        };
+        let get = |name: &str, dtype: Dtype, shape: &[Option<usize>]| {
+            let view = tensors
+                .tensor(name)
+                .map_err(|_| err(format!("tensor {name} missing")))?;
+            if view.dtype() != dtype {
+                return Err(err(format!(
+                    "tensor {name} is {:?}, expected {dtype:?}",
+                    view.dtype()
+                )));
+            }
+            let ok = view.shape().len() == shape.len()
+                && view
+                    .shape()
+                    .iter()
+                    .zip(shape)
+                    .all(|(a, b)| b.is_none_or(|b| b == *a));
+            if !ok {
+                return Err(err(format!(
+                    "tensor {name} has shape {:?}, expected {shape:?}",
+                    view.shape()
+                )));
+            }
+            Ok((view.shape().to_vec(), view.data()))
+        };
+        let f32s = |d: &[u8]| -> Vec<f32> {
+            d.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
+        let v3 = |d: &[u8]| -> Vec<[f32; 3]> {
+            f32s(d)
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect()
+        };
+        let v4 = |d: &[u8]| -> Vec<[f32; 4]> {
+            f32s(d)
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2], c[3]])
+                .collect()
+        };
+        let (shape, rest) = get("rest_positions", Dtype::F32, &[None, Some(3)])?;
+        let n = shape[0];
+        let (shape, faces) = get("faces", Dtype::U32, &[None, Some(3)])?;
+        let f = shape[0];
+        let (shape, positions) = get("positions", Dtype::F32, &[None, Some(n), Some(3)])?;
+        let t = shape[0];
+        let j = Some(JOINT_COUNT);
+        let (_, joints) = get("joint_positions", Dtype::F32, &[Some(t), j, Some(3)])?;
+        let (_, rest_joints) = get("rest_joints", Dtype::F32, &[j, Some(3)])?;
+        let (_, rotations) = get("joint_rotations", Dtype::F32, &[Some(t), j, Some(4)])?;
+        let (_, features) = get("pose_features", Dtype::F32, &[Some(t), Some(POSE_FEATURES)])?;
+        let (_, root_t) = get("root_translation", Dtype::F32, &[Some(t), Some(3)])?;
+        let (_, root_q) = get("root_orientation", Dtype::F32, &[Some(t), Some(4)])?;
+        let (_, rest_root) = get("rest_root", Dtype::F32, &[Some(3)])?;
+        let (_, beta) = get("beta", Dtype::F32, &[Some(BETA_LEN)])?;
+        let (_, beta_n) = get("beta_normalized", Dtype::F32, &[Some(BETA_LEN)])?;
+        let faces: Vec<[u32; 3]> = faces
+            .chunks_exact(12)
+            .map(|c| {
+                [0, 1, 2].map(|k| {
+                    u32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]])
+                })
+            })
+            .collect();
+        if faces.len() != f || faces.iter().flatten().any(|&i| i as usize >= n) {
+            return Err(err("a face indexes past the vertices".into()));
+        }
+        let arr = |d: &[u8]| -> [f32; BETA_LEN] {
+            let v = f32s(d);
+            std::array::from_fn(|i| v[i])
+        };
+        let rr = f32s(rest_root);
+        let seq = Sequence {
+            ids: SequenceIds {
+                body: text("body_id")?,
+                clip: text("clip_id")?,
+                category: text("category")?,
+                split: text("split")?,
+            },
+            variant: text("variant")?,
+            fps: number("fps")?,
+            height: number("height")?,
+            rest_positions: v3(rest),
+            faces,
+            positions: v3(positions),
+            joint_positions: v3(joints),
+            rest_joints: v3(rest_joints),
+            joint_rotations: v4(rotations),
+            pose_features: f32s(features),
+            root_translation: v3(root_t),
+            root_orientation: v4(root_q),
+            rest_root: [rr[0], rr[1], rr[2]],
+            beta: arr(beta),
+            beta_normalized: arr(beta_n),
+            max_soft_offset: f64::NAN,
+        };
+        if seq.positions.iter().flatten().any(|x| !x.is_finite()) {
+            return Err(err("positions hold a non-finite value".into()));
+        }
+        Ok(seq)
+    }
+}
+
+/// Connected components of a triangle mesh, numbered by decreasing area (component 0 is
+/// the main one), as the Poisson solver expects.
+pub fn components(positions: &[DVec3], faces: &[[u32; 3]]) -> Components {
+    let vertices = positions.len();
+    let mut parent: Vec<u32> = (0..vertices as u32).collect();
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            parent[x as usize] = parent[parent[x as usize] as usize];
+            x = parent[x as usize];
+        }
+        x
+    }
+    for t in faces {
+        let r0 = find(&mut parent, t[0]);
+        for &i in &t[1..] {
+            let r = find(&mut parent, i);
+            parent[r as usize] = r0;
+        }
+    }
+    let roots: Vec<u32> = (0..vertices as u32).map(|v| find(&mut parent, v)).collect();
+    let mut ids: HashMap<u32, usize> = HashMap::new();
+    for &r in &roots {
+        let next = ids.len();
+        ids.entry(r).or_insert(next);
+    }
+    let mut counts = vec![0.0f64; ids.len()];
+    for (t, a) in faces
+        .iter()
+        .zip(crate::geometry::face_areas(positions, faces))
+    {
+        counts[ids[&roots[t[0] as usize]]] += a;
+    }
+    let mut order: Vec<usize> = (0..ids.len()).collect();
+    order.sort_by(|&a, &b| counts[b].total_cmp(&counts[a]).then(a.cmp(&b)));
+    let mut rank = vec![0u32; ids.len()];
+    for (k, &c) in order.iter().enumerate() {
+        rank[c] = k as u32;
+    }
+    Components {
+        of_vertex: roots.iter().map(|r| rank[ids[r]]).collect(),
+        areas: order.iter().map(|&c| counts[c]).collect(),
+    }
+}
