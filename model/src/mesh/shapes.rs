@@ -166,6 +166,57 @@ pub fn uv_sphere(rings: u32, segments: u32, radius: f64) -> TriMesh {
     }
 }
 
+/// A cube with each face split into `n x n` quads (two triangles each), projected onto a
+/// sphere: `12 n^2` triangles of nearly even size and valence (a realistic sparsity pattern,
+/// unlike a UV sphere's poles).
+pub fn cube_sphere(n: u32, radius: f64) -> TriMesh {
+    let n = n.max(1);
+    let mut parts = Vec::new();
+    let axes = [
+        (DVec3::X, DVec3::Y, DVec3::Z),
+        (DVec3::NEG_X, DVec3::Z, DVec3::Y),
+        (DVec3::Y, DVec3::Z, DVec3::X),
+        (DVec3::NEG_Y, DVec3::X, DVec3::Z),
+        (DVec3::Z, DVec3::X, DVec3::Y),
+        (DVec3::NEG_Z, DVec3::Y, DVec3::X),
+    ];
+    for (normal, u, v) in axes {
+        // Orient each face so its triangles wind outward.
+        let (u, v) = if u.cross(v).dot(normal) > 0.0 {
+            (u, v)
+        } else {
+            (v, u)
+        };
+        let mut positions = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let (a, b) = (
+                    2.0 * i as f64 / n as f64 - 1.0,
+                    2.0 * j as f64 / n as f64 - 1.0,
+                );
+                positions.push(normal + a * u + b * v);
+            }
+        }
+        let id = |i: u32, j: u32| j * (n + 1) + i;
+        let mut triangles = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+        parts.push(TriMesh {
+            positions,
+            triangles,
+        });
+    }
+    let mut mesh = concat(&parts);
+    for p in &mut mesh.positions {
+        *p = p.normalize() * radius;
+    }
+    mesh
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
