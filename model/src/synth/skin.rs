@@ -26,8 +26,9 @@ use crate::poisson::SparseCholesky;
 /// Weights below this are dropped before renormalising (they only cost time).
 pub const MIN_WEIGHT: f64 = 0.01;
 
-/// Coupling strength `c` of the heat equation (Baran and Popovic use 1).
-const HEAT_COUPLING: f64 = 1.0;
+/// Coupling strength `c` of the heat equation. Baran and Popovic use 1; half that gives
+/// smoother joints on the coarse meshes of the dataset, and the nearest bone still dominates.
+const HEAT_COUPLING: f64 = 0.5;
 
 /// Skinning weights: for every vertex, the bones that move it and how much.
 #[derive(Debug, Clone, PartialEq)]
