@@ -3,8 +3,9 @@
 //!
 //! The body is posed in the world (root motion included, so soft tissue feels jumps and
 //! landings), then brought back in place: `p = q0^-1 (x - root) + rest_root`, with `q0` the
-//! root orientation and `root` the pelvis position scaled to the body (by the ratio of
-//! pelvis heights, so strides and jumps fit its legs). The networks see `p`; the world is
+//! root orientation and `root` the pelvis position on this body: the body's rest pelvis
+//! plus the motion's pelvis displacement from its own rest, scaled by the ratio of pelvis
+//! heights (so strides and jumps fit the legs). The networks see `p`; the world is
 //! `q0 (p - rest_root) + root` again.
 
 use std::collections::HashMap;
@@ -129,10 +130,14 @@ impl Sequence {
             ));
         }
         let root_scale = rest_root.y / motion_pelvis;
+        // The pelvis' displacement from the motion's rest, scaled: the rest pose maps to the
+        // body's rest pelvis exactly.
+        let motion_rest = motion.skeleton().rest_root();
+        let body_root = |f: &Frame| rest_root + (f.root - motion_rest) * root_scale;
         let rest = &body.mesh.positions;
         let n = rest.len();
         let skinned = |f: &Frame| {
-            let pose = rig.pose(f, f.root * root_scale);
+            let pose = rig.pose(f, body_root(f));
             let x = skin::linear_blend(rest, &body.weights, rig, &pose);
             (pose, x)
         };
@@ -149,17 +154,19 @@ impl Sequence {
         // springs start in equilibrium instead of being kicked by a start-up jerk.
         let (_, x0) = skinned(&frames[0]);
         let (_, x1) = skinned(&frames[1.min(t_count - 1)]);
-        let mut prev1: Vec<DVec3> = x0.iter().zip(&x1).map(|(a, b)| *a * 2.0 - *b).collect();
+        // (Written with the velocity so a still start gives exactly zero acceleration.)
+        let velocity: Vec<DVec3> = x0.iter().zip(&x1).map(|(a, b)| *b - *a).collect();
+        let mut prev1: Vec<DVec3> = x0.iter().zip(&velocity).map(|(x, v)| *x - *v).collect();
         let mut prev2: Vec<DVec3> = x0
             .iter()
-            .zip(&x1)
-            .map(|(a, b)| *a * 3.0 - *b * 2.0)
+            .zip(&velocity)
+            .map(|(x, v)| *x - *v * 2.0)
             .collect();
         let mut accel = vec![DVec3::ZERO; n];
         let mut offsets = Vec::with_capacity(n);
         for f in frames {
             let (pose, x) = skinned(f);
-            let root = f.root * root_scale;
+            let root = body_root(f);
             let q0 = f.rotations[0];
             let unturn = q0.inverse();
             if options.soft_tissue {
@@ -174,10 +181,10 @@ impl Sequence {
             }
             for (xi, oi) in x.iter().zip(&offsets) {
                 max_soft_offset = max_soft_offset.max(oi.length());
-                positions.push(f3(unturn * (*xi + *oi - root) + rest_root));
+                positions.push(f3(rest_root + unturn * (*xi + *oi - root)));
             }
             for j in 0..JOINT_COUNT {
-                joint_positions.push(f3(unturn * (pose.heads[j] - root) + rest_root));
+                joint_positions.push(f3(rest_root + unturn * (pose.heads[j] - root)));
                 joint_rotations.push(q4(f.rotations[j]));
             }
             root_translation.push(f3(root));
