@@ -419,13 +419,16 @@ impl Sequence {
         .collect();
         // Write to a temporary name and rename, so an interrupted build leaves no file
         // that looks complete.
-        let tmp = path.with_extension("safetensors.tmp");
-        safetensors::serialize_to_file(views, Some(metadata), &tmp)
+        let mut bytes = safetensors::serialize(views, Some(metadata))
             .map_err(|e| format_error(e.to_string()))?;
-        std::fs::rename(&tmp, path).map_err(|source| SynthError::Io {
+        canonical_header(&mut bytes).map_err(format_error)?;
+        let tmp = path.with_extension("safetensors.tmp");
+        let io = |source| SynthError::Io {
             path: path.to_path_buf(),
             source,
-        })
+        };
+        std::fs::write(&tmp, &bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
     }
 
     /// Reads a sequence written by [`Sequence::save`], checking every tensor's dtype and
@@ -562,6 +565,62 @@ impl Sequence {
         }
         Ok(seq)
     }
+}
+
+/// Rewrites a safetensors header with its JSON keys sorted. The metadata arrives as a
+/// `HashMap`, whose order changes from run to run; sorted, the same sequence gives the same
+/// bytes. Reordering keeps the header's length, so the data offsets stay valid.
+fn canonical_header(bytes: &mut [u8]) -> Result<(), String> {
+    fn write(value: &serde_json::Value, out: &mut String) {
+        match value {
+            serde_json::Value::Object(map) => {
+                let mut keys: Vec<&String> = map.keys().collect();
+                keys.sort();
+                out.push('{');
+                for (k, key) in keys.into_iter().enumerate() {
+                    if k > 0 {
+                        out.push(',');
+                    }
+                    out.push_str(&serde_json::Value::String(key.clone()).to_string());
+                    out.push(':');
+                    write(&map[key], out);
+                }
+                out.push('}');
+            }
+            serde_json::Value::Array(items) => {
+                out.push('[');
+                for (k, item) in items.iter().enumerate() {
+                    if k > 0 {
+                        out.push(',');
+                    }
+                    write(item, out);
+                }
+                out.push(']');
+            }
+            other => out.push_str(&other.to_string()),
+        }
+    }
+    let n = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as usize)
+        .ok_or("file shorter than its header length")?;
+    let header = bytes
+        .get(8..8 + n)
+        .ok_or("header past the end of the file")?;
+    let text = std::str::from_utf8(header).map_err(|e| e.to_string())?;
+    let json = text.trim_end_matches(' ');
+    let value: serde_json::Value = serde_json::from_str(json).map_err(|e| e.to_string())?;
+    let mut sorted = String::with_capacity(json.len());
+    write(&value, &mut sorted);
+    if sorted.len() != json.len() {
+        return Err(format!(
+            "canonical header is {} bytes, the original {}",
+            sorted.len(),
+            json.len()
+        ));
+    }
+    bytes[8..8 + sorted.len()].copy_from_slice(sorted.as_bytes());
+    Ok(())
 }
 
 /// Connected components of a triangle mesh, numbered by decreasing area (component 0 is

@@ -1,0 +1,297 @@
+//! Sequences and the dataset: deterministic for a seed, root motion kept apart, the file
+//! format round-trips and rejects damage, Jacobians integrate back through the Poisson
+//! solve, and the dataset's splits hold out bodies and clips.
+
+use std::path::{Path, PathBuf};
+
+use glam::{DQuat, DVec3};
+use trj::motion::skeleton::{JOINT_COUNT, Joint};
+use trj::motion::{Frame, Motion, Skeleton};
+use trj::synth::dataset::{self, Dataset, DatasetOptions, Split};
+use trj::synth::sequence::{SequenceIds, SequenceOptions};
+use trj::synth::{Body, BodyOptions, Sequence, SynthError, Variant};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("trj_synth_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A procedural motion: walking forward with swinging arms, bending knees and a turn.
+fn procedural(frames: usize) -> Motion {
+    let skeleton = Skeleton::canonical();
+    let rest = Frame::rest(&skeleton);
+    let frames = (0..frames)
+        .map(|t| {
+            let s = t as f64 / 30.0;
+            let mut f = rest;
+            f.root += DVec3::new(0.1 * s, 0.04 * (6.0 * s).sin(), 1.2 * s);
+            f.rotations[0] = DQuat::from_rotation_y(0.4 * s);
+            let swing = 0.7 * (4.0 * s).sin();
+            f.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-1.1 + swing);
+            f.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(1.1 + swing);
+            f.rotations[Joint::LeftKnee as usize] =
+                DQuat::from_rotation_x(0.6 * (1.0 - (4.0 * s).cos()));
+            f.rotations[Joint::LeftHip as usize] = DQuat::from_rotation_x(-0.5 * swing);
+            f.rotations[Joint::Spine2 as usize] = DQuat::from_rotation_y(0.3 * swing);
+            f
+        })
+        .collect();
+    Motion::new(30.0, skeleton, frames).unwrap()
+}
+
+fn body(seed: u64, variant: Variant) -> Body {
+    let plan = &dataset::plan_bodies(seed, 1, 0).unwrap()[0];
+    Body::generate(&BodyOptions {
+        beta: plan.beta,
+        variant,
+        faces: 700,
+    })
+    .unwrap()
+}
+
+fn ids() -> SequenceIds {
+    SequenceIds {
+        body: "body_000".into(),
+        clip: "procedural".into(),
+        category: "walk".into(),
+        split: "train".into(),
+    }
+}
+
+fn simulate(body: &Body, motion: &Motion) -> Sequence {
+    Sequence::simulate(body, motion, ids(), &SequenceOptions::default()).unwrap()
+}
+
+#[test]
+fn ground_truth_is_deterministic_for_a_seed() {
+    let motion = procedural(60);
+    let a = simulate(&body(11, Variant::Human), &motion);
+    let b = simulate(&body(11, Variant::Human), &motion);
+    assert_eq!(a, b);
+    let dir = temp_dir("determinism");
+    a.save(&dir.join("a.safetensors")).unwrap();
+    b.save(&dir.join("b.safetensors")).unwrap();
+    assert_eq!(
+        std::fs::read(dir.join("a.safetensors")).unwrap(),
+        std::fs::read(dir.join("b.safetensors")).unwrap()
+    );
+    let c = simulate(&body(12, Variant::Human), &motion);
+    assert_ne!(
+        a.rest_positions, c.rest_positions,
+        "another seed, another body"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn root_motion_is_kept_apart_and_the_world_is_recovered() {
+    let b = body(13, Variant::Tail);
+    let motion = procedural(45);
+    let seq = simulate(&b, &motion);
+    let rest_root = b.rig.rest_root();
+    let plain = Sequence::simulate(
+        &b,
+        &motion,
+        ids(),
+        &SequenceOptions {
+            soft_tissue: false,
+            ..SequenceOptions::default()
+        },
+    )
+    .unwrap();
+    for t in 0..seq.frames() {
+        // In place: the pelvis never leaves its rest position.
+        let pelvis = seq.frame_joints(t)[0];
+        let p = DVec3::new(pelvis[0] as f64, pelvis[1] as f64, pelvis[2] as f64);
+        assert!(p.distance(rest_root) < 1e-6, "frame {t}: pelvis at {p}");
+        // The world is the root transform of the in-place body; with plain skinning the
+        // pelvis-driven vertices follow the root rigidly.
+        let root = seq.root_transform(t);
+        let world = plain.world_positions(t);
+        let expected_root = rest_root
+            + (motion.frames()[t].root - motion.skeleton().rest_root())
+                * (rest_root.y / motion.skeleton().rest_root().y);
+        assert!(root.translation.distance(expected_root) < 1e-5);
+        let dominant = b.weights.dominant();
+        for (v, x) in world.iter().enumerate() {
+            if b.weights.weight(v, Joint::Pelvis as usize) > 0.999 && dominant[v] == 0 {
+                let r = b.mesh.positions[v];
+                let expected = root.orientation * (r - rest_root) + root.translation;
+                assert!(x.distance(expected) < 1e-5, "frame {t} vertex {v}");
+            }
+        }
+    }
+    assert_eq!(seq.pose_features.len(), seq.frames() * 63);
+    assert_eq!(seq.joint_rotations.len(), seq.frames() * JOINT_COUNT);
+}
+
+#[test]
+fn jacobians_integrate_back_to_the_ground_truth() {
+    for variant in [Variant::Human, Variant::FourArms] {
+        let b = body(14, variant);
+        let seq = simulate(&b, &procedural(40));
+        let frames: Vec<usize> = (0..seq.frames()).step_by(7).collect();
+        let error = seq.poisson_error(&frames).unwrap();
+        assert!(
+            error < 1e-5,
+            "{variant:?}: Poisson round trip off by {error} m"
+        );
+        // The Jacobians are those of the stored positions, and at a moving frame they are
+        // not the rest frames.
+        let op = seq.jacobian_operator();
+        let j = seq.jacobians(20);
+        assert_eq!(j.len(), seq.face_count());
+        let moved = j
+            .iter()
+            .zip(op.rest())
+            .map(|(a, b)| (*a - *b).to_cols_array().iter().map(|x| x * x).sum::<f64>())
+            .fold(0.0, f64::max);
+        assert!(moved > 0.1);
+        assert!(seq.poisson_error(&[seq.frames()]).is_err());
+    }
+}
+
+#[test]
+fn the_file_round_trips_and_damage_is_a_typed_error() {
+    let seq = simulate(&body(15, Variant::Human), &procedural(20));
+    let dir = temp_dir("roundtrip");
+    let path = dir.join("s.safetensors");
+    seq.save(&path).unwrap();
+    let back = Sequence::load(&path).unwrap();
+    assert!(back.max_soft_offset.is_nan());
+    let mut expected = seq.clone();
+    expected.max_soft_offset = back.max_soft_offset;
+    assert_eq!(format!("{back:?}"), format!("{expected:?}"));
+
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(matches!(
+        Sequence::load(&cut),
+        Err(SynthError::Format { .. })
+    ));
+    std::fs::write(&cut, b"not a tensor file").unwrap();
+    assert!(matches!(
+        Sequence::load(&cut),
+        Err(SynthError::Format { .. })
+    ));
+    assert!(matches!(
+        Sequence::load(&dir.join("missing.safetensors")),
+        Err(SynthError::Io { .. })
+    ));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Copies shared clips into a clip folder; false (skip) when one is missing.
+fn copy_clips(dir: &Path, clips: &[&str]) -> bool {
+    for c in clips {
+        let Some(src) = trj::data::shared_file(&format!("mocap/{c}")) else {
+            return false;
+        };
+        let dst = dir.join(c);
+        std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+        std::fs::copy(&src, &dst).unwrap();
+    }
+    true
+}
+
+#[test]
+fn the_dataset_is_deterministic_and_holds_out_bodies_and_clips() {
+    let root = temp_dir("dataset");
+    let clips = root.join("clips");
+    if !copy_clips(
+        &clips,
+        &[
+            "run/cmu_09_01_run_mb.bvh",
+            "run/cmu_09_05_run_mb.bvh",
+            "jumping_jacks/cmu_jumping_jacks_max30.bvh",
+        ],
+    ) {
+        return;
+    }
+    let options = |out: &str| DatasetOptions {
+        clips: clips.clone(),
+        out: root.join(out),
+        bodies: 3,
+        variants: 1,
+        seed: 5,
+        faces: 600,
+        max_clip_seconds: 4.0,
+        check_frames: 2,
+        ..DatasetOptions::default()
+    };
+    let manifest = dataset::build(&options("a")).unwrap();
+    // Bodies: one training human, one held-out human, one variant.
+    let splits: Vec<Split> = manifest.bodies.iter().map(|b| b.split).collect();
+    assert_eq!(splits, [Split::Train, Split::Test, Split::TestVariant]);
+    assert_ne!(manifest.bodies[2].variant, Variant::Human);
+    // Clips: every category has training and held-out clips, never the same ones.
+    for category in ["run", "jumping_jacks"] {
+        let of = |split: Split| -> Vec<&str> {
+            manifest
+                .clips
+                .iter()
+                .filter(|c| c.category == category && c.split == split)
+                .map(|c| c.id.as_str())
+                .collect()
+        };
+        let (train, test) = (of(Split::Train), of(Split::Test));
+        assert!(!train.is_empty() && !test.is_empty(), "{category}");
+        assert!(train.iter().all(|c| !test.contains(c)));
+    }
+    // Sequences: held-out bodies only see held-out clips.
+    let clip_split = |id: &str| manifest.clips.iter().find(|c| c.id == id).unwrap().split;
+    for s in &manifest.sequences {
+        let expected = if s.split == Split::Train {
+            Split::Train
+        } else {
+            Split::Test
+        };
+        assert_eq!(clip_split(&s.clip), expected, "{}", s.file);
+        assert!(s.poisson_error < 1e-5, "{}: {}", s.file, s.poisson_error);
+    }
+    assert_eq!(
+        manifest.splits.values().sum::<usize>(),
+        manifest.sequences.len()
+    );
+    assert_eq!(manifest.splits.len(), 3);
+
+    let opened = Dataset::open(root.join("a")).unwrap();
+    // (JSON keeps floats to within an ulp, so compare what does not round.)
+    assert_eq!(opened.manifest.sequences.len(), manifest.sequences.len());
+    assert_eq!(opened.manifest.clips, manifest.clips);
+    let entry = opened.sequences(Split::TestVariant).next().unwrap();
+    let seq = opened.load(entry).unwrap();
+    assert_eq!(seq.frames(), entry.frames);
+    assert_eq!(seq.vertex_count(), entry.vertices);
+    assert_eq!(seq.ids.split, "test_variant");
+
+    // Same seed, same bytes.
+    let again = dataset::build(&options("b")).unwrap();
+    assert_eq!(again, manifest);
+    assert_eq!(
+        std::fs::read(root.join("a/manifest.json")).unwrap(),
+        std::fs::read(root.join("b/manifest.json")).unwrap()
+    );
+    for s in &manifest.sequences {
+        assert_eq!(
+            std::fs::read(root.join("a").join(&s.file)).unwrap(),
+            std::fs::read(root.join("b").join(&s.file)).unwrap(),
+            "{}",
+            s.file
+        );
+    }
+    // Bad options are errors, not panics.
+    let mut bad = options("c");
+    bad.faces = 0;
+    assert!(matches!(
+        dataset::build(&bad),
+        Err(SynthError::InvalidFaces(0))
+    ));
+    let mut bad = options("c");
+    bad.clips = root.join("nowhere");
+    assert!(dataset::build(&bad).is_err());
+    let _ = std::fs::remove_dir_all(root);
+}
