@@ -7,8 +7,10 @@
 //! is used, so only its query is computed: the same value as the full layer's first row, at
 //! a fraction of the cost.
 
+use crate::layers::Dense;
+use candle_core::Module;
 use candle_core::{D, Result, Tensor};
-use candle_nn::{LayerNorm, Linear, Module, VarBuilder, layer_norm, linear};
+use candle_nn::{LayerNorm, VarBuilder, layer_norm};
 
 /// Sinusoidal encoding of times in `[0, 1)`: `[sin(2^k pi t), cos(2^k pi t)]`, `(T, width)`.
 pub fn time_encoding(times: &[f32], width: usize, device: &candle_core::Device) -> Result<Tensor> {
@@ -30,14 +32,14 @@ pub fn time_encoding(times: &[f32], width: usize, device: &candle_core::Device) 
 /// One attention encoder.
 #[derive(Debug, Clone)]
 pub struct WindowEncoder {
-    input: Linear,
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    o: Linear,
+    input: Dense,
+    q: Dense,
+    k: Dense,
+    v: Dense,
+    o: Dense,
     norm1: LayerNorm,
-    ff1: Linear,
-    ff2: Linear,
+    ff1: Dense,
+    ff2: Dense,
     norm2: LayerNorm,
     heads: usize,
 }
@@ -50,14 +52,14 @@ impl WindowEncoder {
             candle_core::bail!("attention width {dim} is not divisible by {heads} heads");
         }
         Ok(Self {
-            input: linear(input, dim, vb.pp("input"))?,
-            q: linear(dim, dim, vb.pp("q"))?,
-            k: linear(dim, dim, vb.pp("k"))?,
-            v: linear(dim, dim, vb.pp("v"))?,
-            o: linear(dim, dim, vb.pp("o"))?,
+            input: Dense::new(input, dim, vb.pp("input"))?,
+            q: Dense::new(dim, dim, vb.pp("q"))?,
+            k: Dense::new(dim, dim, vb.pp("k"))?,
+            v: Dense::new(dim, dim, vb.pp("v"))?,
+            o: Dense::new(dim, dim, vb.pp("o"))?,
             norm1: layer_norm(dim, 1e-5, vb.pp("norm1"))?,
-            ff1: linear(dim, ff, vb.pp("ff1"))?,
-            ff2: linear(ff, dim, vb.pp("ff2"))?,
+            ff1: Dense::new(dim, ff, vb.pp("ff1"))?,
+            ff2: Dense::new(ff, dim, vb.pp("ff2"))?,
             norm2: layer_norm(dim, 1e-5, vb.pp("norm2"))?,
             heads,
         })

@@ -23,6 +23,7 @@ pub mod data;
 pub mod eval;
 pub mod geometry;
 pub mod jacobians;
+pub mod layers;
 pub mod mesh;
 pub mod model;
 pub mod motion;
@@ -34,4 +35,4 @@ pub mod synth;
 pub mod train;
 pub mod wks;
 
-pub(crate) use model::zeros_linear;
+pub(crate) use model::outer_sum;

@@ -97,10 +97,13 @@ impl Default for ModelConfig {
             beta_dim: 10,
             wks_energies: 16,
             wks_eigenpairs: 32,
-            pointnet_hidden: 64,
-            pointnet_out: 32,
-            primary_widths: [128, 128, 64],
-            residual_widths: [64, 64],
+            pointnet_hidden: 32,
+            pointnet_out: 16,
+            // Far narrower than the reference (512, 256, 128): the per-face MLP runs on
+            // T x F rows every window, and this width keeps training within an hour on two
+            // CPU cores and inference real-time.
+            primary_widths: [64, 64, 32],
+            residual_widths: [32, 32],
             attention_dim: 32,
             attention_heads: 2,
             attention_ff: 32,
@@ -116,16 +119,20 @@ impl ModelConfig {
     }
 }
 
-/// A linear layer whose weights and bias start at zero (so the network starts at the rest
-/// pose, as the reference implementation does).
-pub(crate) fn zeros_linear(
-    input: usize,
-    output: usize,
-    vb: VarBuilder,
-) -> candle_core::Result<candle_nn::Linear> {
-    let w = vb.get_with_hints((output, input), "weight", candle_nn::Init::Const(0.0))?;
-    let b = vb.get_with_hints(output, "bias", candle_nn::Init::Const(0.0))?;
-    Ok(candle_nn::Linear::new(w, Some(b)))
+/// `out[t, f] = face[f] + time[t]`, `(F, w)` and `(T, w)` to `(T, F, w)`: the split first
+/// layer of `f_P` and `f_R`. Written as two rank-1 matrix products rather than a broadcast
+/// add because candle's backward of a broadcast is a strided reduction that dominated
+/// training time; the products' backward are matrix products too.
+pub(crate) fn outer_sum(face: &Tensor, time: &Tensor) -> candle_core::Result<Tensor> {
+    let (f, w) = face.dims2()?;
+    let t = time.dim(0)?;
+    let ones_t = Tensor::ones((t, 1), face.dtype(), face.device())?;
+    let a = ones_t
+        .matmul(&face.reshape((1, f * w))?)?
+        .reshape((t, f, w))?;
+    let ones_f = Tensor::ones((t, f, 1), time.dtype(), time.device())?;
+    let b = ones_f.matmul(&time.reshape((t, 1, w))?)?;
+    a + b
 }
 
 /// The networks.
@@ -505,7 +512,7 @@ pub fn save_weights(
 }
 
 /// Re-initialises every variable of a freshly built model from a seeded generator, so training
-/// is reproducible (candle's CPU generator cannot be seeded). Linear weights get Xavier-normal
+/// is reproducible (candle's CPU generator cannot be seeded). Dense weights get Xavier-normal
 /// values and biases zero; layers built as zero (the last layers of `f_P` and `f_R`) and layer
 /// norms keep their values.
 pub fn seed_variables(varmap: &candle_nn::VarMap, seed: u64) -> Result<(), ModelError> {

@@ -5,14 +5,16 @@
 //! face, together with the precomputed Wave Kernel Signature. The shape code `beta` is
 //! predicted from the global feature, so any mesh gets one.
 
+use crate::layers::Dense;
+use candle_core::Module;
 use candle_core::{D, Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder, linear};
+use candle_nn::VarBuilder;
 
 /// The PointNet feature network.
 #[derive(Debug, Clone)]
 pub struct PointNet {
-    layers: [Linear; 3],
-    out: Linear,
+    layers: [Dense; 3],
+    out: Dense,
 }
 
 impl PointNet {
@@ -20,11 +22,11 @@ impl PointNet {
     pub fn new(hidden: usize, out: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
             layers: [
-                linear(6, hidden, vb.pp("l0"))?,
-                linear(hidden, hidden, vb.pp("l1"))?,
-                linear(hidden, hidden, vb.pp("l2"))?,
+                Dense::new(6, hidden, vb.pp("l0"))?,
+                Dense::new(hidden, hidden, vb.pp("l1"))?,
+                Dense::new(hidden, hidden, vb.pp("l2"))?,
             ],
-            out: linear(hidden, out, vb.pp("out"))?,
+            out: Dense::new(hidden, out, vb.pp("out"))?,
         })
     }
 
@@ -43,16 +45,16 @@ impl PointNet {
 /// Predicts the shape code `beta` from the PointNet global feature.
 #[derive(Debug, Clone)]
 pub struct BetaPredictor {
-    hidden: Linear,
-    out: Linear,
+    hidden: Dense,
+    out: Dense,
 }
 
 impl BetaPredictor {
     /// `input` the global feature width, `beta` the shape-code width.
     pub fn new(input: usize, hidden: usize, beta: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
-            hidden: linear(input, hidden, vb.pp("hidden"))?,
-            out: linear(hidden, beta, vb.pp("out"))?,
+            hidden: Dense::new(input, hidden, vb.pp("hidden"))?,
+            out: Dense::new(hidden, beta, vb.pp("out"))?,
         })
     }
 

@@ -6,17 +6,19 @@
 //! character, computed once) and a per-frame part (`M_t`: shared by all faces), which is
 //! exactly the same affine map as one layer over the concatenation.
 
-use crate::zeros_linear;
+use crate::layers::Dense;
+use crate::outer_sum;
+use candle_core::Module;
 use candle_core::{Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder, linear, linear_no_bias};
+use candle_nn::VarBuilder;
 
 /// The primary posing network.
 #[derive(Debug, Clone)]
 pub struct PrimaryNet {
-    face_in: Linear,
-    pose_in: Linear,
-    hidden: [Linear; 2],
-    out: Linear,
+    face_in: Dense,
+    pose_in: Dense,
+    hidden: [Dense; 2],
+    out: Dense,
 }
 
 impl PrimaryNet {
@@ -28,13 +30,13 @@ impl PrimaryNet {
         vb: VarBuilder,
     ) -> Result<Self> {
         Ok(Self {
-            face_in: linear(face_dim, widths[0], vb.pp("face_in"))?,
-            pose_in: linear_no_bias(pose_dim, widths[0], vb.pp("pose_in"))?,
+            face_in: Dense::new(face_dim, widths[0], vb.pp("face_in"))?,
+            pose_in: Dense::no_bias(pose_dim, widths[0], vb.pp("pose_in"))?,
             hidden: [
-                linear(widths[0], widths[1], vb.pp("h1"))?,
-                linear(widths[1], widths[2], vb.pp("h2"))?,
+                Dense::new(widths[0], widths[1], vb.pp("h1"))?,
+                Dense::new(widths[1], widths[2], vb.pp("h2"))?,
             ],
-            out: zeros_linear(widths[2], 9, vb.pp("out"))?,
+            out: Dense::zeros(widths[2], 9, vb.pp("out"))?,
         })
     }
 
@@ -47,12 +49,8 @@ impl PrimaryNet {
     /// `(T, F, 9)`.
     pub fn forward(&self, face_part: &Tensor, poses: &Tensor, j0: &Tensor) -> Result<Tensor> {
         let (t, f) = (poses.dim(0)?, face_part.dim(0)?);
-        let pose = self.pose_in.forward(poses)?.unsqueeze(1)?;
-        let mut h = face_part
-            .unsqueeze(0)?
-            .broadcast_add(&pose)?
-            .relu()?
-            .reshape((t * f, ()))?;
+        let pose = self.pose_in.forward(poses)?;
+        let mut h = outer_sum(face_part, &pose)?.relu()?.reshape((t * f, ()))?;
         for l in &self.hidden {
             h = l.forward(&h)?.relu()?;
         }

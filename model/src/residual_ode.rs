@@ -8,17 +8,19 @@
 //! boundaries: `J^R_k = carry + dt * sum_{i<k} f_R(t_i)` and the next window starts from
 //! `carry + dt * sum_i f_R(t_i)`.
 
-use crate::zeros_linear;
+use crate::layers::Dense;
+use crate::outer_sum;
+use candle_core::Module;
 use candle_core::{Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder, linear, linear_no_bias};
+use candle_nn::VarBuilder;
 
 /// The residual velocity network `f_R`.
 #[derive(Debug, Clone)]
 pub struct ResidualOde {
-    face_in: Linear,
-    time_in: Linear,
-    hidden: Linear,
-    out: Linear,
+    face_in: Dense,
+    time_in: Dense,
+    hidden: Dense,
+    out: Dense,
 }
 
 impl ResidualOde {
@@ -30,19 +32,19 @@ impl ResidualOde {
         vb: VarBuilder,
     ) -> Result<Self> {
         Ok(Self {
-            face_in: linear(face_dim, widths[0], vb.pp("face_in"))?,
-            time_in: linear_no_bias(time_dim, widths[0], vb.pp("time_in"))?,
-            hidden: linear(widths[0], widths[1], vb.pp("h1"))?,
-            out: zeros_linear(widths[1], 9, vb.pp("out"))?,
+            face_in: Dense::new(face_dim, widths[0], vb.pp("face_in"))?,
+            time_in: Dense::no_bias(time_dim, widths[0], vb.pp("time_in"))?,
+            hidden: Dense::new(widths[0], widths[1], vb.pp("h1"))?,
+            out: Dense::zeros(widths[1], 9, vb.pp("out"))?,
         })
     }
 
     /// Velocities `(T, F, 9)` from per-face inputs `(F, face_dim)` and times `(T, time_dim)`.
     pub fn velocity(&self, face_inputs: &Tensor, times: &Tensor) -> Result<Tensor> {
         let (t, f) = (times.dim(0)?, face_inputs.dim(0)?);
-        let face = self.face_in.forward(face_inputs)?.unsqueeze(0)?;
-        let time = self.time_in.forward(times)?.unsqueeze(1)?;
-        let h = face.broadcast_add(&time)?.relu()?.reshape((t * f, ()))?;
+        let face = self.face_in.forward(face_inputs)?;
+        let time = self.time_in.forward(times)?;
+        let h = outer_sum(&face, &time)?.relu()?.reshape((t * f, ()))?;
         let h = self.hidden.forward(&h)?.relu()?;
         self.out.forward(&h)?.reshape((t, f, 9))
     }

@@ -134,14 +134,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             break;
         };
         history.push([loss.vertex, loss.jacobian, loss.beta]);
-        bar.println(format!(
+        let line = format!(
             "epoch {:>3}: vertex {:.3e} (rms {:.2} cm), jacobian {:.3e}, beta {:.3e}, lr {lr:.1e}",
             epoch + 1,
             loss.vertex,
             100.0 * loss.vertex.sqrt(),
             loss.jacobian,
             loss.beta
-        ));
+        );
+        if bar.is_hidden() {
+            println!("{line}")
+        } else {
+            bar.println(line)
+        }
         // Reduce on plateau (x0.7, patience 2), as the reference implementation does.
         if loss.vertex < best * 0.999 {
             best = loss.vertex;
