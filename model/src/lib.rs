@@ -22,6 +22,7 @@ pub mod attention;
 pub mod data;
 pub mod eval;
 pub mod geometry;
+pub mod inference;
 pub mod jacobians;
 pub mod layers;
 pub mod mesh;

@@ -366,3 +366,53 @@ fn same_seed_same_model_and_weights_round_trip() {
     assert!(err.contains("does not match its architecture"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn animator_windows_equal_the_rollout() {
+    let (model, _vm) = live_model(ModelKind::Trj, 21);
+    let geo = geometry(&model.config);
+    let model = std::sync::Arc::new(model);
+    let mut animator = trj::inference::Animator::new(model.clone(), geo.surface.clone()).unwrap();
+    let poses = poses(20, 0.2);
+    let sample = trj::train::Sample {
+        name: "x".into(),
+        category: "x".into(),
+        geometry: geo.clone(),
+        poses: poses.clone(),
+        positions: Tensor::zeros(
+            (20, geo.surface.positions.len(), 3),
+            DType::F32,
+            &Device::Cpu,
+        )
+        .unwrap(),
+        jacobians: Tensor::zeros((20, geo.face_count(), 9), DType::F32, &Device::Cpu).unwrap(),
+        beta: None,
+    };
+    let reference: Vec<f32> = trj::eval::rollout(&model, &sample, &poses)
+        .unwrap()
+        .positions
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let rows: Vec<Vec<f32>> = poses.to_vec2().unwrap();
+    let c = geo.solver.centroid(&geo.surface.positions);
+    let v = geo.surface.positions.len();
+    let mut frame = 0;
+    for chunk in rows.chunks(8) {
+        for x in animator.next_window(chunk).unwrap() {
+            for (i, p) in x.iter().enumerate() {
+                for d in 0..3 {
+                    assert!(
+                        ((p[d] - c[d]) as f32 - reference[(frame * v + i) * 3 + d]).abs() < 1e-5
+                    );
+                }
+            }
+            frame += 1;
+        }
+    }
+    assert_eq!(frame, 20);
+    // Bad poses are refused without touching the state.
+    assert!(animator.next_window(&[vec![0.0; 4]]).is_err());
+    assert!(animator.next_window(&[vec![f32::NAN; 5]]).is_err());
+}

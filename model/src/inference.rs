@@ -1,0 +1,107 @@
+//! The inference API the engine uses (no Bevy here): prepare a character once, then produce
+//! the next window of vertex positions from the next motion frames, carrying the residual
+//! state. Training and evaluation run the same [`TrjModel::forward_window`].
+
+use crate::mesh::Surface;
+use crate::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
+use crate::motion::RootTransform;
+use candle_core::Tensor;
+use glam::DVec3;
+use std::sync::Arc;
+
+/// One animated character: its prepared geometry, the model's per-character tensors and the
+/// state carried between windows.
+#[derive(Debug, Clone)]
+pub struct Animator {
+    model: Arc<TrjModel>,
+    geometry: CharacterGeometry,
+    tensors: CharacterTensors,
+    state: WindowState,
+    rest_centroid: DVec3,
+}
+
+impl Animator {
+    /// Prepares a surface (operators, factorisation, features): the expensive step, done once.
+    pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
+        let geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
+        let tensors = model.character(&geometry)?;
+        let state = WindowState::start(geometry.face_count(), model.device())?;
+        let rest_centroid = geometry.solver.centroid(&geometry.surface.positions);
+        Ok(Self {
+            model,
+            geometry,
+            tensors,
+            state,
+            rest_centroid,
+        })
+    }
+
+    /// The prepared geometry.
+    pub fn geometry(&self) -> &CharacterGeometry {
+        &self.geometry
+    }
+
+    /// Frames per window.
+    pub fn window(&self) -> usize {
+        self.model.config.window
+    }
+
+    /// Forgets the residual state (a new sequence or a motion switch starts from the pose
+    /// prediction alone).
+    pub fn reset(&mut self) -> Result<(), ModelError> {
+        self.state = WindowState::start(self.geometry.face_count(), self.model.device())?;
+        Ok(())
+    }
+
+    /// The next window: `poses` holds `T <= window` frames of pose features (each
+    /// `pose_dim` long). Returns, per frame, the surface positions in the canonical frame,
+    /// in place (the root transform not applied), placed at the rest pose's centroid.
+    pub fn next_window(&mut self, poses: &[Vec<f32>]) -> Result<Vec<Vec<DVec3>>, ModelError> {
+        let p = self.model.config.pose_dim;
+        if let Some(bad) = poses
+            .iter()
+            .find(|f| f.len() != p || f.iter().any(|x| !x.is_finite()))
+        {
+            return Err(ModelError::Input(format!(
+                "a pose has {} values or non-finite ones; the model takes {p}",
+                bad.len()
+            )));
+        }
+        let flat: Vec<f32> = poses.iter().flatten().copied().collect();
+        let poses = Tensor::from_vec(flat, (poses.len(), p), self.model.device())?;
+        let (out, next) =
+            self.model
+                .forward_window(&self.geometry, &self.tensors, &poses, &self.state)?;
+        let x: Vec<f32> = out.positions.flatten_all()?.to_vec1()?;
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::Input(
+                "the window produced non-finite positions".into(),
+            ));
+        }
+        self.state = next;
+        let v = self.geometry.surface.positions.len();
+        Ok(x.chunks_exact(3 * v)
+            .map(|frame| {
+                frame
+                    .chunks_exact(3)
+                    .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + self.rest_centroid)
+                    .collect()
+            })
+            .collect())
+    }
+
+    /// Surface positions of one frame taken to the imported vertex buffer in the avatar's own
+    /// frame and units, after the root transform (in the canonical frame) is applied.
+    pub fn to_imported(&self, positions: &[DVec3], root: Option<&RootTransform>) -> Vec<DVec3> {
+        let surface = &self.geometry.surface;
+        surface
+            .expand(positions)
+            .into_iter()
+            .map(|p| {
+                surface
+                    .normalization
+                    .inverse_point(root.map_or(p, |r| r.apply(p)))
+            })
+            .collect()
+    }
+}
