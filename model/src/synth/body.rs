@@ -572,8 +572,8 @@ fn build(beta: &Beta, variant: Variant) -> (Rig, Vec<Primitive>) {
         _ => {}
     }
     let g = beta.weight;
-    let torso = 0.92 + 0.3 * g;
-    let limb = thick * (0.9 + 0.35 * g);
+    let torso = 0.88 + 0.45 * g;
+    let limb = thick * (0.88 + 0.45 * g);
 
     // Rest joint positions: canonical offsets with the segment factors of beta.
     let canonical = Skeleton::canonical();
@@ -741,8 +741,8 @@ fn build(beta: &Beta, variant: Variant) -> (Rig, Vec<Primitive>) {
         cone(
             jp(Neck) + v(0.0, -0.04, 0.0),
             jp(Head) + v(0.0, 0.01, 0.0),
-            0.054 * neck_thick * (0.92 + 0.25 * g),
-            0.047 * neck_thick,
+            0.058 * neck_thick * (0.92 + 0.25 * g),
+            0.05 * neck_thick,
         ),
         Neck as usize,
         0.05,
@@ -750,7 +750,7 @@ fn build(beta: &Beta, variant: Variant) -> (Rig, Vec<Primitive>) {
     let hs = head_size;
     let head = jp(Head);
     add(
-        ell(head + v(0.0, 0.09, 0.012) * hs, v(0.074, 0.105, 0.09) * hs),
+        ell(head + v(0.0, 0.09, 0.012) * hs, v(0.078, 0.108, 0.094) * hs),
         Head as usize,
         0.0,
     );

@@ -5,8 +5,9 @@
 //! - `test`: held-out human bodies x held-out clips;
 //! - `test_variant`: the non-human bodies x held-out clips.
 //!
-//! Every category holds out clips the training never sees: with two or more clips, one of
-//! them (drawn from the seed); with one clip, its last 30 % (the first 70 % trains).
+//! Every category holds out clips the training never sees: with clips of two or more
+//! captures, one capture (drawn from the seed; conversions of the same CMU trial count as
+//! one capture); with a single capture, the last 30 % of each clip (the first 70 % trains).
 //! The format of the files is described in the [`synth`](super) module docs.
 
 use std::collections::BTreeMap;
@@ -239,8 +240,14 @@ pub fn plan_clips(
     let mut out = Vec::new();
     for (ci, category) in library.categories().into_iter().enumerate() {
         let clips: Vec<_> = library.in_category(category).collect();
-        let held = SplitMix64::derive(seed, 2, ci as u64).next_u64() as usize % clips.len();
-        for (k, clip) in clips.iter().enumerate() {
+        // Conversions of one capture (e.g. CMU 02_01 as MotionBuilder and DAZ files) are
+        // one trial: hold out whole trials, or the held-out clip would be seen in training.
+        let mut trials: Vec<String> = clips.iter().map(|c| trial_key(&c.name)).collect();
+        trials.sort();
+        trials.dedup();
+        let held_trial =
+            &trials[SplitMix64::derive(seed, 2, ci as u64).next_u64() as usize % trials.len()];
+        for clip in clips.iter() {
             let motion = clip.motion.resample(CANONICAL_FPS)?;
             let limit = ((max_seconds * CANONICAL_FPS) as usize).max(2);
             let len = motion.len().min(limit);
@@ -252,8 +259,12 @@ pub fn plan_clips(
                 frames,
                 split,
             };
-            if clips.len() >= 2 {
-                let split = if k == held { Split::Test } else { Split::Train };
+            if trials.len() >= 2 {
+                let split = if &trial_key(&clip.name) == held_trial {
+                    Split::Test
+                } else {
+                    Split::Train
+                };
                 out.push((
                     entry(clip.name.clone(), 0, len, split),
                     motion.trim_frames(0, len)?,
@@ -280,6 +291,18 @@ pub fn plan_clips(
         }
     }
     Ok(out)
+}
+
+/// The capture a clip comes from: `cmu_SS_TT` for CMU files named after their subject and
+/// trial, else the whole name.
+pub fn trial_key(name: &str) -> String {
+    let parts: Vec<&str> = name.split('_').collect();
+    let digits = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_digit());
+    if parts.len() >= 3 && parts[0] == "cmu" && digits(parts[1]) && digits(parts[2]) {
+        parts[..3].join("_")
+    } else {
+        name.to_string()
+    }
 }
 
 /// Library options for the shared mocap folder: the salsa clip's header says 120 fps but

@@ -59,7 +59,8 @@
 //! (sequence counts). Splits: `train` = training bodies x training clips; `test` =
 //! held-out human bodies x held-out clips; `test_variant` = non-human bodies x held-out
 //! clips. Held-out clips differ from training clips in every category: categories with
-//! two or more clips hold one out; a category with a single clip is cut in time (first
+//! clips of two or more captures hold one capture out (the MotionBuilder and DAZ files of
+//! one CMU trial are one capture); a category with a single capture is cut in time (first
 //! 70 % train, rest held out).
 
 pub mod body;

@@ -35,7 +35,7 @@ pub struct View {
 impl Default for View {
     fn default() -> Self {
         View {
-            yaw: 0.45,
+            yaw: 0.6,
             scale: 130.0,
             cell: (270, 270),
         }
@@ -112,7 +112,7 @@ fn draw_stick(canvas: &mut Pixmap, joints: &[DVec3], view: &View, anchor: (f32, 
     let mut paint = Paint::default();
     paint.set_color_rgba8(230, 60, 30, 255);
     let stroke = Stroke {
-        width: 2.5 * SUPER,
+        width: 1.6 * SUPER,
         ..Stroke::default()
     };
     for (j, parent) in PARENTS.iter().enumerate() {
@@ -129,7 +129,7 @@ fn draw_stick(canvas: &mut Pixmap, joints: &[DVec3], view: &View, anchor: (f32, 
     paint.set_color_rgba8(255, 220, 40, 255);
     for &j in joints {
         let c = pt(j);
-        if let Some(path) = PathBuilder::from_circle(c.0, c.1, 2.6 * SUPER) {
+        if let Some(path) = PathBuilder::from_circle(c.0, c.1, 2.0 * SUPER) {
             canvas.fill_path(
                 &path,
                 &paint,
@@ -183,7 +183,7 @@ fn body_color(k: usize) -> [f32; 3] {
         [0.80, 0.62, 0.48],
         [0.62, 0.45, 0.33],
         [0.88, 0.72, 0.58],
-        [0.70, 0.75, 0.88],
+        [0.74, 0.56, 0.42],
     ];
     SKIN[k % SKIN.len()]
 }

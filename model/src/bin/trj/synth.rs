@@ -154,7 +154,13 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
     let frames: Vec<usize> = (0..n)
         .map(|k| k * (sequence.frames() - 1) / (n - 1).max(1))
         .collect();
-    let strip = preview::sequence_strip(&sequence, &frames, n, &View::default())?;
+    // Closer than the body sheet: one body, arms raised above the head.
+    let view = View {
+        scale: 165.0,
+        cell: (250, 390),
+        ..View::default()
+    };
+    let strip = preview::sequence_strip(&sequence, &frames, n, &view)?;
     let path = args.out.join("preview_sequence.png");
     preview::save_png(&strip, &path)?;
     println!(
