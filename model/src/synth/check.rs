@@ -113,14 +113,9 @@ pub fn topology(mesh: &TriMesh) -> TopologyReport {
         let start = links[0].0;
         let mut cur = start;
         let mut steps = 0;
-        loop {
-            match next.get(&cur) {
-                Some(&b) => {
-                    cur = b;
-                    steps += 1;
-                }
-                None => break,
-            }
+        while let Some(&b) = next.get(&cur) {
+            cur = b;
+            steps += 1;
             if cur == start || steps > links.len() {
                 break;
             }
@@ -287,7 +282,8 @@ pub fn validate_closed_surface(mesh: &TriMesh) -> Result<(), String> {
         return Err("faces point inward".into());
     }
     let min_area = min_relative_area(mesh);
-    if !(min_area > 1e-4) {
+    // Written so that NaN fails too.
+    if min_area.partial_cmp(&1e-4) != Some(std::cmp::Ordering::Greater) {
         return Err(format!(
             "degenerate triangle (area {min_area:.2e} of the mean)"
         ));

@@ -124,7 +124,7 @@ impl Sequence {
         let rig = &body.rig;
         let rest_root = rig.rest_root();
         let motion_pelvis = motion.skeleton().rest_root().y;
-        if !(motion_pelvis > 0.0) {
+        if motion_pelvis.is_nan() || motion_pelvis <= 0.0 {
             return Err(SynthError::InvalidOption(
                 "the motion's skeleton has no pelvis height".into(),
             ));

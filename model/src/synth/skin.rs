@@ -94,11 +94,11 @@ pub fn bone_heat(mesh: &TriMesh, rig: &Rig, nearest: &[usize]) -> Result<SkinWei
         .collect();
     let mut triplets = Vec::with_capacity(laplacian.compute_nnz() + n);
     let l = laplacian.as_ref();
-    for c in 0..n {
+    for (c, &h) in coupling.iter().enumerate() {
         for (r, v) in l.row_idx_of_col(c).zip(l.val_of_col(c)) {
             triplets.push(Triplet::new(r as u32, c as u32, *v));
         }
-        triplets.push(Triplet::new(c as u32, c as u32, coupling[c]));
+        triplets.push(Triplet::new(c as u32, c as u32, h));
     }
     let system = SparseMatrix::try_new_from_triplets(n, n, &triplets)
         .map_err(|e| SynthError::Solver(format!("bone heat matrix: {e:?}")))?;
@@ -118,7 +118,7 @@ pub fn bone_heat(mesh: &TriMesh, rig: &Rig, nearest: &[usize]) -> Result<SkinWei
                 })
                 .collect();
             let total: f64 = inf.iter().map(|x| x.1).sum();
-            if inf.is_empty() || !(total > 0.0) {
+            if inf.is_empty() || total.is_nan() || total <= 0.0 {
                 // Cannot happen for a connected mesh; keep the vertex on its own bone.
                 return vec![(nearest[j] as u16, 1.0)];
             }
