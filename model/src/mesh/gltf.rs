@@ -4,7 +4,7 @@
 //! world transform. Skinned meshes are posed by their skin at the rest transforms of the
 //! joints (what a viewer shows before any animation plays); the rig is then forgotten.
 
-use super::{AxisConvention, ImportedMesh, MeshError, Part, TriMesh};
+use super::{ImportedMesh, MeshError, Part, TriMesh};
 use glam::{DMat4, DVec3};
 use gltf::mesh::Mode;
 use std::path::Path;
@@ -170,21 +170,8 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
     if ignored > 0 {
         warnings.push(format!("ignored {ignored} point or line primitives"));
     }
-    if mesh.triangles.is_empty() {
-        let detail = if ignored > 0 {
-            format!(" ({ignored} point or line primitives ignored)")
-        } else {
-            String::new()
-        };
-        return Err(MeshError::Empty { detail });
-    }
-    mesh.validate()?;
-    Ok(ImportedMesh {
-        mesh,
-        convention: AxisConvention::default(),
-        parts,
-        warnings,
-    })
+    let what = (ignored > 0).then(|| format!("{ignored} point or line primitives"));
+    ImportedMesh::finish(mesh, parts, warnings, what)
 }
 
 fn mat4(m: [[f32; 4]; 4]) -> DMat4 {

@@ -55,6 +55,29 @@ pub struct Part {
 }
 
 impl ImportedMesh {
+    /// Validates a freshly parsed mesh and wraps it. `ignored` names what the importer left
+    /// out (points, lines), for the message when no triangle is left.
+    pub(crate) fn finish(
+        mesh: TriMesh,
+        parts: Vec<Part>,
+        warnings: Vec<String>,
+        ignored: Option<String>,
+    ) -> Result<Self, MeshError> {
+        if mesh.triangles.is_empty() {
+            let detail = ignored
+                .map(|what| format!(" ({what} ignored)"))
+                .unwrap_or_default();
+            return Err(MeshError::Empty { detail });
+        }
+        mesh.validate()?;
+        Ok(Self {
+            mesh,
+            convention: AxisConvention::default(),
+            parts,
+            warnings,
+        })
+    }
+
     /// The mesh restricted to the parts whose name `keep` accepts (vertices compacted).
     /// An error if no triangle is left.
     pub fn select_parts(&self, keep: impl Fn(&str) -> bool) -> Result<TriMesh, MeshError> {

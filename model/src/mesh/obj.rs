@@ -1,6 +1,6 @@
 //! Wavefront OBJ import through `tobj`.
 
-use super::{AxisConvention, ImportedMesh, MeshError, Part, TriMesh};
+use super::{ImportedMesh, MeshError, Part, TriMesh};
 use glam::DVec3;
 
 pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
@@ -69,19 +69,6 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
             triangles: first..mesh.triangles.len(),
         });
     }
-    if mesh.triangles.is_empty() {
-        let detail = if points + lines > 0 {
-            format!(" ({points} points and {lines} lines ignored)")
-        } else {
-            String::new()
-        };
-        return Err(MeshError::Empty { detail });
-    }
-    mesh.validate()?;
-    Ok(ImportedMesh {
-        mesh,
-        convention: AxisConvention::default(),
-        parts,
-        warnings,
-    })
+    let what = (points + lines > 0).then(|| format!("{points} points and {lines} lines"));
+    ImportedMesh::finish(mesh, parts, warnings, what)
 }
