@@ -19,6 +19,7 @@
 //! Y up, characters face +Z, feet on `y = 0`.
 
 pub mod attention;
+pub mod bake;
 pub mod data;
 pub mod eval;
 pub mod geometry;

@@ -273,6 +273,44 @@ pub fn sequence_strip(
     finish(&canvas)
 }
 
+/// A strip of meshes (one cell each, same faces), e.g. frames of a baked animation; each
+/// frame is shifted so its lowest point and horizontal centre sit on the cell's ground.
+/// `rows` lists the strips to stack (e.g. ground truth above, prediction below).
+pub fn mesh_strip(
+    rows: &[(&[Vec<DVec3>], [f32; 3])],
+    faces: &[[u32; 3]],
+    view: &View,
+) -> Result<Pixmap, SynthError> {
+    let columns = rows.iter().map(|r| r.0.len()).max().unwrap_or(0).max(1);
+    let (cw, ch) = (view.cell.0 as f32 * SUPER, view.cell.1 as f32 * SUPER);
+    let mut canvas = pixmap(
+        (cw * columns as f32) as u32,
+        (ch * rows.len().max(1) as f32) as u32,
+    )?;
+    for (r, (frames, color)) in rows.iter().enumerate() {
+        for (k, frame) in frames.iter().enumerate() {
+            let (col, row) = (k as f32, r as f32);
+            let anchor = (col * cw + cw / 2.0, row * ch + ch - 8.0 * SUPER);
+            draw_ground(
+                &mut canvas,
+                anchor.1,
+                col * cw + 6.0,
+                (col + 1.0) * cw - 6.0,
+            );
+            let lo = frame
+                .iter()
+                .fold(DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
+            let hi = frame
+                .iter()
+                .fold(DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+            let shift = DVec3::new((lo.x + hi.x) / 2.0, lo.y, (lo.z + hi.z) / 2.0);
+            let placed: Vec<DVec3> = frame.iter().map(|&p| p - shift).collect();
+            draw_mesh(&mut canvas, &placed, faces, view, anchor, *color);
+        }
+    }
+    finish(&canvas)
+}
+
 /// Writes an image as PNG.
 pub fn save_png(image: &Pixmap, path: &Path) -> Result<(), SynthError> {
     image.save_png(path).map_err(|e| SynthError::Io {

@@ -1,5 +1,6 @@
 //! The `trj` command-line tool: inspect meshes, import motions, build data, train, evaluate.
 
+mod bake;
 mod eval;
 mod inspect;
 mod motion;
@@ -29,6 +30,8 @@ enum Command {
     Train(train::Args),
     /// Measure trained models against ground truth on held-out bodies and clips.
     Eval(eval::Args),
+    /// Animate any mesh with a clip into a glTF with morph-target animation and a PNG strip.
+    Bake(bake::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -39,6 +42,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => synth::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Bake(args) => bake::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,126 @@
+//! `trj bake`: animate any mesh with a clip and write a standard glTF (morph-target
+//! animation) plus a PNG strip of frames.
+
+use anyhow::Context;
+use candle_core::Device;
+use clap::Args as ClapArgs;
+use std::path::PathBuf;
+use std::sync::Arc;
+use trj::inference::Animator;
+use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
+use trj::model::TrjModel;
+use trj::motion::features::{pose_features, root_transform};
+use trj::motion::retarget::import_bvh_file;
+use trj::motion::{ImportOptions, RotationEncoding};
+use trj::synth::preview::{View, mesh_strip, save_png};
+
+/// Arguments of `trj bake`.
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// The mesh to animate (OBJ, glTF or GLB).
+    #[arg(long)]
+    pub mesh: PathBuf,
+    /// The motion (BVH, any supported skeleton).
+    #[arg(long)]
+    pub motion: PathBuf,
+    /// Trained weights.
+    #[arg(long, default_value = "model/weights/trj.safetensors")]
+    pub weights: PathBuf,
+    /// Output glTF binary.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write a PNG strip of this many frames.
+    #[arg(long, default_value_t = 8)]
+    pub strip: usize,
+    /// At most this many frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Keep only parts whose name contains this text.
+    #[arg(long)]
+    pub part: Option<String>,
+    /// The mesh file's up axis.
+    #[arg(long, default_value = "y")]
+    pub up: Axis,
+    /// The axis the character faces.
+    #[arg(long, default_value = "z")]
+    pub forward: Axis,
+    /// Apply the clip's root motion (travel and turns), not just the body's pose.
+    #[arg(long)]
+    pub root_motion: bool,
+}
+
+/// Runs `trj bake`.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let (model, _) = TrjModel::load(&args.weights, &Device::Cpu)?;
+    let imported =
+        mesh::load(&args.mesh).with_context(|| format!("cannot import {}", args.mesh.display()))?;
+    let source = match &args.part {
+        Some(text) => imported.select_parts(|n| n.contains(text.as_str()))?,
+        None => imported.mesh.clone(),
+    };
+    let options = PrepareOptions {
+        convention: AxisConvention {
+            up: args.up,
+            forward: args.forward,
+        },
+        ..Default::default()
+    };
+    let surface = Surface::prepare(&source, &options)?;
+    let motion = import_bvh_file(&args.motion, &ImportOptions::default())
+        .with_context(|| format!("importing {}", args.motion.display()))?
+        .motion;
+    let count = args.frames.unwrap_or(motion.len()).min(motion.len());
+    anyhow::ensure!(count > 0, "the clip has no frames");
+    let mut animator = Animator::new(Arc::new(model), surface)?;
+    let poses: Vec<Vec<f32>> = motion.frames()[..count]
+        .iter()
+        .map(|f| pose_features(f, RotationEncoding::Euler))
+        .collect();
+    let mut canonical = Vec::with_capacity(count);
+    for chunk in poses.chunks(animator.window()) {
+        canonical.extend(animator.next_window(chunk)?);
+    }
+    let height = mesh::CANONICAL_HEIGHT;
+    let frames: Vec<_> = canonical
+        .iter()
+        .enumerate()
+        .map(|(i, x)| {
+            let root = args.root_motion.then(|| root_transform(&motion, i, height));
+            animator.to_imported(x, root.as_ref())
+        })
+        .collect();
+    trj::bake::write_glb(
+        &args.out,
+        &source.positions,
+        &source.triangles,
+        &frames,
+        motion.fps(),
+    )?;
+    println!(
+        "wrote {} ({count} frames at {} fps, {} vertices)",
+        args.out.display(),
+        motion.fps(),
+        source.positions.len()
+    );
+    if args.strip > 0 {
+        let picks: Vec<usize> = (0..args.strip)
+            .map(|k| k * (count - 1) / args.strip.max(2).saturating_sub(1).max(1))
+            .map(|k| k.min(count - 1))
+            .collect();
+        let shown: Vec<_> = picks.iter().map(|&k| canonical[k].clone()).collect();
+        let faces = &animator.geometry().surface.faces;
+        let image = mesh_strip(
+            &[(&shown, [0.75, 0.7, 0.85])],
+            faces,
+            &View {
+                yaw: 0.5,
+                scale: 120.0,
+                cell: (230, 250),
+            },
+        )?;
+        let png = args.out.with_extension("png");
+        save_png(&image, &png)?;
+        println!("wrote {}", png.display());
+    }
+    Ok(())
+}
