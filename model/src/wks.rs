@@ -180,8 +180,10 @@ pub fn eigenpairs(
     Ok(Eigenpairs { values, vectors })
 }
 
-/// Meshes up to this many vertices take the dense eigensolver.
-const DENSE_LIMIT: usize = 600;
+/// Meshes up to this many vertices take the dense eigensolver. Besides being exact, it avoids
+/// a case seen on one generated 750-vertex body where faer's Lanczos re-orthogonalisation
+/// loop never terminated.
+const DENSE_LIMIT: usize = 1500;
 
 fn dense_eigenpairs(
     l: &SparseMatrix,

@@ -33,13 +33,15 @@ pub fn loss_curve(history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
         .x_label_area_size(44)
         .y_label_area_size(80)
         .build_cartesian_2d(
-            1f64..(history.len().max(2) as f64),
-            (lo * 0.8..hi * 1.2).log_scale(),
+            0.5f64..(history.len().max(1) as f64 + 0.5),
+            (lo * 0.5..hi * 2.0).log_scale(),
         )?;
     chart
         .configure_mesh()
         .x_desc("epoch")
         .y_desc("mean squared error")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0e}"))
         .label_style(("sans-serif", 15))
         .draw()?;
     let series = [("vertex (m^2)", 0usize, BLUE), ("Jacobian", 1, RED)];
@@ -56,6 +58,13 @@ pub fn loss_curve(history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
+        // Points too, so a single epoch is visible.
+        chart.draw_series(
+            history
+                .iter()
+                .enumerate()
+                .map(|(e, h)| Circle::new(((e + 1) as f64, h[i].max(lo)), 4, color.filled())),
+        )?;
     }
     chart
         .configure_series_labels()

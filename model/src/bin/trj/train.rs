@@ -44,11 +44,23 @@ pub struct Args {
     /// Resume from these weights instead of a fresh initialisation.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Only redraw the loss curve of these weights (from their training record) and exit.
+    #[arg(long)]
+    pub replot: Option<PathBuf>,
 }
 
 /// Runs `trj train`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
+    if let Some(path) = &args.replot {
+        let (_, meta) = TrjModel::load(path, &device)?;
+        let history: Vec<[f64; 3]> = serde_json::from_value(meta.training["loss_history"].clone())
+            .context("the weights carry no loss history")?;
+        let png = path.with_extension("loss.png");
+        crate::plot::loss_curve(&history, &png)?;
+        println!("wrote {}", png.display());
+        return Ok(());
+    }
     let dataset = Dataset::open(&args.data)
         .with_context(|| format!("opening dataset {}", args.data.display()))?;
     let mut entries: Vec<_> = dataset.sequences(Split::Train).cloned().collect();
