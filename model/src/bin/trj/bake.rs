@@ -109,13 +109,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .collect();
         let shown: Vec<_> = picks.iter().map(|&k| canonical[k].clone()).collect();
         let faces = &animator.geometry().surface.faces;
+        // Fit the widest frame into a cell, whatever the creature's proportions.
+        let (lo, hi) = trj::mesh::bounds(&shown.concat()).context("no vertices")?;
+        let extent = hi - lo;
+        let cell = (230u32, 250u32);
+        let scale =
+            (0.8 * cell.1 as f64 / extent.y).min(0.8 * cell.0 as f64 / extent.x.max(extent.z));
         let image = mesh_strip(
             &[(&shown, [0.75, 0.7, 0.85])],
             faces,
             &View {
                 yaw: 0.5,
-                scale: 120.0,
-                cell: (230, 250),
+                scale,
+                cell,
             },
         )?;
         let png = args.out.with_extension("png");
