@@ -157,6 +157,15 @@ fn draw_ground(canvas: &mut Pixmap, y: f32, x0: f32, x1: f32) {
 }
 
 /// Downsamples the supersampled canvas onto a white image.
+/// Draws the ground of grid cell (`col`, `row`) of supersampled size `size` and returns the
+/// cell's anchor (ground, centre) where a body stands.
+fn cell(canvas: &mut Pixmap, col: usize, row: usize, size: (f32, f32)) -> (f32, f32) {
+    let (col, row, (cw, ch)) = (col as f32, row as f32, size);
+    let anchor = (col * cw + cw / 2.0, row * ch + ch - 8.0 * SUPER);
+    draw_ground(canvas, anchor.1, col * cw + 6.0, (col + 1.0) * cw - 6.0);
+    anchor
+}
+
 fn finish(canvas: &Pixmap) -> Result<Pixmap, SynthError> {
     let w = (canvas.width() as f32 / SUPER) as u32;
     let h = (canvas.height() as f32 / SUPER) as u32;
@@ -195,14 +204,7 @@ pub fn bodies_sheet(bodies: &[&Body], columns: usize, view: &View) -> Result<Pix
     let (cw, ch) = (view.cell.0 as f32 * SUPER, view.cell.1 as f32 * SUPER);
     let mut canvas = pixmap((cw * columns as f32) as u32, (ch * rows as f32) as u32)?;
     for (k, body) in bodies.iter().enumerate() {
-        let (col, row) = ((k % columns) as f32, (k / columns) as f32);
-        let anchor = (col * cw + cw / 2.0, row * ch + ch - 8.0 * SUPER);
-        draw_ground(
-            &mut canvas,
-            anchor.1,
-            col * cw + 6.0,
-            (col + 1.0) * cw - 6.0,
-        );
+        let anchor = cell(&mut canvas, k % columns, k / columns, (cw, ch));
         let color = if body.variant == super::Variant::Human {
             body_color(k)
         } else {
@@ -240,14 +242,7 @@ pub fn sequence_strip(
                 sequence.frames()
             )));
         }
-        let (col, row) = ((k % columns) as f32, (k / columns) as f32);
-        let anchor = (col * cw + cw / 2.0, row * ch + ch - 8.0 * SUPER);
-        draw_ground(
-            &mut canvas,
-            anchor.1,
-            col * cw + 6.0,
-            (col + 1.0) * cw - 6.0,
-        );
+        let anchor = cell(&mut canvas, k % columns, k / columns, (cw, ch));
         let root = sequence.root_transform(t);
         let shift = DVec3::new(root.translation.x, 0.0, root.translation.z);
         let world: Vec<DVec3> = sequence
@@ -289,14 +284,7 @@ pub fn mesh_strip(
     )?;
     for (r, (frames, color)) in rows.iter().enumerate() {
         for (k, frame) in frames.iter().enumerate() {
-            let (col, row) = (k as f32, r as f32);
-            let anchor = (col * cw + cw / 2.0, row * ch + ch - 8.0 * SUPER);
-            draw_ground(
-                &mut canvas,
-                anchor.1,
-                col * cw + 6.0,
-                (col + 1.0) * cw - 6.0,
-            );
+            let anchor = cell(&mut canvas, k, r, (cw, ch));
             let lo = frame
                 .iter()
                 .fold(DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
