@@ -2,6 +2,8 @@
 //! so and exits with a failure code rather than pretending to show anything.
 
 fn main() -> std::process::ExitCode {
-    eprintln!("trj-demo: the live demo is not implemented yet; see the README for what works today");
+    eprintln!(
+        "trj-demo: the live demo is not implemented yet; see the README for what works today"
+    );
     std::process::ExitCode::from(2)
 }

@@ -112,16 +112,18 @@ fn head_with_eyes() -> TriMesh {
     ])
 }
 
+/// The head with eyes as a surface, kept in its own frame (no normalisation).
+fn head_with_eyes_surface() -> Surface {
+    let options = PrepareOptions {
+        height: None,
+        ..Default::default()
+    };
+    Surface::prepare(&head_with_eyes(), &options).unwrap()
+}
+
 #[test]
 fn separate_parts_follow_the_main_component() {
-    let surface = Surface::prepare(
-        &head_with_eyes(),
-        &PrepareOptions {
-            height: None,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let surface = head_with_eyes_surface();
     assert_eq!(surface.components.count(), 3);
     let solver =
         PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
@@ -162,14 +164,7 @@ fn noise(i: usize) -> f64 {
 
 #[test]
 fn adjoint_is_the_transpose_and_matches_finite_differences() {
-    let surface = Surface::prepare(
-        &head_with_eyes(),
-        &PrepareOptions {
-            height: None,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let surface = head_with_eyes_surface();
     let solver =
         PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
     let op = JacobianOperator::new(&surface.positions, &surface.faces);

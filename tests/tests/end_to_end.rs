@@ -9,7 +9,9 @@ use trj::eval::{metrics, rollout};
 use trj::inference::Animator;
 use trj::mesh::{self, PrepareOptions, Surface};
 use trj::model::TrjModel;
-use trj::motion::{ImportOptions, RotationEncoding, features::pose_features, retarget::import_bvh_file};
+use trj::motion::{
+    ImportOptions, RotationEncoding, features::pose_features, retarget::import_bvh_file,
+};
 use trj::synth::sequence::SequenceIds;
 use trj::synth::{Body, BodyOptions, Sequence, SequenceOptions, Variant, body::sample_beta};
 use trj::train::Sample;
@@ -20,22 +22,35 @@ fn root() -> PathBuf {
 
 fn shipped(name: &str) -> (TrjModel, PathBuf) {
     let path = root().join("model/weights").join(name);
-    let (model, _) = TrjModel::load(&path, &Device::Cpu).unwrap_or_else(|e| panic!("shipped weights must load: {e}"));
+    let (model, _) = TrjModel::load(&path, &Device::Cpu)
+        .unwrap_or_else(|e| panic!("shipped weights must load: {e}"));
     (model, path)
 }
 
 fn walk() -> trj::motion::Motion {
     let clip = root().join("assets/motions/walk/cmu_02_01_walk.bvh");
-    import_bvh_file(&clip, &ImportOptions::default()).expect("shipped clip imports").motion
+    import_bvh_file(&clip, &ImportOptions::default())
+        .expect("shipped clip imports")
+        .motion
 }
 
 #[test]
 fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     let (trj_model, _) = shipped("trj.safetensors");
-    let body = Body::generate(&BodyOptions { beta: sample_beta(4242, 0), variant: Variant::Human, faces: 1500 }).unwrap();
+    let body = Body::generate(&BodyOptions {
+        beta: sample_beta(4242, 0),
+        variant: Variant::Human,
+        faces: 1500,
+    })
+    .unwrap();
     let mut motion = walk();
     motion = motion.trim_frames(0, motion.len().min(96)).unwrap();
-    let ids = SequenceIds { body: "unseen".into(), clip: "walk".into(), category: "walk".into(), split: "test".into() };
+    let ids = SequenceIds {
+        body: "unseen".into(),
+        clip: "walk".into(),
+        category: "walk".into(),
+        split: "test".into(),
+    };
     let seq = Sequence::simulate(&body, &motion, ids, &SequenceOptions::default()).unwrap();
     let sample = Sample::from_sequence(&seq, &trj_model.config, &Device::Cpu).unwrap();
     let pred = rollout(&trj_model, &sample, &sample.poses).unwrap();
@@ -44,12 +59,34 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     // The rest pose itself is this far from the walking ground truth; the model must do
     // much better than standing still.
     let still = trj::eval::Rollout {
-        positions: sample.positions.get(0).unwrap().unsqueeze(0).unwrap().broadcast_as(sample.positions.shape()).unwrap().contiguous().unwrap(),
-        jacobians: sample.jacobians.get(0).unwrap().unsqueeze(0).unwrap().broadcast_as(sample.jacobians.shape()).unwrap().contiguous().unwrap(),
+        positions: sample
+            .positions
+            .get(0)
+            .unwrap()
+            .unsqueeze(0)
+            .unwrap()
+            .broadcast_as(sample.positions.shape())
+            .unwrap()
+            .contiguous()
+            .unwrap(),
+        jacobians: sample
+            .jacobians
+            .get(0)
+            .unwrap()
+            .unsqueeze(0)
+            .unwrap()
+            .broadcast_as(sample.jacobians.shape())
+            .unwrap()
+            .contiguous()
+            .unwrap(),
     };
     let baseline = metrics(&sample, &sample.positions, &sample.jacobians, &still).unwrap();
     eprintln!("holding the first frame: v2v {:.2} cm", baseline.v2v_cm);
-    assert!(m.v2v_cm.is_finite() && m.v2v_cm < V2V_BOUND_CM, "v2v {:.2} cm", m.v2v_cm);
+    assert!(
+        m.v2v_cm.is_finite() && m.v2v_cm < V2V_BOUND_CM,
+        "v2v {:.2} cm",
+        m.v2v_cm
+    );
 }
 
 /// Bound for the smoke test, from the shipped weights' measured error plus a margin (see the
@@ -58,19 +95,28 @@ const V2V_BOUND_CM: f64 = 10.0;
 
 #[test]
 fn a_real_character_animates_through_the_inference_api() {
-    let Some(path) = trj::data::shared_file("characters/CesiumMan.glb") else { return };
+    let Some(path) = trj::data::shared_file("characters/CesiumMan.glb") else {
+        return;
+    };
     let (model, _) = shipped("trj.safetensors");
     let imported = mesh::load(&path).unwrap();
     let surface = Surface::prepare(&imported.mesh, &PrepareOptions::default()).unwrap();
     let mut animator = Animator::new(Arc::new(model), surface).unwrap();
     let motion = walk();
-    let poses: Vec<Vec<f32>> = motion.frames()[..64].iter().map(|f| pose_features(f, RotationEncoding::Euler)).collect();
+    let poses: Vec<Vec<f32>> = motion.frames()[..64]
+        .iter()
+        .map(|f| pose_features(f, RotationEncoding::Euler))
+        .collect();
     let mut frames = Vec::new();
     for chunk in poses.chunks(animator.window()) {
         frames.extend(animator.next_window(chunk).unwrap());
     }
     assert_eq!(frames.len(), 64);
-    let moved = frames[0].iter().zip(&frames[40]).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
+    let moved = frames[0]
+        .iter()
+        .zip(&frames[40])
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0, f64::max);
     assert!(moved > 0.02, "the character moves ({moved} m)");
     let buffer = animator.to_imported(&frames[10], None);
     assert_eq!(buffer.len(), imported.mesh.positions.len());
