@@ -83,15 +83,19 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     let baseline = metrics(&sample, &sample.positions, &sample.jacobians, &still).unwrap();
     eprintln!("holding the first frame: v2v {:.2} cm", baseline.v2v_cm);
     assert!(
+        m.v2v_cm < 0.6 * baseline.v2v_cm,
+        "no better than standing still"
+    );
+    assert!(
         m.v2v_cm.is_finite() && m.v2v_cm < V2V_BOUND_CM,
         "v2v {:.2} cm",
         m.v2v_cm
     );
 }
 
-/// Bound for the smoke test, from the shipped weights' measured error plus a margin (see the
-/// evaluation table in docs/).
-const V2V_BOUND_CM: f64 = 10.0;
+/// Bound for the smoke test: the shipped weights measured 5.4 cm here (holding the first
+/// frame: 12.3 cm); see also the evaluation table in docs/.
+const V2V_BOUND_CM: f64 = 8.0;
 
 #[test]
 fn a_real_character_animates_through_the_inference_api() {
