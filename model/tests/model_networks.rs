@@ -72,6 +72,11 @@ fn poses(t: usize, offset: f32) -> Tensor {
     Tensor::from_vec(v, (t, 5), &Device::Cpu).unwrap()
 }
 
+/// Sum of absolute values.
+fn abs_sum(t: &Tensor) -> f32 {
+    t.abs().unwrap().sum_all().unwrap().to_scalar().unwrap()
+}
+
 fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
     (a - b)
         .unwrap()
@@ -170,31 +175,10 @@ fn window_equals_the_frame_by_frame_reference() {
         );
     }
     // Residual: J^R_0 is zero at a sequence start and increments are dt * f_R.
-    assert!(
-        out.residual
-            .get(0)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-            < 1e-7
-    );
+    assert!(abs_sum(&out.residual.get(0).unwrap()) < 1e-7);
     let increments =
         (out.residual.narrow(0, 1, 7).unwrap() - out.residual.narrow(0, 0, 7).unwrap()).unwrap();
-    assert!(
-        increments
-            .abs()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-            > 1e-4,
-        "the residual moves"
-    );
+    assert!(abs_sum(&increments) > 1e-4, "the residual moves");
     // Positions are the Poisson solve of J^P + J^R, frame by frame in f64.
     let jac: Vec<f32> = out.jacobians.flatten_all().unwrap().to_vec1().unwrap();
     let pos: Vec<f32> = out.positions.flatten_all().unwrap().to_vec1().unwrap();
@@ -227,16 +211,7 @@ fn njf_baseline_has_no_residual() {
     let (out, _) = model
         .forward_window(&geo, &ch, &poses(4, 0.0), &state)
         .unwrap();
-    assert_eq!(
-        out.residual
-            .abs()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap(),
-        0.0
-    );
+    assert_eq!(abs_sum(&out.residual), 0.0);
     assert!(
         max_diff(
             &out.primary,

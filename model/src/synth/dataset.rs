@@ -186,6 +186,20 @@ pub struct BodyPlan {
     pub beta: Beta,
 }
 
+/// Meshes the planned bodies, in parallel, in plan order.
+pub fn generate_bodies(plans: &[BodyPlan], faces: usize) -> Result<Vec<Body>, SynthError> {
+    plans
+        .par_iter()
+        .map(|plan| {
+            Body::generate(&BodyOptions {
+                beta: plan.beta,
+                variant: plan.variant,
+                faces,
+            })
+        })
+        .collect()
+}
+
 /// The bodies of a dataset: `bodies - variants` humans (the last fifth of them held out,
 /// at least one when there are two or more), then the variants.
 pub fn plan_bodies(seed: u64, bodies: usize, variants: usize) -> Result<Vec<BodyPlan>, SynthError> {
@@ -336,16 +350,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         source,
     })?;
 
-    let bodies: Vec<Body> = plans
-        .par_iter()
-        .map(|plan| {
-            Body::generate(&BodyOptions {
-                beta: plan.beta,
-                variant: plan.variant,
-                faces: options.faces,
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    let bodies = generate_bodies(&plans, options.faces)?;
 
     // Pairs in a fixed order; held-out bodies only see held-out clips.
     let mut pairs = Vec::new();

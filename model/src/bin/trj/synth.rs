@@ -5,11 +5,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args as ClapArgs;
-use rayon::prelude::*;
 use trj::synth::dataset::{self, DatasetOptions, Split};
 use trj::synth::preview::{self, View};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
-use trj::synth::{Body, BodyOptions, Sequence};
+use trj::synth::{Body, Sequence};
 
 /// Arguments of `trj synth`.
 #[derive(Debug, ClapArgs)]
@@ -112,16 +111,7 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let plans = dataset::plan_bodies(options.seed, options.bodies, options.variants)?;
-    let bodies: Vec<Body> = plans
-        .par_iter()
-        .map(|p| {
-            Body::generate(&BodyOptions {
-                beta: p.beta,
-                variant: p.variant,
-                faces: options.faces,
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    let bodies = dataset::generate_bodies(&plans, options.faces)?;
     let refs: Vec<&Body> = bodies.iter().collect();
     let sheet = preview::bodies_sheet(&refs, 6, &View::default())?;
     let path = args.out.join("preview_bodies.png");
