@@ -237,20 +237,6 @@ impl Surface {
             .map(|(p, rest)| p.unwrap_or(*rest))
             .collect()
     }
-
-    /// Area-weighted centroid of the main component (component 0).
-    pub fn main_centroid(&self) -> DVec3 {
-        let (mut sum, mut area) = (DVec3::ZERO, 0.0);
-        for f in &self.faces {
-            if self.components.of_vertex[f[0] as usize] == 0 {
-                let [a, b, c] = f.map(|i| self.positions[i as usize]);
-                let w = 0.5 * (b - a).cross(c - a).length();
-                sum += w * (a + b + c) / 3.0;
-                area += w;
-            }
-        }
-        sum / area
-    }
 }
 
 /// Weld classes: for every point, the index of its class (numbered by first appearance).

@@ -3,22 +3,14 @@
 
 use std::path::PathBuf;
 
-/// The shared data folder: `$TRJ_SHARED_DATA`, else `../../shared/data` from this crate.
-/// `None` (with a printed reason) when it is not there, so callers can skip.
+/// The shared data folder (see [`trj::data::shared_data_dir`]) when it holds the mocap clips;
+/// `None` (with a printed reason) otherwise, so callers can skip.
 pub fn shared_data() -> Option<PathBuf> {
-    let dir = match std::env::var_os("TRJ_SHARED_DATA") {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"),
-    };
-    if dir.join("mocap").is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: shared mocap data not found at {} (set TRJ_SHARED_DATA to run this test)",
-            dir.display()
-        );
-        None
+    let dir = trj::data::shared_data_dir().filter(|d| d.join("mocap").is_dir());
+    if dir.is_none() {
+        eprintln!("SKIPPED: shared mocap data not found (set TRJ_SHARED_DATA to run this test)");
     }
+    dir
 }
 
 /// Every BVH file under `shared/data/mocap`, sorted.
