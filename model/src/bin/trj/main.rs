@@ -5,6 +5,7 @@ mod eval;
 mod inspect;
 mod motion;
 mod plot;
+mod simplify;
 mod synth;
 mod train;
 
@@ -32,6 +33,8 @@ enum Command {
     Eval(eval::Args),
     /// Animate any mesh with a clip into a glTF with morph-target animation and a PNG strip.
     Bake(bake::Args),
+    /// Decimate an OBJ to a face budget, keeping its texture coordinates.
+    Simplify(simplify::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -43,6 +46,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Bake(args) => bake::run(args),
+        Command::Simplify(args) => simplify::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
