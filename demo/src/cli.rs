@@ -45,6 +45,9 @@ pub struct Cli {
     /// Do not draw the stick figure.
     #[arg(long)]
     pub hide_stick_figure: bool,
+    /// Show every character's rest pose behind it (and the stick figure's).
+    #[arg(long)]
+    pub show_rest_pose: bool,
     /// Do not show the panel.
     #[arg(long)]
     pub hide_panel: bool,

@@ -266,6 +266,8 @@ pub struct LogLine {
     pub text: String,
     /// Whether it is a failure.
     pub error: bool,
+    /// Whether the user dismissed it from the top of the panel.
+    pub dismissed: bool,
 }
 
 /// Imports in progress and what became of the finished ones.
@@ -304,13 +306,21 @@ impl Imports {
     /// Adds a failure to the log.
     pub fn error(&mut self, text: String) {
         warn!("{text}");
-        self.log.push(LogLine { text, error: true });
+        self.log.push(LogLine {
+            text,
+            error: true,
+            dismissed: false,
+        });
     }
 
     /// Adds a success to the log.
     pub fn info(&mut self, text: String) {
         info!("{text}");
-        self.log.push(LogLine { text, error: false });
+        self.log.push(LogLine {
+            text,
+            error: false,
+            dismissed: false,
+        });
     }
 
     /// Whether nothing is being read.

@@ -56,7 +56,7 @@ fn main() -> AppExit {
     .insert_resource(scene::ViewOptions {
         stick_figure: !cli.hide_stick_figure,
         characters: !cli.hide_characters,
-        rest_pose: false,
+        rest_pose: cli.show_rest_pose,
         panel: !cli.hide_panel,
     })
     .init_resource::<scene::Library>()

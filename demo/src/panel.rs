@@ -44,7 +44,7 @@ pub fn draw_panel(
     clips: Res<Assets<MotionClip>>,
     stats: Res<TemporalJacobianStats>,
     diagnostics: Res<DiagnosticsStore>,
-    imports: Res<Imports>,
+    mut imports: ResMut<Imports>,
     mut requests: MessageWriter<ImportRequest>,
     mut main: Query<(Entity, &mut MotionPlayer), With<MainPlayer>>,
     mut players: Query<&mut MotionPlayer, Without<MainPlayer>>,
@@ -88,6 +88,7 @@ pub fn draw_panel(
         .show(&mut ui, |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| {
                 header(ui, &diagnostics, &stats);
+                recent_errors(ui, &mut imports);
                 ui.separator();
                 motions(ui, &mut state, &library, &rows, &mut main, &mut players);
                 ui.separator();
@@ -118,6 +119,29 @@ fn header(ui: &mut egui::Ui, diagnostics: &DiagnosticsStore, stats: &TemporalJac
         stats.main_thread.as_secs_f64() * 1e3,
         stats.windows_computed
     ));
+}
+
+/// The newest failures, at the top where they are seen (the full log is under Import).
+fn recent_errors(ui: &mut egui::Ui, imports: &mut Imports) {
+    let errors: Vec<String> = imports
+        .log
+        .iter()
+        .filter(|l| l.error && !l.dismissed)
+        .rev()
+        .take(3)
+        .map(|l| l.text.clone())
+        .collect();
+    if errors.is_empty() {
+        return;
+    }
+    for text in &errors {
+        ui.colored_label(egui::Color32::LIGHT_RED, format!("⚠ {text}"));
+    }
+    if ui.small_button("dismiss").clicked() {
+        for line in &mut imports.log {
+            line.dismissed = true;
+        }
+    }
 }
 
 fn motions(

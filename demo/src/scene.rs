@@ -20,7 +20,7 @@ const SPACING: f32 = 1.9;
 /// Every avatar is shown this large along its longest side, whatever its file units.
 const DISPLAY_SIZE: f32 = 1.7;
 /// How far behind its character a rest-pose copy stands.
-const REST_OFFSET: f32 = -1.8;
+const REST_OFFSET: Vec3 = Vec3::new(0.6, 0.0, -1.5);
 
 /// One character that ships with the demo.
 #[derive(Debug, Clone, Copy)]
@@ -531,7 +531,7 @@ pub fn sync_rest_ghosts(
 ) {
     for (mut character, transform, scene) in &mut characters {
         let mut want = *transform;
-        want.translation.z += REST_OFFSET;
+        want.translation += REST_OFFSET;
         match (options.rest_pose, character.ghost) {
             (true, None) => {
                 let name = Name::new(format!("{} rest pose", character.label));
@@ -617,11 +617,8 @@ pub fn draw_stick_figure(
             .positions
             .iter()
             .map(|p| {
-                Vec3::new(
-                    (p.x - root.x) as f32 + x,
-                    p.y as f32,
-                    (p.z - root.z) as f32 + REST_OFFSET,
-                )
+                Vec3::new((p.x - root.x) as f32 + x, p.y as f32, (p.z - root.z) as f32)
+                    + REST_OFFSET
             })
             .collect();
         draw_skeleton(

@@ -38,6 +38,7 @@ enum Phase {
     Waiting,
     Capturing,
     Saved,
+    Failed,
 }
 
 impl ScreenshotPlan {
@@ -113,6 +114,10 @@ fn drive_screenshot(
             exit.write(AppExit::Success);
             return;
         }
+        Phase::Failed => {
+            exit.write(AppExit::error());
+            return;
+        }
         Phase::Capturing => return,
         Phase::Waiting => {}
     }
@@ -168,7 +173,7 @@ fn save_unless_blank(captured: On<ScreenshotCaptured>, mut plan: ResMut<Screensh
         }
         Err(e) => {
             error!("screenshot: cannot save {}: {e}", plan.path.display());
-            std::process::exit(1);
+            plan.phase = Phase::Failed;
         }
     }
 }
