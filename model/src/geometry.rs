@@ -56,6 +56,22 @@ pub fn face_normals(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
         .collect()
 }
 
+/// Unit normal of each vertex: the area-weighted mean of its faces' normals (zero for a
+/// vertex on no face of non-zero area).
+pub fn vertex_normals(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
+    let mut normals = vec![DVec3::ZERO; positions.len()];
+    for &f in faces {
+        let a = area_vector(corners(positions, f));
+        for v in f {
+            normals[v as usize] += a;
+        }
+    }
+    for n in &mut normals {
+        *n = n.normalize_or_zero();
+    }
+    normals
+}
+
 /// Lumped (barycentric) mass: a third of the area of every incident face.
 pub fn lumped_mass(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<f64> {
     let mut mass = vec![0.0; positions.len()];
@@ -155,6 +171,16 @@ mod tests {
             }
         }
         d
+    }
+
+    #[test]
+    fn vertex_normals_of_a_sphere_point_outwards() {
+        let mesh = shapes::icosphere(3, 2.0);
+        let normals = vertex_normals(&mesh.positions, &mesh.triangles);
+        for (p, n) in mesh.positions.iter().zip(&normals) {
+            assert!((n.length() - 1.0).abs() < 1e-12);
+            assert!(n.dot(p.normalize()) > 0.995, "{n} at {p}");
+        }
     }
 
     #[test]

@@ -46,6 +46,11 @@ impl Animator {
         self.model.config.window
     }
 
+    /// Length of the pose features of one frame.
+    pub fn pose_dim(&self) -> usize {
+        self.model.config.pose_dim
+    }
+
     /// Forgets the residual state (a new sequence or a motion switch starts from the pose
     /// prediction alone).
     pub fn reset(&mut self) -> Result<(), ModelError> {

@@ -403,11 +403,24 @@ impl TrjModel {
     /// Loads weights written by [`save_weights`], checking the format version and that every
     /// tensor is present with the right shape.
     pub fn load(path: &Path, device: &Device) -> Result<(Self, WeightsMetadata), ModelError> {
-        let bad = |reason: String| ModelError::Weights {
+        let bytes = std::fs::read(path).map_err(|e| ModelError::Weights {
             path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_bytes(bytes, &path.display().to_string(), device)
+    }
+
+    /// Loads weights from the bytes of a file written by [`save_weights`]; `name` says where
+    /// they came from in errors (an asset path, "embedded").
+    pub fn from_bytes(
+        bytes: Vec<u8>,
+        name: &str,
+        device: &Device,
+    ) -> Result<(Self, WeightsMetadata), ModelError> {
+        let bad = |reason: String| ModelError::Weights {
+            path: name.to_string(),
             reason,
         };
-        let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
         let metadata = read_metadata(&bytes).map_err(bad)?;
         let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, device)
             .map_err(|e| bad(format!("unreadable tensors: {e}")))?;

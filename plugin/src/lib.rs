@@ -1,6 +1,172 @@
-//! `bevy_trj`: the Bevy plugin that animates unrigged meshes with Temporal Residual
-//! Jacobians.
+//! Rig-free motion transfer for Bevy with Temporal Residual Jacobians.
 //!
-//! Not built yet: the plugin (`TemporalJacobianPlugin`, `TemporalJacobianAnimator`) comes with
-//! the plugin issue, on top of the `trj` crate's inference API. This crate deliberately
-//! exports nothing until then, so nothing here pretends to work.
+//! Add [`TemporalJacobianPlugin`], spawn a [`MotionPlayer`] with a stick-figure clip, and put a
+//! [`TemporalJacobianAnimator`] on any mesh entity (or a glTF scene root (`WorldAssetRoot`)): the mesh moves like
+//! the clip, with no rig, no skinning weights and no template.
+//!
+//! ```no_run
+//! use bevy::prelude::*;
+//! use bevy_trj::prelude::*;
+//!
+//! fn setup(mut commands: Commands, assets: Res<AssetServer>) {
+//!     let source = commands
+//!         .spawn(MotionPlayer::new(assets.load("motions/walk/cmu_02_01_walk.bvh")))
+//!         .id();
+//!     commands.spawn((
+//!         WorldAssetRoot(assets.load("avatars/CesiumMan.glb#Scene0")),
+//!         TemporalJacobianAnimator::new(source),
+//!     ));
+//! }
+//! ```
+//!
+//! Each character is prepared on a worker thread (weld, differential operators, Poisson
+//! factorisation, shape features) while its rest pose shows. Then workers compute windows
+//! of 32 motion frames ahead of the playhead, one character's windows in order and
+//! different characters in parallel, and every tick the main thread copies the frame at the
+//! playhead into the vertex buffer. Nothing on the main thread waits for a worker; a
+//! character whose inference falls behind holds its pose (see [`TemporalJacobianStats`]).
+//! A character that fails (a mesh that cannot be prepared, a worker panic, non-finite
+//! output) stops in its last good pose and sends [`AnimatorFailed`]; the others go on.
+
+mod animator;
+mod assets;
+mod gather;
+mod player;
+mod worker;
+
+pub use animator::{
+    AnimatorFailed, AnimatorReady, AnimatorStatus, CharacterStats, MotionSwitched,
+    TemporalJacobianAnimator, TemporalJacobianStats,
+};
+pub use assets::{
+    BvhLoader, DEFAULT_WEIGHTS, MotionClip, TrjAssetError, TrjWeights, TrjWeightsLoader,
+};
+pub use player::{MotionPlayer, RootMotion, stick_figure_pose, timeline_frame};
+pub use worker::FrameData;
+
+/// Everything a game needs, for `use bevy_trj::prelude::*`.
+pub mod prelude {
+    pub use crate::{
+        AnimatorFailed, AnimatorReady, AnimatorStatus, DEFAULT_WEIGHTS, MotionClip, MotionPlayer,
+        MotionSwitched, RootMotion, TemporalJacobianAnimator, TemporalJacobianPlugin,
+        TemporalJacobianStats, TemporalJacobianSystems, TrjWeights,
+    };
+}
+
+use bevy::prelude::*;
+
+/// The stages of the plugin, in this order in `PostUpdate` (so what your `Update` systems
+/// did to players and animators is seen in the same tick). Order your systems around them.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TemporalJacobianSystems {
+    /// Advance every [`MotionPlayer`].
+    Play,
+    /// Gather new characters' meshes and send them to be prepared.
+    Prepare,
+    /// Take finished preparations and windows back from the workers.
+    Collect,
+    /// Notice motion switches and queue the next windows.
+    Dispatch,
+    /// Copy the frame at the playhead into the meshes.
+    Upload,
+}
+
+/// Adds rig-free animation with Temporal Residual Jacobians.
+#[derive(Debug, Clone)]
+pub struct TemporalJacobianPlugin {
+    /// Worker threads for preparation and inference (default: one less than the machine's
+    /// cores, at least one).
+    pub worker_threads: usize,
+    /// Motion frames computed ahead of the playhead (default two windows, 64).
+    pub frames_ahead: usize,
+}
+
+impl Default for TemporalJacobianPlugin {
+    fn default() -> Self {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self {
+            worker_threads: cores.saturating_sub(1).max(1),
+            frames_ahead: 64,
+        }
+    }
+}
+
+/// The plugin's settings, as a resource.
+#[derive(Resource, Debug, Clone)]
+pub struct TemporalJacobianSettings {
+    /// Worker threads.
+    pub worker_threads: usize,
+    /// Motion frames computed ahead of the playhead.
+    pub frames_ahead: usize,
+}
+
+#[derive(Resource, Default)]
+struct TickStart(Option<std::time::Instant>);
+
+fn start_tick(mut start: ResMut<TickStart>) {
+    start.0 = Some(std::time::Instant::now());
+}
+
+fn end_tick(start: Res<TickStart>, mut stats: ResMut<TemporalJacobianStats>) {
+    stats.main_thread = start.0.map(|t| t.elapsed()).unwrap_or_default();
+}
+
+impl Plugin for TemporalJacobianPlugin {
+    fn build(&self, app: &mut App) {
+        let pool = worker::WorkerPool::new(self.worker_threads)
+            .expect("the operating system refused to start the TRJ worker threads");
+        app.init_asset::<TrjWeights>()
+            .init_asset::<MotionClip>()
+            .init_asset_loader::<TrjWeightsLoader>()
+            .init_asset_loader::<BvhLoader>()
+            .register_type::<TemporalJacobianAnimator>()
+            .register_type::<AnimatorStatus>()
+            .register_type::<MotionPlayer>()
+            .add_message::<AnimatorReady>()
+            .add_message::<AnimatorFailed>()
+            .add_message::<MotionSwitched>()
+            .insert_resource(animator::Workers(pool))
+            .insert_resource(TemporalJacobianSettings {
+                worker_threads: self.worker_threads,
+                frames_ahead: self.frames_ahead.max(1),
+            })
+            .init_resource::<TemporalJacobianStats>()
+            .init_resource::<TickStart>()
+            .configure_sets(
+                PostUpdate,
+                (
+                    TemporalJacobianSystems::Play,
+                    TemporalJacobianSystems::Prepare,
+                    TemporalJacobianSystems::Collect,
+                    TemporalJacobianSystems::Dispatch,
+                    TemporalJacobianSystems::Upload,
+                )
+                    .chain()
+                    .before(bevy::camera::visibility::VisibilitySystems::CalculateBounds),
+            )
+            .add_systems(
+                PostUpdate,
+                (
+                    (start_tick, player::advance_players)
+                        .chain()
+                        .in_set(TemporalJacobianSystems::Play),
+                    (
+                        animator::restore_removed,
+                        animator::start_characters,
+                        animator::prepare_characters,
+                    )
+                        .chain()
+                        .in_set(TemporalJacobianSystems::Prepare),
+                    animator::collect_results.in_set(TemporalJacobianSystems::Collect),
+                    animator::dispatch_windows.in_set(TemporalJacobianSystems::Dispatch),
+                    (animator::upload_frames, animator::publish_stats, end_tick)
+                        .chain()
+                        .in_set(TemporalJacobianSystems::Upload),
+                ),
+            );
+        app.world_mut()
+            .resource_mut::<Assets<TrjWeights>>()
+            .insert(DEFAULT_WEIGHTS.id(), TrjWeights::shipped())
+            .expect("UUID asset ids always insert");
+    }
+}

@@ -1,0 +1,777 @@
+//! The animator component, its status and statistics, and the systems of each stage:
+//! prepare (gather the meshes, prepare them on a worker), collect (take finished work back),
+//! dispatch (queue the next window one window ahead of the playhead) and upload (copy the
+//! frame at the playhead into the vertex buffers).
+
+use crate::TemporalJacobianSettings;
+use crate::assets::{DEFAULT_WEIGHTS, MotionClip, TrjWeights};
+use crate::gather::{GatherInput, GatherState, gather};
+use crate::player::{MotionPlayer, RootMotion, timeline_frame};
+use crate::worker::{Character, FrameData, Job, Outcome, WindowRequest, WorkerPool};
+use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
+use bevy::mesh::{Mesh3d, VertexAttributeValues};
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use std::collections::VecDeque;
+use std::ops::Range;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use trj::mesh::{AxisConvention, CANONICAL_HEIGHT, PrepareOptions};
+use trj::motion::RotationEncoding;
+use trj::motion::features::pose_features;
+
+/// Makes the mesh (or every mesh of the glTF scene) on this entity follow a stick-figure
+/// motion: add it next to `Mesh3d`, or on a glTF scene root (`WorldAssetRoot`).
+#[derive(Component, Reflect, Clone, Debug)]
+#[reflect(Component)]
+#[require(AnimatorStatus)]
+pub struct TemporalJacobianAnimator {
+    /// The entity with the [`MotionPlayer`] to follow.
+    pub source: Entity,
+    /// Trained weights ([`DEFAULT_WEIGHTS`] unless you trained your own).
+    pub model: Handle<TrjWeights>,
+    /// How much of the clip's root motion the character follows.
+    pub root_motion: RootMotion,
+    /// Which of the mesh's axes are up and forward (glTF's Y up, +Z forward by default).
+    #[reflect(ignore)]
+    pub axes: AxisConvention,
+    /// Motion frames over which a switch of motion (or a seek) blends from the pose shown.
+    pub blend_frames: f32,
+}
+
+impl TemporalJacobianAnimator {
+    /// Follows the player on `source` with the shipped weights.
+    pub fn new(source: Entity) -> Self {
+        Self {
+            source,
+            model: DEFAULT_WEIGHTS,
+            root_motion: RootMotion::Full,
+            axes: AxisConvention::default(),
+            blend_frames: 6.0,
+        }
+    }
+}
+
+/// Where a character is; kept up to date by the plugin.
+#[derive(Component, Reflect, Clone, Debug, Default, PartialEq)]
+#[reflect(Component, Default)]
+pub enum AnimatorStatus {
+    /// Waiting for the weights, the meshes or the scene to load.
+    #[default]
+    Waiting,
+    /// Being prepared on a worker (weld, operators, factorisation, features); the rest pose
+    /// shows meanwhile.
+    Preparing,
+    /// Animating.
+    Ready,
+    /// Stopped; the mesh keeps its last good pose.
+    Failed(String),
+}
+
+/// Sent when a character has been prepared and starts to move.
+#[derive(Message, Clone, Debug)]
+pub struct AnimatorReady {
+    /// The animator's entity.
+    pub entity: Entity,
+    /// Vertices of all its meshes.
+    pub vertices: usize,
+    /// Faces of the surface the model sees.
+    pub faces: usize,
+    /// Time the preparation took on its worker.
+    pub prepare_time: Duration,
+}
+
+/// Sent when a character stops for good; the rest of the app carries on.
+#[derive(Message, Clone, Debug)]
+pub struct AnimatorFailed {
+    /// The animator's entity.
+    pub entity: Entity,
+    /// Why, for people.
+    pub reason: String,
+}
+
+/// Sent when a character starts over on another motion (a new clip, looping switched, a
+/// seek outside what was computed ahead).
+#[derive(Message, Clone, Debug)]
+pub struct MotionSwitched {
+    /// The animator's entity.
+    pub entity: Entity,
+    /// The clip it now follows.
+    pub clip: AssetId<MotionClip>,
+}
+
+/// Figures of one character.
+#[derive(Clone, Debug, Default)]
+pub struct CharacterStats {
+    /// Its status.
+    pub status: AnimatorStatus,
+    /// Vertices of all its meshes.
+    pub vertices: usize,
+    /// Faces of the surface the model sees.
+    pub faces: usize,
+    /// Time its preparation took on a worker.
+    pub prepare_time: Duration,
+    /// Windows computed and shown (results of a motion left behind are not counted).
+    pub windows_computed: u64,
+    /// Worker time of the last window.
+    pub last_window_compute: Duration,
+    /// From queueing the last window to taking its result back.
+    pub last_window_latency: Duration,
+    /// Mean worker time per window.
+    pub mean_window_compute: Duration,
+    /// Frames computed ahead of the playhead.
+    pub frames_buffered: usize,
+    /// Ticks on which the frame at the playhead was not ready, so the last pose was held.
+    pub stalls: u64,
+    /// Times the character fell so far behind that it jumped to the playhead.
+    pub skips: u64,
+    /// Motion switches and seeks.
+    pub switches: u64,
+}
+
+/// Figures of every character, refreshed each tick (for overlays and benchmarks).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct TemporalJacobianStats {
+    /// Per animator entity.
+    pub characters: HashMap<Entity, CharacterStats>,
+    /// Windows computed since the app started, over all characters.
+    pub windows_computed: u64,
+    /// Stalls of the characters alive now.
+    pub stalls: u64,
+    /// Main-thread time of the plugin's systems in the last tick.
+    pub main_thread: Duration,
+}
+
+/// The worker pool, as a resource.
+#[derive(Resource)]
+pub(crate) struct Workers(pub WorkerPool);
+
+enum Phase {
+    Gathering { seen: Option<(usize, usize)> },
+    Preparing,
+    Ready,
+    Failed,
+}
+
+struct Target {
+    entity: Entity,
+    original: Handle<Mesh>,
+    skinned: Option<SkinnedMesh>,
+    mesh: Handle<Mesh>,
+    range: Range<usize>,
+}
+
+struct Blend {
+    from: FrameData,
+    start: Option<f64>,
+}
+
+/// The plugin's state of one character (not public: read [`AnimatorStatus`] and
+/// [`TemporalJacobianStats`]).
+#[derive(Component)]
+pub(crate) struct Runtime {
+    id: u64,
+    phase: Phase,
+    targets: Vec<Target>,
+    /// Home between windows; away while a job runs.
+    character: Option<Box<Character>>,
+    dispatched_at: Option<Instant>,
+    /// Playhead frame when the window in flight was queued, and the last one seen.
+    dispatched_playhead: u64,
+    playhead: u64,
+    /// Timeline frames that passed while the last window was computed.
+    lag_frames: u64,
+    /// Whether a window has come back yet (so `lag_frames` means something).
+    lag_known: bool,
+    /// After a restart ahead of the playhead: the playhead frame it was made at (the
+    /// playhead is then expected before `buffer_start` for a while).
+    leading_from: Option<u64>,
+    /// Generation and timeline frames of the window being computed.
+    in_flight: Option<(u64, Range<u64>)>,
+    /// Frames per window of the model.
+    window: u64,
+    generation: u64,
+    clip: Option<AssetId<MotionClip>>,
+    looping: bool,
+    buffer: VecDeque<FrameData>,
+    buffer_start: u64,
+    reset: bool,
+    displayed: Option<FrameData>,
+    scratch: FrameData,
+    blend: Option<Blend>,
+    stats: CharacterStats,
+}
+
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+impl Runtime {
+    fn new() -> Self {
+        Self {
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+            phase: Phase::Gathering { seen: None },
+            targets: Vec::new(),
+            character: None,
+            dispatched_at: None,
+            dispatched_playhead: 0,
+            playhead: 0,
+            lag_frames: 0,
+            lag_known: false,
+            leading_from: None,
+            in_flight: None,
+            window: 32,
+            generation: 0,
+            clip: None,
+            looping: true,
+            buffer: VecDeque::new(),
+            buffer_start: 0,
+            reset: true,
+            displayed: None,
+            scratch: FrameData::default(),
+            blend: None,
+            stats: CharacterStats::default(),
+        }
+    }
+
+    fn buffer_end(&self) -> u64 {
+        self.buffer_start + self.buffer.len() as u64
+    }
+
+    fn frame(&self, k: u64) -> Option<&FrameData> {
+        k.checked_sub(self.buffer_start)
+            .and_then(|i| self.buffer.get(i as usize))
+    }
+
+    /// Drops what was computed ahead and starts over with a fresh residual state, blending
+    /// from the pose on screen. The new frames start far enough ahead of playhead frame `k`
+    /// to be ready when the playhead gets there (by the lag the last window had), but not
+    /// past `last`.
+    fn restart_at(&mut self, k: u64, last: u64) {
+        let lead = if self.lag_known {
+            self.lag_frames + self.lag_frames / 4 + 1
+        } else {
+            0
+        };
+        self.generation += 1;
+        self.buffer.clear();
+        self.buffer_start = (k + lead).min(last.max(k));
+        self.leading_from = (self.buffer_start > k).then_some(k);
+        self.reset = true;
+        self.blend = self
+            .displayed
+            .clone()
+            .map(|from| Blend { from, start: None });
+    }
+
+    fn fail(
+        &mut self,
+        entity: Entity,
+        reason: String,
+        status: &mut AnimatorStatus,
+        failed: &mut MessageWriter<AnimatorFailed>,
+    ) {
+        warn!("character {entity} stopped: {reason}");
+        self.phase = Phase::Failed;
+        self.character = None;
+        self.buffer.clear();
+        *status = AnimatorStatus::Failed(reason.clone());
+        failed.write(AnimatorFailed { entity, reason });
+    }
+}
+
+/// Gives every new animator its runtime state.
+pub(crate) fn start_characters(
+    mut commands: Commands,
+    new: Query<Entity, (With<TemporalJacobianAnimator>, Without<Runtime>)>,
+) {
+    for entity in &new {
+        commands.entity(entity).insert(Runtime::new());
+    }
+}
+
+/// Gathers the meshes of waiting characters once their assets have loaded and sends them
+/// to a worker for preparation.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn prepare_characters(
+    workers: Res<Workers>,
+    weights: Res<Assets<TrjWeights>>,
+    assets: Res<AssetServer>,
+    meshes: Res<Assets<Mesh>>,
+    bindposes: Option<Res<Assets<SkinnedMeshInverseBindposes>>>,
+    children: Query<&'static Children>,
+    nodes: Query<(
+        Option<&'static Mesh3d>,
+        &'static GlobalTransform,
+        Option<&'static SkinnedMesh>,
+    )>,
+    mut characters: Query<(
+        Entity,
+        &TemporalJacobianAnimator,
+        &mut Runtime,
+        &mut AnimatorStatus,
+    )>,
+    mut failed: MessageWriter<AnimatorFailed>,
+) {
+    let input = GatherInput {
+        children: &children,
+        nodes: &nodes,
+        meshes: &meshes,
+        bindposes: bindposes.as_deref(),
+        assets: &assets,
+    };
+    for (entity, animator, mut runtime, mut status) in &mut characters {
+        let Phase::Gathering { seen } = runtime.phase else {
+            continue;
+        };
+        let Some(model) = weights.get(&animator.model) else {
+            if assets.load_state(&animator.model).is_failed() {
+                let reason = match assets.load_state(&animator.model) {
+                    bevy::asset::LoadState::Failed(e) => format!("weights did not load: {e}"),
+                    _ => "weights did not load".into(),
+                };
+                runtime.fail(entity, reason, &mut status, &mut failed);
+            }
+            continue;
+        };
+        match gather(entity, &input) {
+            Err(reason) => runtime.fail(entity, reason, &mut status, &mut failed),
+            Ok(GatherState::NotYet) => {}
+            Ok(GatherState::Ready(gathered)) => {
+                // Wait one tick with the same meshes, so a scene that just spawned has its
+                // transforms propagated.
+                let shape = (gathered.targets.len(), gathered.mesh.positions.len());
+                if seen != Some(shape) {
+                    runtime.phase = Phase::Gathering { seen: Some(shape) };
+                    continue;
+                }
+                runtime.targets = gathered
+                    .targets
+                    .iter()
+                    .map(|t| Target {
+                        entity: t.entity,
+                        original: t.handle.clone(),
+                        skinned: t.skinned.clone(),
+                        mesh: t.handle.clone(),
+                        range: t.space.range.clone(),
+                    })
+                    .collect();
+                runtime.stats.vertices = gathered.mesh.positions.len();
+                workers.0.submit(Job::Prepare {
+                    id: runtime.id,
+                    entity,
+                    model: model.model.clone(),
+                    mesh: gathered.mesh,
+                    options: PrepareOptions {
+                        convention: animator.axes,
+                        ..default()
+                    },
+                    targets: gathered.targets.into_iter().map(|t| t.space).collect(),
+                });
+                runtime.phase = Phase::Preparing;
+                *status = AnimatorStatus::Preparing;
+            }
+        }
+    }
+}
+
+/// Takes finished preparations and windows back from the workers, without waiting.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn collect_results(
+    mut commands: Commands,
+    workers: Res<Workers>,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut characters: Query<(&mut Runtime, &mut AnimatorStatus)>,
+    mut ready: MessageWriter<AnimatorReady>,
+    mut failed: MessageWriter<AnimatorFailed>,
+    mut stats: ResMut<TemporalJacobianStats>,
+) {
+    for outcome in workers.0.results.try_iter() {
+        let (entity, id) = match &outcome {
+            Outcome::Prepared { entity, id, .. } | Outcome::Window { entity, id, .. } => {
+                (*entity, *id)
+            }
+        };
+        // A character despawned (or restarted) meanwhile: its work is dropped here.
+        let Ok((mut runtime, mut status)) = characters.get_mut(entity) else {
+            continue;
+        };
+        if runtime.id != id || matches!(runtime.phase, Phase::Failed) {
+            continue;
+        }
+        match outcome {
+            Outcome::Prepared {
+                result, elapsed, ..
+            } => match result.and_then(|c| {
+                own_meshes(&mut commands, &mut meshes, &mut runtime.targets).map(|()| c)
+            }) {
+                Ok(character) => {
+                    runtime.stats.faces = character.faces();
+                    runtime.window = character.window() as u64;
+                    runtime.stats.prepare_time = elapsed;
+                    runtime.character = Some(character);
+                    runtime.phase = Phase::Ready;
+                    *status = AnimatorStatus::Ready;
+                    ready.write(AnimatorReady {
+                        entity,
+                        vertices: runtime.stats.vertices,
+                        faces: runtime.stats.faces,
+                        prepare_time: elapsed,
+                    });
+                }
+                Err(reason) => runtime.fail(
+                    entity,
+                    format!("cannot prepare the mesh: {reason}"),
+                    &mut status,
+                    &mut failed,
+                ),
+            },
+            Outcome::Window {
+                character,
+                generation,
+                first_frame,
+                result,
+                elapsed,
+                ..
+            } => {
+                let Some(character) = character else {
+                    let reason = result.err().unwrap_or_default();
+                    runtime.fail(entity, reason, &mut status, &mut failed);
+                    continue;
+                };
+                runtime.character = Some(character);
+                runtime.in_flight = None;
+                runtime.lag_frames = runtime.playhead.saturating_sub(runtime.dispatched_playhead);
+                runtime.lag_known = true;
+                let latency = runtime
+                    .dispatched_at
+                    .take()
+                    .map(|t| t.elapsed())
+                    .unwrap_or_default();
+                match result {
+                    Err(reason) => runtime.fail(entity, reason, &mut status, &mut failed),
+                    Ok(frames)
+                        if generation == runtime.generation
+                            && first_frame == runtime.buffer_end() =>
+                    {
+                        let s = &mut runtime.stats;
+                        s.windows_computed += 1;
+                        s.last_window_compute = elapsed;
+                        s.last_window_latency = latency;
+                        let n = s.windows_computed as u32;
+                        s.mean_window_compute = (s.mean_window_compute * (n - 1) + elapsed) / n;
+                        stats.windows_computed += 1;
+                        runtime.buffer.extend(frames);
+                    }
+                    // Computed for a motion left behind.
+                    Ok(_) => {}
+                }
+            }
+        }
+    }
+}
+
+/// Gives each target mesh entity its own copy of its mesh (glTF meshes are shared between
+/// instances), without the skin.
+fn own_meshes(
+    commands: &mut Commands,
+    meshes: &mut Assets<Mesh>,
+    targets: &mut [Target],
+) -> Result<(), String> {
+    for target in targets.iter_mut() {
+        let Some(original) = meshes.get(&target.original) else {
+            return Err(format!("the mesh of {} was unloaded", target.entity));
+        };
+        let mut mesh = original.clone();
+        let _ = mesh.try_remove_attribute(Mesh::ATTRIBUTE_JOINT_INDEX);
+        let _ = mesh.try_remove_attribute(Mesh::ATTRIBUTE_JOINT_WEIGHT);
+        let n = target.range.len();
+        if !matches!(
+            mesh.try_attribute(Mesh::ATTRIBUTE_NORMAL),
+            Ok(VertexAttributeValues::Float32x3(v)) if v.len() == n
+        ) {
+            mesh.try_insert_attribute(Mesh::ATTRIBUTE_NORMAL, vec![[0.0f32, 1.0, 0.0]; n])
+                .map_err(|e| e.to_string())?;
+        }
+        target.mesh = meshes.add(mesh);
+        let mut entity = commands.entity(target.entity);
+        entity.try_insert(Mesh3d(target.mesh.clone()));
+        if target.skinned.is_some() {
+            entity.try_remove::<SkinnedMesh>();
+        }
+    }
+    Ok(())
+}
+
+fn encoding_for(pose_dim: usize) -> RotationEncoding {
+    if pose_dim == RotationEncoding::SixD.feature_len() {
+        RotationEncoding::SixD
+    } else {
+        RotationEncoding::Euler
+    }
+}
+
+/// Notices motion switches and seeks, and queues the next window of every idle character
+/// that has fewer frames computed ahead than the settings ask for.
+pub(crate) fn dispatch_windows(
+    workers: Res<Workers>,
+    settings: Res<TemporalJacobianSettings>,
+    clips: Res<Assets<MotionClip>>,
+    players: Query<&MotionPlayer>,
+    mut characters: Query<(Entity, &TemporalJacobianAnimator, &mut Runtime)>,
+    mut switched: MessageWriter<MotionSwitched>,
+) {
+    for (entity, animator, mut runtime) in &mut characters {
+        if !matches!(runtime.phase, Phase::Ready) {
+            continue;
+        }
+        let Ok(player) = players.get(animator.source) else {
+            continue;
+        };
+        let Some(clip) = clips.get(&player.clip) else {
+            continue;
+        };
+        let motion = &clip.motion;
+        let len = motion.len() as u64;
+        let k = playhead(player, motion.as_ref()).floor() as u64;
+        runtime.playhead = k;
+        // The last frame a restart may start at.
+        let last = if player.looping { u64::MAX } else { len - 1 };
+        let clip_id = player.clip.id();
+        if runtime.clip != Some(clip_id) || runtime.looping != player.looping {
+            let first = runtime.clip.is_none();
+            runtime.clip = Some(clip_id);
+            runtime.looping = player.looping;
+            runtime.restart_at(k, last);
+            if !first {
+                runtime.stats.switches += 1;
+                switched.write(MotionSwitched {
+                    entity,
+                    clip: clip_id,
+                });
+            }
+        }
+        let window = runtime.window;
+        let generation = runtime.generation;
+        if runtime
+            .leading_from
+            .is_some_and(|f| k >= runtime.buffer_start || k < f)
+        {
+            runtime.leading_from = None;
+        }
+        let waiting = runtime.leading_from.is_some();
+        let covered = waiting
+            || runtime.frame(k).is_some()
+            || runtime
+                .in_flight
+                .as_ref()
+                .is_some_and(|(g, frames)| *g == generation && frames.contains(&k));
+        if !covered {
+            // A seek, or this character fell a window behind: go to the playhead. (After a
+            // restart nothing is lost: the residual state starts over anyway.)
+            if !runtime.reset {
+                if k < runtime.buffer_start {
+                    runtime.stats.switches += 1;
+                } else {
+                    runtime.stats.skips += 1;
+                }
+            }
+            runtime.restart_at(k, last);
+        }
+        // Frames behind the playhead are no longer needed.
+        while runtime.buffer_start < k && !runtime.buffer.is_empty() {
+            runtime.buffer.pop_front();
+            runtime.buffer_start += 1;
+        }
+        runtime.stats.frames_buffered =
+            (runtime.buffer_end() - k.min(runtime.buffer_end())) as usize;
+        let start = runtime.buffer_end();
+        let ahead = start.saturating_sub(k.max(runtime.buffer_start));
+        let end = if player.looping {
+            start + window
+        } else {
+            (start + window).min(len)
+        };
+        if ahead >= settings.frames_ahead as u64 || end <= start {
+            continue;
+        }
+        let Some(character) = runtime.character.take() else {
+            continue;
+        };
+        let encoding = encoding_for(character.pose_dim());
+        let first = &motion.frames()[0];
+        let (poses, roots) = (start..end)
+            .map(|f| {
+                let frame = timeline_frame(motion, player.looping, f);
+                (
+                    pose_features(&frame, encoding),
+                    animator
+                        .root_motion
+                        .transform(motion, &frame, first, CANONICAL_HEIGHT),
+                )
+            })
+            .unzip();
+        let request = WindowRequest {
+            generation: runtime.generation,
+            first_frame: start,
+            poses,
+            roots,
+            reset: std::mem::take(&mut runtime.reset),
+        };
+        runtime.dispatched_at = Some(Instant::now());
+        runtime.dispatched_playhead = k;
+        runtime.in_flight = Some((runtime.generation, start..end));
+        workers.0.submit(Job::Window {
+            id: runtime.id,
+            entity,
+            character,
+            request,
+        });
+    }
+}
+
+/// The player's playhead as a frame position, clamped to the clip when not looping.
+fn playhead(player: &MotionPlayer, motion: &trj::motion::Motion) -> f64 {
+    let x = player.frame_position(motion);
+    if player.looping {
+        x
+    } else {
+        x.min((motion.len() - 1) as f64)
+    }
+}
+
+fn lerp_into(out: &mut Vec<[f32; 3]>, a: &[[f32; 3]], b: &[[f32; 3]], t: f32) {
+    out.clear();
+    out.extend(
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| [0, 1, 2].map(|i| a[i] + (b[i] - a[i]) * t)),
+    );
+}
+
+fn blend_in_place(out: &mut [[f32; 3]], from: &[[f32; 3]], w: f32) {
+    for (o, f) in out.iter_mut().zip(from) {
+        *o = [0, 1, 2].map(|i| f[i] + (o[i] - f[i]) * w);
+    }
+}
+
+/// Copies the frame at each character's playhead (interpolated between motion frames, and
+/// blended after a switch) into its meshes' position and normal attributes.
+pub(crate) fn upload_frames(
+    clips: Res<Assets<MotionClip>>,
+    players: Query<&MotionPlayer>,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut characters: Query<(
+        Entity,
+        &TemporalJacobianAnimator,
+        &mut Runtime,
+        &mut AnimatorStatus,
+    )>,
+    mut failed: MessageWriter<AnimatorFailed>,
+) {
+    for (entity, animator, mut runtime, mut status) in &mut characters {
+        if !matches!(runtime.phase, Phase::Ready) {
+            continue;
+        }
+        let Some((player, clip)) = players
+            .get(animator.source)
+            .ok()
+            .and_then(|p| Some((p, clips.get(&p.clip)?)))
+        else {
+            continue;
+        };
+        let x = playhead(player, clip.motion.as_ref());
+        let k = x.floor() as u64;
+        let runtime = &mut *runtime;
+        let mut out = std::mem::take(&mut runtime.scratch);
+        let Some(a) = runtime.frame(k) else {
+            if runtime.displayed.is_some() {
+                runtime.stats.stalls += 1;
+            }
+            runtime.scratch = out;
+            continue;
+        };
+        let b = runtime.frame(k + 1).unwrap_or(a);
+        let t = (x - k as f64) as f32;
+        lerp_into(&mut out.positions, &a.positions, &b.positions, t);
+        lerp_into(&mut out.normals, &a.normals, &b.normals, t);
+        if let Some(blend) = &mut runtime.blend {
+            let start = *blend.start.get_or_insert(x);
+            let s = ((x - start) / animator.blend_frames.max(1e-3) as f64).clamp(0.0, 1.0) as f32;
+            let w = s * s * (3.0 - 2.0 * s);
+            if w >= 1.0 {
+                runtime.blend = None;
+            } else {
+                blend_in_place(&mut out.positions, &blend.from.positions, w);
+                blend_in_place(&mut out.normals, &blend.from.normals, w);
+            }
+        }
+        if let Err(reason) = write_targets(&mut meshes, &runtime.targets, &out) {
+            runtime.fail(entity, reason, &mut status, &mut failed);
+            continue;
+        }
+        runtime.scratch = runtime.displayed.replace(out).unwrap_or_default();
+    }
+}
+
+fn write_targets(
+    meshes: &mut Assets<Mesh>,
+    targets: &[Target],
+    frame: &FrameData,
+) -> Result<(), String> {
+    for target in targets {
+        let Some(mut mesh) = meshes.get_mut(&target.mesh) else {
+            continue;
+        };
+        for (attribute, values) in [
+            (Mesh::ATTRIBUTE_POSITION, &frame.positions),
+            (Mesh::ATTRIBUTE_NORMAL, &frame.normals),
+        ] {
+            match mesh.try_attribute_mut(attribute) {
+                Ok(VertexAttributeValues::Float32x3(v)) if v.len() == target.range.len() => {
+                    v.copy_from_slice(&values[target.range.clone()])
+                }
+                _ => {
+                    return Err(format!(
+                        "the mesh of {} was changed under the animator",
+                        target.entity
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Puts back the original meshes (and skins) of characters whose animator was removed.
+pub(crate) fn restore_removed(
+    mut commands: Commands,
+    removed: Query<(Entity, &Runtime), Without<TemporalJacobianAnimator>>,
+) {
+    for (entity, runtime) in &removed {
+        for target in &runtime.targets {
+            let mut e = commands.entity(target.entity);
+            e.try_insert(Mesh3d(target.original.clone()));
+            if let Some(skin) = &target.skinned {
+                e.try_insert(skin.clone());
+            }
+        }
+        commands
+            .entity(entity)
+            .try_remove::<(Runtime, AnimatorStatus)>();
+    }
+}
+
+/// Refreshes [`TemporalJacobianStats`].
+pub(crate) fn publish_stats(
+    mut stats: ResMut<TemporalJacobianStats>,
+    characters: Query<(Entity, &Runtime, &AnimatorStatus)>,
+) {
+    stats.characters.clear();
+    let mut stalls = 0;
+    for (entity, runtime, status) in &characters {
+        let mut s = runtime.stats.clone();
+        s.status = status.clone();
+        stalls += s.stalls;
+        stats.characters.insert(entity, s);
+    }
+    stats.stalls = stalls;
+}

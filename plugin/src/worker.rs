@@ -1,0 +1,259 @@
+//! Background inference: a fixed pool of worker threads fed by a crossbeam channel.
+//!
+//! A character's [`Character`] (its prepared [`Animator`]) travels with each job and comes
+//! back with the result, so one character's windows run strictly in order without locks,
+//! while different characters run in parallel on different workers.
+
+use bevy::ecs::entity::Entity;
+use crossbeam_channel::{Receiver, Sender, unbounded};
+use glam::{DAffine3, DMat3, DVec3};
+use std::ops::Range;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use trj::geometry::vertex_normals;
+use trj::inference::Animator;
+use trj::mesh::{PrepareOptions, Surface, TriMesh};
+use trj::model::TrjModel;
+use trj::motion::RootTransform;
+
+/// One deformed frame of a character, in the local space of each of its meshes,
+/// concatenated in target order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameData {
+    /// Vertex positions.
+    pub positions: Vec<[f32; 3]>,
+    /// Unit vertex normals.
+    pub normals: Vec<[f32; 3]>,
+}
+
+/// Where one mesh of a character sits in the concatenated vertex buffer, and the map from
+/// the character's root space into the mesh's local space.
+#[derive(Clone, Debug)]
+pub(crate) struct TargetSpace {
+    pub range: Range<usize>,
+    pub root_to_local: DAffine3,
+}
+
+/// A prepared character: the model's animator and how to lay its output out.
+pub(crate) struct Character {
+    animator: Animator,
+    targets: Vec<TargetSpace>,
+    normal_maps: Vec<DMat3>,
+}
+
+impl Character {
+    fn prepare(
+        model: Arc<TrjModel>,
+        mesh: &TriMesh,
+        options: &PrepareOptions,
+        targets: Vec<TargetSpace>,
+    ) -> Result<Self, String> {
+        let surface = Surface::prepare(mesh, options).map_err(|e| e.to_string())?;
+        let animator = Animator::new(model, surface).map_err(|e| e.to_string())?;
+        let normal_maps = targets
+            .iter()
+            .map(|t| t.root_to_local.matrix3.inverse().transpose())
+            .collect();
+        Ok(Self {
+            animator,
+            targets,
+            normal_maps,
+        })
+    }
+
+    /// Faces of the surface the model sees.
+    pub fn faces(&self) -> usize {
+        self.animator.geometry().face_count()
+    }
+
+    /// Frames per window.
+    pub fn window(&self) -> usize {
+        self.animator.window()
+    }
+
+    /// Length of the pose features the model takes.
+    pub fn pose_dim(&self) -> usize {
+        self.animator.pose_dim()
+    }
+
+    fn compute_window(&mut self, request: &WindowRequest) -> Result<Vec<FrameData>, String> {
+        if request.reset {
+            self.animator.reset().map_err(|e| e.to_string())?;
+        }
+        let canonical = self
+            .animator
+            .next_window(&request.poses)
+            .map_err(|e| e.to_string())?;
+        Ok(canonical
+            .iter()
+            .zip(&request.roots)
+            .map(|(x, root)| self.frame(x, root.as_ref()))
+            .collect())
+    }
+
+    /// One frame from the surface positions in the canonical frame.
+    fn frame(&self, x: &[DVec3], root: Option<&RootTransform>) -> FrameData {
+        let surface = &self.animator.geometry().surface;
+        let positions = self.animator.to_imported(x, root);
+        let welded = vertex_normals(x, &surface.faces);
+        let turn = root.map_or(glam::DQuat::IDENTITY, |r| r.orientation);
+        let mut out = FrameData {
+            positions: Vec::with_capacity(positions.len()),
+            normals: Vec::with_capacity(positions.len()),
+        };
+        for (t, map) in self.targets.iter().zip(&self.normal_maps) {
+            for i in t.range.clone() {
+                let p = t.root_to_local.transform_point3(positions[i]);
+                let n = surface
+                    .normalization
+                    .inverse_direction(turn * welded[surface.links[i].vertex as usize]);
+                let n = (*map * n).normalize_or_zero();
+                out.positions.push(p.to_array().map(|v| v as f32));
+                out.normals.push(n.to_array().map(|v| v as f32));
+            }
+        }
+        out
+    }
+}
+
+/// The next window of one character.
+pub(crate) struct WindowRequest {
+    /// Motion generation the window belongs to (results of older generations are dropped).
+    pub generation: u64,
+    /// Timeline frame of the window's first frame.
+    pub first_frame: u64,
+    /// Pose features per frame.
+    pub poses: Vec<Vec<f32>>,
+    /// Root transform per frame (`None`: the pose only).
+    pub roots: Vec<Option<RootTransform>>,
+    /// Forget the residual state first (motion switch, seek, skip).
+    pub reset: bool,
+}
+
+pub(crate) enum Job {
+    Prepare {
+        id: u64,
+        entity: Entity,
+        model: Arc<TrjModel>,
+        mesh: TriMesh,
+        options: PrepareOptions,
+        targets: Vec<TargetSpace>,
+    },
+    Window {
+        id: u64,
+        entity: Entity,
+        character: Box<Character>,
+        request: WindowRequest,
+    },
+}
+
+pub(crate) enum Outcome {
+    Prepared {
+        id: u64,
+        entity: Entity,
+        result: Result<Box<Character>, String>,
+        elapsed: Duration,
+    },
+    Window {
+        id: u64,
+        entity: Entity,
+        /// `None` when the worker panicked: the character's state cannot be trusted.
+        character: Option<Box<Character>>,
+        generation: u64,
+        first_frame: u64,
+        result: Result<Vec<FrameData>, String>,
+        elapsed: Duration,
+    },
+}
+
+fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
+    let text = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into());
+    format!("inference panicked: {text}")
+}
+
+fn run(job: Job) -> Outcome {
+    let start = Instant::now();
+    match job {
+        Job::Prepare {
+            id,
+            entity,
+            model,
+            mesh,
+            options,
+            targets,
+        } => {
+            let result = catch_unwind(AssertUnwindSafe(|| {
+                Character::prepare(model, &mesh, &options, targets)
+            }))
+            .unwrap_or_else(|p| Err(panic_message(p)))
+            .map(Box::new);
+            Outcome::Prepared {
+                id,
+                entity,
+                result,
+                elapsed: start.elapsed(),
+            }
+        }
+        Job::Window {
+            id,
+            entity,
+            mut character,
+            request,
+        } => {
+            let result = catch_unwind(AssertUnwindSafe(|| character.compute_window(&request)));
+            let (character, result) = match result {
+                Ok(r) => (Some(character), r),
+                Err(p) => (None, Err(panic_message(p))),
+            };
+            Outcome::Window {
+                id,
+                entity,
+                character,
+                generation: request.generation,
+                first_frame: request.first_frame,
+                result,
+                elapsed: start.elapsed(),
+            }
+        }
+    }
+}
+
+/// The worker threads and their two channels. Dropping it closes the job channel; each
+/// worker finishes its current job and exits.
+pub(crate) struct WorkerPool {
+    jobs: Sender<Job>,
+    pub results: Receiver<Outcome>,
+}
+
+impl WorkerPool {
+    pub fn new(threads: usize) -> std::io::Result<Self> {
+        let (jobs, inbox) = unbounded::<Job>();
+        let (outbox, results) = unbounded::<Outcome>();
+        for i in 0..threads.max(1) {
+            let inbox = inbox.clone();
+            let outbox = outbox.clone();
+            std::thread::Builder::new()
+                .name(format!("trj-worker-{i}"))
+                .spawn(move || {
+                    for job in inbox.iter() {
+                        if outbox.send(run(job)).is_err() {
+                            break;
+                        }
+                    }
+                })?;
+        }
+        Ok(Self { jobs, results })
+    }
+
+    /// Queues a job (never blocks: the channel is unbounded, and each character has at most
+    /// one job queued or running).
+    pub fn submit(&self, job: Job) {
+        // The workers only stop when the pool itself is dropped.
+        let _ = self.jobs.send(job);
+    }
+}

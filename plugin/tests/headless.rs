@@ -1,0 +1,661 @@
+//! The plugin in a headless Bevy app: real weights, real clips, real worker threads.
+
+use bevy::asset::RenderAssetUsages;
+use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
+use bevy::mesh::{Indices, MeshPlugin, PrimitiveTopology, VertexAttributeValues};
+use bevy::prelude::*;
+use bevy::time::TimeUpdateStrategy;
+use bevy_trj::prelude::*;
+use bevy_trj::{TemporalJacobianSettings, timeline_frame};
+use glam::DVec3;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use trj::inference::Animator;
+use trj::mesh::{CANONICAL_HEIGHT, PrepareOptions, Surface, TriMesh, shapes};
+use trj::motion::RotationEncoding;
+use trj::motion::features::pose_features;
+
+const TICK: f64 = 1.0 / 30.0;
+
+fn app(workers: usize, frames_ahead: usize) -> App {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin {
+            file_path: concat!(env!("CARGO_MANIFEST_DIR"), "/..").into(),
+            ..default()
+        },
+        TransformPlugin,
+        MeshPlugin,
+        TemporalJacobianPlugin {
+            worker_threads: workers,
+            frames_ahead,
+        },
+    ))
+    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(
+        TICK,
+    )));
+    app
+}
+
+fn clip(name: &str) -> MotionClip {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
+    let path = std::fs::read_dir(dir.join(name))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "bvh"))
+        .unwrap();
+    MotionClip::from_bvh(&std::fs::read_to_string(&path).unwrap(), name).unwrap()
+}
+
+/// A tall ellipsoid: something body-sized the model can move.
+fn capsule(subdivisions: u32) -> TriMesh {
+    let mut m = shapes::icosphere(subdivisions, 1.0);
+    for p in &mut m.positions {
+        *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
+    }
+    m
+}
+
+fn bevy_mesh(m: &TriMesh) -> Mesh {
+    Mesh::new(
+        PrimitiveTopology::TriangleList,
+        RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(
+        Mesh::ATTRIBUTE_POSITION,
+        m.positions
+            .iter()
+            .map(|p| p.to_array().map(|v| v as f32))
+            .collect::<Vec<_>>(),
+    )
+    .with_inserted_indices(Indices::U32(m.triangles.concat()))
+}
+
+fn positions(app: &App, entity: Entity) -> Vec<[f32; 3]> {
+    let handle = app.world().get::<Mesh3d>(entity).unwrap().0.clone();
+    let mesh = app.world().resource::<Assets<Mesh>>().get(&handle).unwrap();
+    match mesh.attribute(Mesh::ATTRIBUTE_POSITION).unwrap() {
+        VertexAttributeValues::Float32x3(v) => v.clone(),
+        _ => unreachable!(),
+    }
+}
+
+fn normals(app: &App, entity: Entity) -> Vec<[f32; 3]> {
+    let handle = app.world().get::<Mesh3d>(entity).unwrap().0.clone();
+    let mesh = app.world().resource::<Assets<Mesh>>().get(&handle).unwrap();
+    match mesh.attribute(Mesh::ATTRIBUTE_NORMAL).unwrap() {
+        VertexAttributeValues::Float32x3(v) => v.clone(),
+        _ => unreachable!(),
+    }
+}
+
+fn max_distance(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| Vec3::from(*a).distance(Vec3::from(*b)))
+        .fold(0.0, f32::max)
+}
+
+fn status(app: &App, entity: Entity) -> AnimatorStatus {
+    app.world().get::<AnimatorStatus>(entity).cloned().unwrap()
+}
+
+fn stats(app: &App, entity: Entity) -> bevy_trj::CharacterStats {
+    app.world()
+        .resource::<TemporalJacobianStats>()
+        .characters
+        .get(&entity)
+        .cloned()
+        .unwrap_or_default()
+}
+
+/// Ticks about as fast as the clock, a thirtieth of a second of motion each, until `done`,
+/// or panics after `limit`.
+fn run_until(app: &mut App, limit: Duration, what: &str, mut done: impl FnMut(&mut App) -> bool) {
+    let start = Instant::now();
+    while !done(app) {
+        assert!(start.elapsed() < limit, "timed out waiting for {what}");
+        let tick = Instant::now();
+        app.update();
+        std::thread::sleep(Duration::from_secs_f64(TICK).saturating_sub(tick.elapsed()));
+    }
+}
+
+fn spawn_player(app: &mut App, clip: MotionClip, paused: bool) -> (Entity, Handle<MotionClip>) {
+    let handle = app
+        .world_mut()
+        .resource_mut::<Assets<MotionClip>>()
+        .add(clip);
+    let player = app
+        .world_mut()
+        .spawn(MotionPlayer {
+            paused,
+            ..MotionPlayer::new(handle.clone())
+        })
+        .id();
+    (player, handle)
+}
+
+fn spawn_character(app: &mut App, mesh: &TriMesh, source: Entity, at: Vec3) -> Entity {
+    let handle = app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(bevy_mesh(mesh));
+    app.world_mut()
+        .spawn((
+            Mesh3d(handle),
+            Transform::from_translation(at),
+            TemporalJacobianAnimator::new(source),
+        ))
+        .id()
+}
+
+fn unpause(app: &mut App, player: Entity) {
+    app.world_mut()
+        .get_mut::<MotionPlayer>(player)
+        .unwrap()
+        .paused = false;
+}
+
+#[test]
+fn vertex_buffer_follows_direct_inference_every_tick() {
+    let mut app = app(1, 96);
+    let walk = clip("walk");
+    let motion = walk.motion.clone();
+    let (player, _) = spawn_player(&mut app, walk, true);
+    let mesh = capsule(3);
+    let character = spawn_character(&mut app, &mesh, player, Vec3::ZERO);
+    let rest = positions(&app, character);
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "96 frames ahead",
+        |app| stats(app, character).frames_buffered >= 96,
+    );
+    assert_eq!(status(&app, character), AnimatorStatus::Ready);
+    // The model's own inference API on the same mesh and frames.
+    let weights = app
+        .world()
+        .resource::<Assets<TrjWeights>>()
+        .get(&DEFAULT_WEIGHTS)
+        .unwrap()
+        .model
+        .clone();
+    let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
+    let mut direct = Animator::new(weights, surface).unwrap();
+    let frames: Vec<_> = (0..96).map(|k| timeline_frame(&motion, true, k)).collect();
+    let mut expected = Vec::new();
+    for (w, chunk) in frames.chunks(32).enumerate() {
+        let poses: Vec<_> = chunk
+            .iter()
+            .map(|f| pose_features(f, RotationEncoding::Euler))
+            .collect();
+        for (i, x) in direct.next_window(&poses).unwrap().iter().enumerate() {
+            let root = RootMotion::Full.transform(
+                &motion,
+                &frames[w * 32 + i],
+                &motion.frames()[0],
+                CANONICAL_HEIGHT,
+            );
+            expected.push(direct.to_imported(x, root.as_ref()));
+        }
+    }
+    unpause(&mut app, player);
+    let mut previous = positions(&app, character);
+    assert!(
+        max_distance(&previous, &rest) > 1e-3,
+        "ready: no longer the rest pose"
+    );
+    for tick in 1..90 {
+        app.update();
+        let now = positions(&app, character);
+        assert!(
+            max_distance(&now, &previous) > 1e-5,
+            "tick {tick}: the buffer changed"
+        );
+        let want: Vec<[f32; 3]> = expected[tick]
+            .iter()
+            .map(|p| p.to_array().map(|v| v as f32))
+            .collect();
+        let error = max_distance(&now, &want);
+        assert!(error < 1e-4, "tick {tick}: {error} m from direct inference");
+        previous = now;
+    }
+    // Normals are unit length, and on the whole point outwards.
+    let normals = normals(&app, character);
+    let centre = previous.iter().map(|&p| Vec3::from(p)).sum::<Vec3>() / previous.len() as f32;
+    let mut outwards = 0;
+    for (n, p) in normals.iter().zip(&previous) {
+        assert!((Vec3::from(*n).length() - 1.0).abs() < 1e-3);
+        outwards += (Vec3::from(*n).dot(Vec3::from(*p) - centre) > 0.0) as usize;
+    }
+    assert!(
+        outwards * 10 > normals.len() * 9,
+        "{outwards} of {}",
+        normals.len()
+    );
+    let s = stats(&app, character);
+    assert_eq!(s.stalls, 0, "{s:?}");
+    assert!(s.windows_computed >= 3, "{s:?}");
+}
+
+#[test]
+fn slow_inference_holds_the_pose_and_never_blocks_the_main_thread() {
+    // One worker for two large characters: far slower than the timeline, which advances a
+    // thirtieth of a second per tick whatever the wall time.
+    let mut app = app(1, 64);
+    let (player, _) = spawn_player(&mut app, clip("jumping_jacks"), false);
+    let mesh = capsule(3);
+    let a = spawn_character(&mut app, &mesh, player, Vec3::ZERO);
+    let others: Vec<Entity> = (1..4)
+        .map(|i| spawn_character(&mut app, &mesh, player, Vec3::X * i as f32))
+        .collect();
+    let mut ticks = Vec::new();
+    let mut changes = 0;
+    let mut holds = 0;
+    let mut previous = positions(&app, a);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) || stats(&app, a).windows_computed < 3 {
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "no windows computed"
+        );
+        let t = Instant::now();
+        app.update();
+        ticks.push(t.elapsed());
+        std::thread::sleep(Duration::from_millis(1));
+        let now = positions(&app, a);
+        if max_distance(&now, &previous) > 0.0 {
+            changes += 1;
+        } else if stats(&app, a).stalls > 0 {
+            holds += 1;
+        }
+        previous = now;
+    }
+    let s = stats(&app, a);
+    ticks.sort();
+    let p99 = ticks[ticks.len() * 99 / 100];
+    let worst = *ticks.last().unwrap();
+    eprintln!(
+        "{} ticks: 99th percentile {p99:?}, worst {worst:?}; {s:?}; changes {changes}, holds {holds}",
+        ticks.len()
+    );
+    for &o in &others {
+        assert_eq!(status(&app, o), AnimatorStatus::Ready);
+    }
+    assert!(
+        s.stalls > 0 && holds > 0,
+        "inference this slow must stall: {s:?}"
+    );
+    assert!(changes > 0, "the character moves when windows arrive");
+    // A window takes the worker far longer than a tick takes the main thread: the main
+    // thread does not wait for it.
+    assert!(
+        p99 * 4 < s.mean_window_compute,
+        "99th-percentile tick {p99:?} against {:?} per window",
+        s.mean_window_compute
+    );
+}
+
+#[test]
+fn switching_motion_blends_without_a_jump() {
+    let mut app = app(1, 64);
+    let (player, _) = spawn_player(&mut app, clip("walk"), false);
+    let jacks = app
+        .world_mut()
+        .resource_mut::<Assets<MotionClip>>()
+        .add(clip("jumping_jacks"));
+    let character = spawn_character(&mut app, &capsule(2), player, Vec3::ZERO);
+    app.world_mut()
+        .get_mut::<TemporalJacobianAnimator>(character)
+        .unwrap()
+        .root_motion = RootMotion::InPlace;
+    let mut switched = Vec::new();
+    let mut cursor = app
+        .world()
+        .resource::<Messages<MotionSwitched>>()
+        .get_cursor();
+    // Steady playback first: the largest move between two ticks the clip itself makes.
+    let mut steady = 0.0f32;
+    let mut previous: Option<Vec<[f32; 3]>> = None;
+    let mut shown = 0;
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "steady walking",
+        |app| {
+            let now = positions(app, character);
+            if stats(app, character).windows_computed >= 1 {
+                if let Some(p) = &previous {
+                    steady = steady.max(max_distance(&now, p));
+                }
+                previous = Some(now);
+                shown += 1;
+            }
+            shown > 60
+        },
+    );
+    app.world_mut()
+        .get_mut::<MotionPlayer>(player)
+        .unwrap()
+        .switch(jacks.clone());
+    let before = positions(&app, character);
+    let mut worst = 0.0f32;
+    let mut previous = before.clone();
+    let mut ticks = 0;
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "the new motion",
+        |app| {
+            let now = positions(app, character);
+            worst = worst.max(max_distance(&now, &previous));
+            previous = now;
+            let messages = app.world().resource::<Messages<MotionSwitched>>();
+            switched.extend(cursor.read(messages).map(|m| m.entity));
+            ticks += 1;
+            stats(app, character).windows_computed >= 4 && ticks > 60
+        },
+    );
+    let after = positions(&app, character);
+    let change = max_distance(&after, &before);
+    eprintln!(
+        "steady {steady}, switch worst {worst}, overall change {change}; {:?}",
+        stats(&app, character)
+    );
+    assert_eq!(switched, vec![character]);
+    assert!(change > steady, "the pose really changed: {change}");
+    let blend = 6.0;
+    assert!(
+        worst <= (2.0 * steady).max(1.6 * change / blend),
+        "a jump of {worst} m (steady {steady}, change {change})"
+    );
+    assert_eq!(stats(&app, character).switches, 1);
+}
+
+#[test]
+fn a_broken_mesh_fails_alone() {
+    let mut app = app(2, 64);
+    let (player, _) = spawn_player(&mut app, clip("walk"), false);
+    let good = spawn_character(&mut app, &capsule(2), player, Vec3::ZERO);
+    // Every triangle degenerate: preparation on the worker fails.
+    let mut flat = capsule(2);
+    for p in &mut flat.positions {
+        *p = DVec3::new(p.x, 0.0, 0.0);
+    }
+    let degenerate = spawn_character(&mut app, &flat, player, Vec3::X);
+    // Not triangles at all: gathering fails on the main thread.
+    let lines = app.world_mut().resource_mut::<Assets<Mesh>>().add(
+        Mesh::new(PrimitiveTopology::LineList, RenderAssetUsages::default())
+            .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, vec![[0.0f32; 3], [0.0, 1.0, 0.0]]),
+    );
+    let lines = app
+        .world_mut()
+        .spawn((
+            Mesh3d(lines),
+            Transform::default(),
+            TemporalJacobianAnimator::new(player),
+        ))
+        .id();
+    let other = spawn_character(&mut app, &capsule(1), player, Vec3::NEG_X);
+    let mut failures = Vec::new();
+    let mut moved = 0;
+    let mut previous = positions(&app, good);
+    let mut cursor = app
+        .world()
+        .resource::<Messages<AnimatorFailed>>()
+        .get_cursor();
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "the good ones to move",
+        |app| {
+            let messages = app.world().resource::<Messages<AnimatorFailed>>();
+            failures.extend(cursor.read(messages).map(|m| (m.entity, m.reason.clone())));
+            let now = positions(app, good);
+            if max_distance(&now, &previous) > 0.0 {
+                moved += 1;
+            }
+            previous = now;
+            moved > 10 && stats(app, other).windows_computed >= 2
+        },
+    );
+    let mut failed: Vec<Entity> = failures.iter().map(|f| f.0).collect();
+    failed.sort();
+    let mut want = vec![degenerate, lines];
+    want.sort();
+    assert_eq!(failed, want, "{failures:?}");
+    for (e, reason) in &failures {
+        assert!(!reason.is_empty());
+        assert!(matches!(status(&app, *e), AnimatorStatus::Failed(_)));
+    }
+    assert!(
+        failures
+            .iter()
+            .any(|(e, r)| *e == lines && r.contains("triangle")),
+        "{failures:?}"
+    );
+    assert_eq!(status(&app, good), AnimatorStatus::Ready);
+    assert_eq!(status(&app, other), AnimatorStatus::Ready);
+}
+
+#[test]
+fn sixty_four_characters_play_and_half_despawn_cleanly() {
+    let mut app = app(2, 64);
+    let (player, _) = spawn_player(&mut app, clip("hop"), false);
+    let mesh = capsule(1);
+    let characters: Vec<Entity> = (0..64)
+        .map(|i| {
+            let at = Vec3::new((i % 8) as f32, 0.0, (i / 8) as f32);
+            spawn_character(&mut app, &mesh, player, at)
+        })
+        .collect();
+    run_until(
+        &mut app,
+        Duration::from_secs(240),
+        "all 64 to play",
+        |app| {
+            characters
+                .iter()
+                .all(|&c| stats(app, c).windows_computed >= 1)
+        },
+    );
+    let model = app
+        .world()
+        .resource::<Assets<TrjWeights>>()
+        .get(&DEFAULT_WEIGHTS)
+        .unwrap()
+        .model
+        .clone();
+    let meshes_before = app.world().resource::<Assets<Mesh>>().len();
+    // Despawn half while their next windows are being computed.
+    for &c in &characters[..32] {
+        app.world_mut().despawn(c);
+    }
+    let kept = &characters[32..];
+    let mut before: Vec<_> = kept.iter().map(|&c| positions(&app, c)).collect();
+    run_until(
+        &mut app,
+        Duration::from_secs(240),
+        "workers to let go",
+        |app| {
+            // Ours, the asset's, and the 32 characters still alive.
+            Arc::strong_count(&model) == 2 + 32
+                && kept.iter().all(|&c| stats(app, c).windows_computed >= 3)
+        },
+    );
+    for (i, &c) in kept.iter().enumerate() {
+        let now = positions(&app, c);
+        assert!(max_distance(&now, &before[i]) > 0.0, "{c} still plays");
+        before[i] = now;
+        assert_eq!(status(&app, c), AnimatorStatus::Ready);
+    }
+    let stats = app.world().resource::<TemporalJacobianStats>();
+    assert_eq!(stats.characters.len(), 32);
+    // Each despawned character's own copy of its mesh is gone with it.
+    let meshes_after = app.world().resource::<Assets<Mesh>>().len();
+    // (Its own copy of its mesh, and the original it was spawned with.)
+    assert_eq!(
+        meshes_before - meshes_after,
+        64,
+        "{meshes_before} -> {meshes_after}"
+    );
+    assert_eq!(
+        app.world()
+            .resource::<TemporalJacobianSettings>()
+            .worker_threads,
+        2
+    );
+}
+
+#[test]
+fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
+    let mut app = app(1, 64);
+    let walk = clip("walk");
+    let motion = walk.motion.clone();
+    let (player, _) = spawn_player(&mut app, walk, true);
+    let body = capsule(2);
+    // A head above the body, a separate component, skinned to a joint that lifts it 1.2 m
+    // in its bind pose.
+    let head_raw = shapes::icosphere(1, 0.1);
+    let mut head_mesh = bevy_mesh(&head_raw);
+    let n = head_raw.positions.len();
+    head_mesh.insert_attribute(
+        Mesh::ATTRIBUTE_JOINT_INDEX,
+        VertexAttributeValues::Uint16x4(vec![[0; 4]; n]),
+    );
+    head_mesh.insert_attribute(
+        Mesh::ATTRIBUTE_JOINT_WEIGHT,
+        vec![[1.0f32, 0.0, 0.0, 0.0]; n],
+    );
+    let world = app.world_mut();
+    let body_handle = world.resource_mut::<Assets<Mesh>>().add(bevy_mesh(&body));
+    let head_handle = world.resource_mut::<Assets<Mesh>>().add(head_mesh);
+    let bindposes = world
+        .resource_mut::<Assets<SkinnedMeshInverseBindposes>>()
+        .add(SkinnedMeshInverseBindposes::from(vec![Mat4::IDENTITY]));
+    let root = world
+        .spawn((
+            Transform::from_xyz(3.0, 0.0, 0.0).with_scale(Vec3::splat(2.0)),
+            Visibility::default(),
+            TemporalJacobianAnimator {
+                root_motion: RootMotion::Off,
+                ..TemporalJacobianAnimator::new(player)
+            },
+        ))
+        .id();
+    let joint = world
+        .spawn((Transform::from_xyz(0.0, 1.95, 0.0), ChildOf(root)))
+        .id();
+    let body_entity = world
+        .spawn((
+            Mesh3d(body_handle),
+            Transform::from_xyz(0.0, 0.0, 0.0),
+            ChildOf(root),
+        ))
+        .id();
+    let head_entity = world
+        .spawn((
+            Mesh3d(head_handle),
+            // Ignored for a skinned mesh until the skin is taken off.
+            Transform::from_xyz(0.0, 0.5, 0.0),
+            SkinnedMesh {
+                inverse_bindposes: bindposes,
+                joints: vec![joint],
+            },
+            ChildOf(body_entity),
+        ))
+        .id();
+    run_until(&mut app, Duration::from_secs(120), "the frames", |app| {
+        stats(app, root).frames_buffered >= 64
+    });
+    assert!(
+        app.world().get::<SkinnedMesh>(head_entity).is_none(),
+        "the rig is ignored"
+    );
+    // Direct inference on the character as it stands in the root's space.
+    let mut head_root = head_raw.clone();
+    for p in &mut head_root.positions {
+        *p += DVec3::new(0.0, 1.95, 0.0);
+    }
+    let all = shapes::concat(&[body.clone(), head_root]);
+    let model = app
+        .world()
+        .resource::<Assets<TrjWeights>>()
+        .get(&DEFAULT_WEIGHTS)
+        .unwrap()
+        .model
+        .clone();
+    let mut direct = Animator::new(
+        model,
+        Surface::prepare(&all, &PrepareOptions::default()).unwrap(),
+    )
+    .unwrap();
+    let poses: Vec<_> = (0..32)
+        .map(|k| pose_features(&timeline_frame(&motion, true, k), RotationEncoding::Euler))
+        .collect();
+    let window = direct.next_window(&poses).unwrap();
+    let first = direct.to_imported(&window[0], None);
+    let nb = body.positions.len();
+    let body_now = positions(&app, body_entity);
+    let head_now = positions(&app, head_entity);
+    let f32s = |p: &DVec3| p.to_array().map(|v| v as f32);
+    let body_want: Vec<_> = first[..nb].iter().map(f32s).collect();
+    // The head mesh's own space is 0.5 m above the body's.
+    let head_want: Vec<_> = first[nb..]
+        .iter()
+        .map(|p| f32s(&(*p - DVec3::new(0.0, 0.5, 0.0))))
+        .collect();
+    assert!(max_distance(&body_now, &body_want) < 1e-4);
+    assert!(max_distance(&head_now, &head_want) < 1e-4);
+    // The head stays on top of the body while it moves.
+    unpause(&mut app, player);
+    for _ in 0..30 {
+        app.update();
+    }
+    let top = positions(&app, body_entity)
+        .iter()
+        .map(|p| p[1])
+        .fold(f32::MIN, f32::max);
+    let head_low = positions(&app, head_entity)
+        .iter()
+        .map(|p| p[1] + 0.5)
+        .fold(f32::MAX, f32::min);
+    assert!(
+        (head_low - top).abs() < 0.15,
+        "head {head_low} over body top {top}"
+    );
+}
+
+#[test]
+fn clips_and_weights_load_through_the_asset_server() {
+    let mut app = app(1, 64);
+    let assets = app.world().resource::<AssetServer>().clone();
+    let walk: Handle<MotionClip> = assets.load("assets/motions/walk/cmu_02_01_walk.bvh");
+    let weights: Handle<TrjWeights> = assets.load("model/weights/njf.safetensors");
+    let broken: Handle<MotionClip> = assets.load("model/tests/data/bvh_bad/bad_number.bvh");
+    run_until(&mut app, Duration::from_secs(60), "the assets", |app| {
+        let clips = app.world().resource::<Assets<MotionClip>>();
+        let w = app.world().resource::<Assets<TrjWeights>>();
+        clips.get(&walk).is_some()
+            && w.get(&weights).is_some()
+            && assets.load_state(&broken).is_failed()
+    });
+    let clip = app
+        .world()
+        .resource::<Assets<MotionClip>>()
+        .get(&walk)
+        .unwrap()
+        .clone();
+    assert!(clip.motion.len() > 30, "{} frames", clip.motion.len());
+    assert!(clip.report.is_some());
+    let w = app
+        .world()
+        .resource::<Assets<TrjWeights>>()
+        .get(&weights)
+        .unwrap()
+        .clone();
+    assert_eq!(w.metadata.config.kind, trj::model::ModelKind::Njf);
+}
