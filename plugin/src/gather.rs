@@ -123,6 +123,23 @@ pub(crate) fn gather(root: Entity, input: &GatherInput) -> Result<GatherState, S
     Ok(GatherState::Ready(Gathered { mesh: all, targets }))
 }
 
+/// A Bevy mesh of a [`TriMesh`] (positions and indices; the plugin fills in normals), with
+/// its data kept in the main world so it can be animated.
+pub fn mesh_from_trimesh(mesh: &TriMesh) -> Mesh {
+    Mesh::new(
+        PrimitiveTopology::TriangleList,
+        bevy::asset::RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(
+        Mesh::ATTRIBUTE_POSITION,
+        mesh.positions
+            .iter()
+            .map(|p| p.to_array().map(|v| v as f32))
+            .collect::<Vec<_>>(),
+    )
+    .with_inserted_indices(Indices::U32(mesh.triangles.concat()))
+}
+
 /// Positions and triangles of a triangle-list mesh.
 pub(crate) fn read_mesh(mesh: &Mesh) -> Result<(Vec<DVec3>, Vec<[u32; 3]>), String> {
     if mesh.primitive_topology() != PrimitiveTopology::TriangleList {

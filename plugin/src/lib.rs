@@ -41,6 +41,7 @@ pub use animator::{
 pub use assets::{
     BvhLoader, DEFAULT_WEIGHTS, MotionClip, TrjAssetError, TrjWeights, TrjWeightsLoader,
 };
+pub use gather::mesh_from_trimesh;
 pub use player::{MotionPlayer, RootMotion, stick_figure_pose, timeline_frame};
 pub use worker::FrameData;
 

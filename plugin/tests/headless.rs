@@ -2,11 +2,11 @@
 
 use bevy::asset::RenderAssetUsages;
 use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
-use bevy::mesh::{Indices, MeshPlugin, PrimitiveTopology, VertexAttributeValues};
+use bevy::mesh::{MeshPlugin, PrimitiveTopology, VertexAttributeValues};
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_trj::prelude::*;
-use bevy_trj::{TemporalJacobianSettings, timeline_frame};
+use bevy_trj::{TemporalJacobianSettings, mesh_from_trimesh, timeline_frame};
 use glam::DVec3;
 use std::path::Path;
 use std::sync::Arc;
@@ -56,21 +56,6 @@ fn capsule(subdivisions: u32) -> TriMesh {
         *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
     }
     m
-}
-
-fn bevy_mesh(m: &TriMesh) -> Mesh {
-    Mesh::new(
-        PrimitiveTopology::TriangleList,
-        RenderAssetUsages::default(),
-    )
-    .with_inserted_attribute(
-        Mesh::ATTRIBUTE_POSITION,
-        m.positions
-            .iter()
-            .map(|p| p.to_array().map(|v| v as f32))
-            .collect::<Vec<_>>(),
-    )
-    .with_inserted_indices(Indices::U32(m.triangles.concat()))
 }
 
 fn positions(app: &App, entity: Entity) -> Vec<[f32; 3]> {
@@ -142,7 +127,7 @@ fn spawn_character(app: &mut App, mesh: &TriMesh, source: Entity, at: Vec3) -> E
     let handle = app
         .world_mut()
         .resource_mut::<Assets<Mesh>>()
-        .add(bevy_mesh(mesh));
+        .add(mesh_from_trimesh(mesh));
     app.world_mut()
         .spawn((
             Mesh3d(handle),
@@ -400,6 +385,25 @@ fn a_broken_mesh_fails_alone() {
         ))
         .id();
     let other = spawn_character(&mut app, &capsule(1), player, Vec3::NEG_X);
+    // Weights whose every number is NaN (the header, with its architecture, intact): the
+    // first window is non-finite.
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../model/weights/trj.safetensors"
+    );
+    let mut bytes = std::fs::read(path).unwrap();
+    let header = 8 + u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    bytes[header..].fill(0xff);
+    let nan = TrjWeights::from_bytes(bytes, "NaN weights").unwrap();
+    let nan = app
+        .world_mut()
+        .resource_mut::<Assets<TrjWeights>>()
+        .add(nan);
+    let poisoned = spawn_character(&mut app, &capsule(1), player, Vec3::Z);
+    app.world_mut()
+        .get_mut::<TemporalJacobianAnimator>(poisoned)
+        .unwrap()
+        .model = nan;
     let mut failures = Vec::new();
     let mut moved = 0;
     let mut previous = positions(&app, good);
@@ -424,7 +428,7 @@ fn a_broken_mesh_fails_alone() {
     );
     let mut failed: Vec<Entity> = failures.iter().map(|f| f.0).collect();
     failed.sort();
-    let mut want = vec![degenerate, lines];
+    let mut want = vec![degenerate, lines, poisoned];
     want.sort();
     assert_eq!(failed, want, "{failures:?}");
     for (e, reason) in &failures {
@@ -520,7 +524,7 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
     // A head above the body, a separate component, skinned to a joint that lifts it 1.2 m
     // in its bind pose.
     let head_raw = shapes::icosphere(1, 0.1);
-    let mut head_mesh = bevy_mesh(&head_raw);
+    let mut head_mesh = mesh_from_trimesh(&head_raw);
     let n = head_raw.positions.len();
     head_mesh.insert_attribute(
         Mesh::ATTRIBUTE_JOINT_INDEX,
@@ -531,7 +535,9 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
         vec![[1.0f32, 0.0, 0.0, 0.0]; n],
     );
     let world = app.world_mut();
-    let body_handle = world.resource_mut::<Assets<Mesh>>().add(bevy_mesh(&body));
+    let body_handle = world
+        .resource_mut::<Assets<Mesh>>()
+        .add(mesh_from_trimesh(&body));
     let head_handle = world.resource_mut::<Assets<Mesh>>().add(head_mesh);
     let bindposes = world
         .resource_mut::<Assets<SkinnedMeshInverseBindposes>>()

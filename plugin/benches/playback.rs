@@ -1,0 +1,206 @@
+//! Playback cost in a headless app with the shipped weights:
+//! 1. main-thread time per character per tick (the plugin's systems: copy, interpolate,
+//!    upload) for 5k-vertex characters, against the 0.1 ms target;
+//! 2. how many 5k-face characters play in real time at 30 motion fps on this machine,
+//!    against the target of 8.
+//!
+//! `cargo bench -p bevy_trj --bench playback` (add `-- --quick` for fewer characters).
+
+use bevy::mesh::MeshPlugin;
+use bevy::prelude::*;
+use bevy::time::TimeUpdateStrategy;
+use bevy_trj::mesh_from_trimesh;
+use bevy_trj::prelude::*;
+use std::time::{Duration, Instant};
+use trj::mesh::shapes;
+
+fn app(workers: usize, manual: bool) -> App {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin::default(),
+        TransformPlugin,
+        MeshPlugin,
+        TemporalJacobianPlugin {
+            worker_threads: workers,
+            frames_ahead: 64,
+        },
+    ));
+    if manual {
+        app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(
+            1.0 / 30.0,
+        )));
+    }
+    app
+}
+
+fn clip() -> MotionClip {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/motions/walk/cmu_02_01_walk.bvh"
+    );
+    MotionClip::from_bvh(&std::fs::read_to_string(path).unwrap(), "walk").unwrap()
+}
+
+/// Spawns `n` characters of `mesh` following one player; returns the player.
+fn spawn(app: &mut App, mesh: &trj::mesh::TriMesh, n: usize, paused: bool) -> Entity {
+    let handle = app
+        .world_mut()
+        .resource_mut::<Assets<MotionClip>>()
+        .add(clip());
+    let player = app
+        .world_mut()
+        .spawn(MotionPlayer {
+            paused,
+            ..MotionPlayer::new(handle)
+        })
+        .id();
+    for i in 0..n {
+        let m = app
+            .world_mut()
+            .resource_mut::<Assets<Mesh>>()
+            .add(mesh_from_trimesh(mesh));
+        app.world_mut().spawn((
+            Mesh3d(m),
+            Transform::from_xyz(i as f32, 0.0, 0.0),
+            TemporalJacobianAnimator::new(player),
+        ));
+    }
+    player
+}
+
+fn all(app: &App, n: usize, f: impl Fn(&bevy_trj::CharacterStats) -> bool) -> bool {
+    let stats = app.world().resource::<TemporalJacobianStats>();
+    stats.characters.len() == n && stats.characters.values().all(f)
+}
+
+fn tick_until(app: &mut App, limit: Duration, mut done: impl FnMut(&App) -> bool) -> bool {
+    let start = Instant::now();
+    while !done(app) {
+        if start.elapsed() > limit {
+            return false;
+        }
+        app.update();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    true
+}
+
+fn main_thread_cost(characters: usize) {
+    // 6 * 29^2 = 5046 vertices (seams included), 9408 faces.
+    let mesh = shapes::cube_sphere(28, 0.5);
+    let mut app = app(2, true);
+    let player = spawn(&mut app, &mesh, characters, true);
+    let prepared = Instant::now();
+    assert!(
+        tick_until(&mut app, Duration::from_secs(600), |app| all(
+            app,
+            characters,
+            |s| { s.frames_buffered >= 64 }
+        )),
+        "characters did not get ready"
+    );
+    let prepare = prepared.elapsed();
+    app.world_mut()
+        .get_mut::<MotionPlayer>(player)
+        .unwrap()
+        .paused = false;
+    // 60 ticks = 60 frames: all inside what was computed ahead, so every tick uploads.
+    let mut total = Duration::ZERO;
+    let ticks = 60;
+    for _ in 0..ticks {
+        app.update();
+        total += app.world().resource::<TemporalJacobianStats>().main_thread;
+    }
+    let stalls = app.world().resource::<TemporalJacobianStats>().stalls;
+    let per = total.as_secs_f64() * 1e3 / ticks as f64 / characters as f64;
+    println!(
+        "main thread: {characters} characters of {} vertices: {per:.4} ms per character per tick \
+         (target 0.1 ms: {:.2}x the target; {stalls} stalls; ready after {prepare:.1?})",
+        mesh.positions.len(),
+        per / 0.1,
+    );
+}
+
+fn real_time(characters: usize, workers: usize) -> (bool, String) {
+    // 12 * 20^2 = 4800 faces.
+    let mesh = shapes::cube_sphere(20, 0.5);
+    let mut app = app(workers, false);
+    spawn(&mut app, &mesh, characters, false);
+    if !tick_until(&mut app, Duration::from_secs(600), |app| {
+        all(app, characters, |s| s.windows_computed >= 1)
+    }) {
+        return (false, "not ready".into());
+    }
+    let before: Vec<(u64, u64)> = {
+        let stats = app.world().resource::<TemporalJacobianStats>();
+        stats
+            .characters
+            .values()
+            .map(|s| (s.stalls, s.skips))
+            .collect()
+    };
+    let start = Instant::now();
+    let mut ticks = 0u64;
+    while start.elapsed() < Duration::from_secs(15) {
+        let t = Instant::now();
+        app.update();
+        ticks += 1;
+        // Render-loop pacing at 60 Hz.
+        std::thread::sleep(Duration::from_secs_f64(1.0 / 60.0).saturating_sub(t.elapsed()));
+    }
+    let stats = app.world().resource::<TemporalJacobianStats>();
+    let (stalls, skips) = stats
+        .characters
+        .values()
+        .map(|s| (s.stalls, s.skips))
+        .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    let (s0, k0) = before.iter().fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    let (stalls, skips) = (stalls - s0, skips - k0);
+    let compute = stats
+        .characters
+        .values()
+        .map(|s| s.mean_window_compute.as_secs_f64())
+        .sum::<f64>()
+        / characters as f64;
+    let rate = stalls as f64 / (ticks * characters as u64) as f64;
+    let ok = rate < 0.02 && skips == 0;
+    (
+        ok,
+        format!(
+            "{characters} x {} faces, {workers} workers: {ticks} ticks in 15 s, stall rate {:.1}%, \
+             {skips} skips, {:.0} ms per 32-frame window (real time needs under {:.0} ms per \
+             window per worker share)",
+            mesh.triangles.len(),
+            100.0 * rate,
+            compute * 1e3,
+            32.0 / 30.0 * 1e3 * workers as f64 / characters as f64,
+        ),
+    )
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("machine: {cores} cores");
+    main_thread_cost(if quick { 2 } else { 8 });
+    let mut best = 0;
+    for n in [1, 2, 4, 8] {
+        if quick && n > 2 {
+            break;
+        }
+        let (ok, line) = real_time(n, cores.max(1));
+        println!(
+            "real time: {line}: {}",
+            if ok { "keeps up" } else { "falls behind" }
+        );
+        if !ok {
+            break;
+        }
+        best = n;
+    }
+    println!(
+        "real time: {best} characters of 4800 faces play at 30 motion fps (target 8: {:.2}x)",
+        best as f64 / 8.0
+    );
+}
