@@ -98,6 +98,11 @@ fn out_dir() -> PathBuf {
 
 /// Runs the demo in screenshot mode and reads the image.
 fn screenshot(x: &Xvfb, name: &str, extra: &[&str]) -> RgbImage {
+    screenshot_with_log(x, name, extra).0
+}
+
+/// Runs the demo in screenshot mode; the image and what the demo logged.
+fn screenshot_with_log(x: &Xvfb, name: &str, extra: &[&str]) -> (RgbImage, String) {
     let out = out_dir().join(format!("{name}.png"));
     let _ = std::fs::remove_file(&out);
     let size = format!("{WIDTH}x{HEIGHT}");
@@ -127,7 +132,7 @@ fn screenshot(x: &Xvfb, name: &str, extra: &[&str]) -> RgbImage {
         (WIDTH, HEIGHT),
         "{name} has the window's size"
     );
-    image
+    (image, String::from_utf8_lossy(&output.stderr).into_owned())
 }
 
 fn std_dev(image: &RgbImage) -> f64 {
@@ -247,5 +252,79 @@ fn screenshots_show_the_characters_moving() {
     assert!(
         outside * 50 < moved_count,
         "the two times differ only where the characters are ({outside} of {moved_count} changed pixels elsewhere)"
+    );
+
+    bad_input_is_reported(&x, &early, &empty);
+}
+
+/// Bad files given at start (the same path as a drop or the panel's import): each is
+/// refused with a message, nothing panics, and the character that is fine still plays.
+fn bad_input_is_reported(x: &Xvfb, reference: &RgbImage, empty: &RgbImage) {
+    let dir = out_dir().join("bad-input");
+    std::fs::create_dir_all(&dir).unwrap();
+    let corrupt = dir.join("corrupt.glb");
+    std::fs::write(&corrupt, b"glTF\x02\x00\x00\x00not a real glTF").unwrap();
+    let not_mesh = dir.join("shopping.obj");
+    std::fs::write(&not_mesh, [0xffu8, 0xfe, 0x00, 0x13, 0x80, 0x00]).unwrap();
+    let alien = dir.join("alien.bvh");
+    std::fs::write(
+        &alien,
+        "HIERARCHY\nROOT Blob\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition \
+         Zrotation Xrotation Yrotation\n JOINT Tentacle\n {\n  OFFSET 0 1 0\n  CHANNELS 3 \
+         Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 1 0\n  }\n }\n}\nMOTION\n\
+         Frames: 2\nFrame Time: 0.033333\n0 0 0 0 0 0 0 0 0\n0 0 0 0 0 0 0 0 0\n",
+    )
+    .unwrap();
+    // 2 x 250 x 200 = 100,000 triangles: over the demo's limit.
+    let dense = dir.join("dense.obj");
+    let (w, h) = (251usize, 201usize);
+    let mut text = String::new();
+    for j in 0..h {
+        for i in 0..w {
+            text.push_str(&format!("v {} {} 0\n", i as f32 * 0.01, j as f32 * 0.01));
+        }
+    }
+    for j in 0..h - 1 {
+        for i in 0..w - 1 {
+            let a = j * w + i + 1;
+            text.push_str(&format!(
+                "f {a} {} {}\nf {a} {} {}\n",
+                a + 1,
+                a + w + 1,
+                a + w + 1,
+                a + w
+            ));
+        }
+    }
+    std::fs::write(&dense, text).unwrap();
+    let files = [&corrupt, &not_mesh, &dense];
+    let mut args: Vec<String> = ["--time", "0.7"].map(String::from).to_vec();
+    for f in files {
+        args.push("--avatar".into());
+        args.push(f.display().to_string());
+    }
+    args.push("--motion".into());
+    args.push(alien.display().to_string());
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (image, log) = screenshot_with_log(x, "bad-input", &args);
+    for name in ["corrupt.glb", "shopping.obj", "dense.obj", "alien.bvh"] {
+        assert!(
+            log.contains(name),
+            "the demo said nothing about {name}:\n{log}"
+        );
+    }
+    assert!(
+        log.contains("100000 faces"),
+        "the dense mesh is refused for its size:\n{log}"
+    );
+    // The good characters are there as in the reference (same clip and time).
+    let with_bad = diff_mask(&image, empty, 12).iter().filter(|&&m| m).count();
+    let good = diff_mask(reference, empty, 12)
+        .iter()
+        .filter(|&&m| m)
+        .count();
+    assert!(
+        with_bad * 10 > good * 9,
+        "the characters still show next to the refused files ({with_bad} vs {good} pixels)"
     );
 }
