@@ -94,44 +94,6 @@ fn main() -> AppExit {
             screenshot::ScreenshotPlan::new(path.clone(), cli.after_frames, cli.screenshot_timeout),
         );
     }
-    register_scene_types(&mut app);
     app.insert_resource(cli);
     app.run()
-}
-
-/// Registers the components glTF scenes are made of: spawning a scene copies them by
-/// reflection, and this build of Bevy leaves out automatic registration (a large feature).
-fn register_scene_types(app: &mut App) {
-    use bevy::camera::primitives::Aabb;
-    use bevy::camera::visibility::NoFrustumCulling;
-    use bevy::gltf::{
-        GltfExtras, GltfMaterialExtras, GltfMaterialName, GltfMeshExtras, GltfMeshName,
-        GltfSceneExtras, GltfSceneName,
-    };
-    use bevy::mesh::morph::{MeshMorphWeights, MorphWeights};
-    use bevy::mesh::skinning::SkinnedMesh;
-    app.register_type::<Transform>()
-        .register_type::<bevy::transform::components::TransformTreeChanged>()
-        .register_type::<GlobalTransform>()
-        .register_type::<Visibility>()
-        .register_type::<InheritedVisibility>()
-        .register_type::<ViewVisibility>()
-        .register_type::<Name>()
-        .register_type::<ChildOf>()
-        .register_type::<Children>()
-        .register_type::<Mesh3d>()
-        .register_type::<MeshMaterial3d<StandardMaterial>>()
-        .register_type::<SkinnedMesh>()
-        .register_type::<Aabb>()
-        .register_type::<NoFrustumCulling>()
-        .register_type::<bevy::camera::visibility::DynamicSkinnedMeshBounds>()
-        .register_type::<MorphWeights>()
-        .register_type::<MeshMorphWeights>()
-        .register_type::<GltfExtras>()
-        .register_type::<GltfMaterialExtras>()
-        .register_type::<GltfMaterialName>()
-        .register_type::<GltfMeshExtras>()
-        .register_type::<GltfMeshName>()
-        .register_type::<GltfSceneExtras>()
-        .register_type::<GltfSceneName>();
 }

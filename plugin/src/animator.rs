@@ -199,6 +199,9 @@ pub(crate) struct Runtime {
     displayed: Option<FrameData>,
     scratch: FrameData,
     blend: Option<Blend>,
+    /// Generation and playhead of the frame on screen (a paused character is not uploaded
+    /// again).
+    shown: Option<(u64, f64)>,
     stats: CharacterStats,
 }
 
@@ -228,6 +231,7 @@ impl Runtime {
             displayed: None,
             scratch: FrameData::default(),
             blend: None,
+            shown: None,
             stats: CharacterStats::default(),
         }
     }
@@ -681,6 +685,9 @@ pub(crate) fn upload_frames(
         let x = playhead(player, clip.motion.as_ref());
         let k = x.floor() as u64;
         let runtime = &mut *runtime;
+        if runtime.blend.is_none() && runtime.shown == Some((runtime.generation, x)) {
+            continue;
+        }
         let mut out = std::mem::take(&mut runtime.scratch);
         let Some(a) = runtime.frame(k) else {
             if runtime.displayed.is_some() {
@@ -709,6 +716,7 @@ pub(crate) fn upload_frames(
             continue;
         }
         runtime.scratch = runtime.displayed.replace(out).unwrap_or_default();
+        runtime.shown = Some((runtime.generation, x));
     }
 }
 

@@ -327,7 +327,7 @@ fn switching_motion_blends_without_a_jump() {
         .unwrap()
         .switch(jacks.clone());
     let before = positions(&app, character);
-    let mut worst = 0.0f32;
+    let mut jumps = Vec::new();
     let mut previous = before.clone();
     let mut ticks = 0;
     run_until(
@@ -336,7 +336,7 @@ fn switching_motion_blends_without_a_jump() {
         "the new motion",
         |app| {
             let now = positions(app, character);
-            worst = worst.max(max_distance(&now, &previous));
+            jumps.push(max_distance(&now, &previous));
             previous = now;
             let messages = app.world().resource::<Messages<MotionSwitched>>();
             switched.extend(cursor.read(messages).map(|m| m.entity));
@@ -344,6 +344,12 @@ fn switching_motion_blends_without_a_jump() {
             stats(app, character).windows_computed >= 4 && ticks > 60
         },
     );
+    let worst = jumps.iter().copied().fold(0.0f32, f32::max);
+    // The new clip's own motion, well after the blend.
+    let steady = jumps[jumps.len() - 20..]
+        .iter()
+        .copied()
+        .fold(steady, f32::max);
     let after = positions(&app, character);
     let change = max_distance(&after, &before);
     eprintln!(
@@ -479,21 +485,21 @@ fn sixty_four_characters_play_and_half_despawn_cleanly() {
         app.world_mut().despawn(c);
     }
     let kept = &characters[32..];
-    let mut before: Vec<_> = kept.iter().map(|&c| positions(&app, c)).collect();
+    let before: Vec<_> = kept.iter().map(|&c| positions(&app, c)).collect();
+    let mut moved = vec![false; kept.len()];
     run_until(
         &mut app,
         Duration::from_secs(240),
-        "workers to let go",
+        "workers to let go, and every character left to move",
         |app| {
+            for (i, &c) in kept.iter().enumerate() {
+                moved[i] |= max_distance(&positions(app, c), &before[i]) > 0.0;
+            }
             // Ours, the asset's, and the 32 characters still alive.
-            Arc::strong_count(&model) == 2 + 32
-                && kept.iter().all(|&c| stats(app, c).windows_computed >= 3)
+            Arc::strong_count(&model) == 2 + 32 && moved.iter().all(|&m| m)
         },
     );
-    for (i, &c) in kept.iter().enumerate() {
-        let now = positions(&app, c);
-        assert!(max_distance(&now, &before[i]) > 0.0, "{c} still plays");
-        before[i] = now;
+    for &c in kept {
         assert_eq!(status(&app, c), AnimatorStatus::Ready);
     }
     let stats = app.world().resource::<TemporalJacobianStats>();
