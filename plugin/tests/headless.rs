@@ -39,6 +39,16 @@ fn app(workers: usize, frames_ahead: usize) -> App {
     app
 }
 
+/// The networks of the shipped weights, as the plugin holds them.
+fn shipped_model(app: &App) -> Arc<trj::model::TrjModel> {
+    app.world()
+        .resource::<Assets<TrjWeights>>()
+        .get(&DEFAULT_WEIGHTS)
+        .unwrap()
+        .model
+        .clone()
+}
+
 fn clip(name: &str) -> MotionClip {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
     let path = std::fs::read_dir(dir.join(name))
@@ -161,13 +171,7 @@ fn vertex_buffer_follows_direct_inference_every_tick() {
     );
     assert_eq!(status(&app, character), AnimatorStatus::Ready);
     // The model's own inference API on the same mesh and frames.
-    let weights = app
-        .world()
-        .resource::<Assets<TrjWeights>>()
-        .get(&DEFAULT_WEIGHTS)
-        .unwrap()
-        .model
-        .clone();
+    let weights = shipped_model(&app);
     let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
     let mut direct = Animator::new(weights, surface).unwrap();
     let frames: Vec<_> = (0..96).map(|k| timeline_frame(&motion, true, k)).collect();
@@ -472,13 +476,7 @@ fn sixty_four_characters_play_and_half_despawn_cleanly() {
                 .all(|&c| stats(app, c).windows_computed >= 1)
         },
     );
-    let model = app
-        .world()
-        .resource::<Assets<TrjWeights>>()
-        .get(&DEFAULT_WEIGHTS)
-        .unwrap()
-        .model
-        .clone();
+    let model = shipped_model(&app);
     let meshes_before = app.world().resource::<Assets<Mesh>>().len();
     // Despawn half while their next windows are being computed.
     for &c in &characters[..32] {
@@ -593,13 +591,7 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
         *p += DVec3::new(0.0, 1.95, 0.0);
     }
     let all = shapes::concat(&[body.clone(), head_root]);
-    let model = app
-        .world()
-        .resource::<Assets<TrjWeights>>()
-        .get(&DEFAULT_WEIGHTS)
-        .unwrap()
-        .model
-        .clone();
+    let model = shipped_model(&app);
     let mut direct = Animator::new(
         model,
         Surface::prepare(&all, &PrepareOptions::default()).unwrap(),
