@@ -5,4 +5,6 @@ cd "$(dirname "$0")/.."
 # What the demo's screenshot test renders with (Xvfb, software Vulkan); best effort: without
 # them that one test skips with a message.
 bash ci/install-demo-deps.sh || true
+# A one-off build keeps no incremental state (it would only take disk).
+export CARGO_INCREMENTAL=0
 cargo test --workspace --locked
