@@ -15,9 +15,11 @@ use std::time::Instant;
 /// Name of the asset source that reads any file by its absolute path.
 pub const FILE_SOURCE: &str = "file";
 
-/// Faces above which an avatar is refused: preparation and inference time grow with the
-/// surface, and a million-face mesh would keep a worker busy for minutes.
-pub const MAX_FACES: usize = 20_000;
+/// Faces above which an avatar is refused. Above the plugin's face budget (5,000) the
+/// networks run on a proxy, so inference cost stays flat, but welding, decimating and
+/// binding still grow with the surface, and a million-face mesh would keep a worker busy
+/// for a long while.
+pub const MAX_FACES: usize = 100_000;
 
 /// Files bigger than this are refused before reading.
 const MAX_FILE_BYTES: u64 = 256 << 20;
@@ -38,39 +40,25 @@ pub fn file_asset_path(path: &Path) -> String {
     format!("{FILE_SOURCE}://{}", text.trim_start_matches('/'))
 }
 
-/// Triangles with texture coordinates, ready to become a Bevy mesh.
-#[derive(Debug, Clone)]
-pub struct ObjMesh {
-    /// Positions in the file's units.
-    pub positions: Vec<[f32; 3]>,
-    /// Per-vertex normals, when the file has them for every vertex.
-    pub normals: Option<Vec<[f32; 3]>>,
-    /// Texture coordinates (V already flipped to the top-left origin of images).
-    pub uvs: Option<Vec<[f32; 2]>>,
-    /// Triangle corners.
-    pub indices: Vec<u32>,
-    /// The diffuse texture named by the material library, if it exists.
-    pub texture: Option<PathBuf>,
-}
+/// Triangles with texture coordinates (V flipped to the top-left origin of images).
+pub type ObjMesh = trj::mesh::RenderBuffer;
 
-impl ObjMesh {
-    /// The Bevy mesh (main-world data kept: the animator reads and rewrites it).
-    pub fn to_mesh(&self) -> Mesh {
-        let mut mesh = Mesh::new(
-            PrimitiveTopology::TriangleList,
-            RenderAssetUsages::default(),
-        )
-        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, self.positions.clone())
-        .with_inserted_indices(Indices::U32(self.indices.clone()));
-        if let Some(uvs) = &self.uvs {
-            mesh.insert_attribute(Mesh::ATTRIBUTE_UV_0, uvs.clone());
-        }
-        match &self.normals {
-            Some(n) => mesh.insert_attribute(Mesh::ATTRIBUTE_NORMAL, n.clone()),
-            None => mesh.compute_smooth_normals(),
-        }
-        mesh
+/// The Bevy mesh of an OBJ (main-world data kept: the animator reads and rewrites it).
+pub fn obj_to_mesh(obj: &ObjMesh) -> Mesh {
+    let mut mesh = Mesh::new(
+        PrimitiveTopology::TriangleList,
+        RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, obj.positions.clone())
+    .with_inserted_indices(Indices::U32(obj.indices.clone()));
+    if let Some(uvs) = &obj.uvs {
+        mesh.insert_attribute(Mesh::ATTRIBUTE_UV_0, uvs.clone());
     }
+    match &obj.normals {
+        Some(n) => mesh.insert_attribute(Mesh::ATTRIBUTE_NORMAL, n.clone()),
+        None => mesh.compute_smooth_normals(),
+    }
+    mesh
 }
 
 /// What kind of avatar file it was.
@@ -162,7 +150,7 @@ fn read_avatar(path: &Path, name: &str) -> Result<AvatarFile, String> {
         return Err(format!(
             "{name} has {faces} faces; the demo animates avatars of up to {MAX_FACES} \
              (inference time grows with faces). Decimate it first, e.g. \
-             `trj simplify --input {name} --out small.obj --faces 3000`"
+             `trj simplify --input {name} --out small.obj --faces 20000`"
         ));
     }
     let (lo, hi) = imported
@@ -185,56 +173,11 @@ fn read_avatar(path: &Path, name: &str) -> Result<AvatarFile, String> {
 
 /// The OBJ with one vertex per position/UV/normal combination, as a renderer needs it.
 fn read_obj(path: &Path, name: &str) -> Result<ObjMesh, String> {
-    let options = tobj::LoadOptions {
-        single_index: true,
-        triangulate: true,
-        ignore_points: true,
-        ignore_lines: true,
+    let options = trj::mesh::RenderOptions {
+        flip_v: true,
+        part: None,
     };
-    let (models, materials) =
-        tobj::load_obj(path, &options).map_err(|e| format!("cannot read {name}: {e}"))?;
-    // A missing or broken material library only costs the texture.
-    let materials = materials.unwrap_or_default();
-    let mut out = ObjMesh {
-        positions: Vec::new(),
-        normals: Some(Vec::new()),
-        uvs: Some(Vec::new()),
-        indices: Vec::new(),
-        texture: None,
-    };
-    for model in &models {
-        let m = &model.mesh;
-        let base = out.positions.len() as u32;
-        let n = m.positions.len() / 3;
-        out.positions
-            .extend(m.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
-        match (&mut out.uvs, m.texcoords.len() == 2 * n) {
-            (Some(uvs), true) => {
-                uvs.extend(m.texcoords.chunks_exact(2).map(|t| [t[0], 1.0 - t[1]]))
-            }
-            _ => out.uvs = None,
-        }
-        match (&mut out.normals, m.normals.len() == 3 * n) {
-            (Some(normals), true) => {
-                normals.extend(m.normals.chunks_exact(3).map(|v| [v[0], v[1], v[2]]))
-            }
-            _ => out.normals = None,
-        }
-        out.indices.extend(m.indices.iter().map(|&i| i + base));
-        if out.texture.is_none()
-            && let Some(texture) = m
-                .material_id
-                .and_then(|id| materials.get(id))
-                .and_then(|mat| mat.diffuse_texture.as_ref())
-        {
-            let file = path.parent().unwrap_or(Path::new(".")).join(texture);
-            out.texture = file.is_file().then_some(file);
-        }
-    }
-    if out.indices.is_empty() {
-        return Err(format!("{name} has no triangles"));
-    }
-    Ok(out)
+    trj::mesh::load_obj_render(path, &options).map_err(|e| format!("cannot read {name}: {e}"))
 }
 
 /// Who asked for an import, which decides what happens to the result.
@@ -425,21 +368,8 @@ mod tests {
 
     #[test]
     fn a_mesh_with_too_many_faces_is_refused() {
-        // A strip of 2 * 600 * 500 = 600,000 triangles over a grid.
-        let (w, h) = (601usize, 501usize);
-        let mut text = String::with_capacity(40 << 20);
-        for j in 0..h {
-            for i in 0..w {
-                text.push_str(&format!("v {} {} 0\n", i as f32 * 0.01, j as f32 * 0.01));
-            }
-        }
-        for j in 0..h - 1 {
-            for i in 0..w - 1 {
-                let a = j * w + i + 1;
-                let (b, c, d) = (a + 1, a + w, a + w + 1);
-                text.push_str(&format!("f {a} {b} {d}\nf {a} {d} {c}\n"));
-            }
-        }
+        // 2 * 600 * 500 = 600,000 triangles over a grid.
+        let text = trj::mesh::shapes::grid(600, 500, 6.0, 5.0).to_obj();
         let e = error_of(&temp("dense.obj", text.as_bytes()));
         assert!(e.contains("600000 faces"), "{e}");
     }

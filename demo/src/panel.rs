@@ -303,11 +303,16 @@ fn character_table(
             ));
             ui.label(s.frames_buffered.to_string());
             ui.label(s.stalls.to_string());
-            ui.label(if s.faces > 0 {
-                s.faces.to_string()
+            if s.faces == 0 {
+                ui.label("-");
+            } else if s.surface_faces > s.faces {
+                ui.label(format!("{} (proxy {})", s.surface_faces, s.faces))
+                    .on_hover_text(
+                        "the networks run on a decimated proxy; a wrap deformer moves every vertex",
+                    );
             } else {
-                "-".into()
-            });
+                ui.label(s.faces.to_string());
+            }
             if ui.small_button("✖").on_hover_text("remove").clicked() {
                 commands.queue(crate::scene::RemoveCharacter(row.entity));
             }

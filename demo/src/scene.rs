@@ -428,7 +428,7 @@ pub fn take_imports(
                             cull_mode: None,
                             ..default()
                         };
-                        let mesh = meshes.add(obj.to_mesh());
+                        let mesh = meshes.add(crate::import::obj_to_mesh(obj));
                         let material = materials.add(material);
                         entity.insert((Mesh3d(mesh.clone()), MeshMaterial3d(material.clone())));
                         rest_mesh = Some((mesh, material));

@@ -275,27 +275,9 @@ fn bad_input_is_reported(x: &Xvfb, reference: &RgbImage, empty: &RgbImage) {
          Frames: 2\nFrame Time: 0.033333\n0 0 0 0 0 0 0 0 0\n0 0 0 0 0 0 0 0 0\n",
     )
     .unwrap();
-    // 2 x 250 x 200 = 100,000 triangles: over the demo's limit.
+    // 2 x 400 x 300 = 240,000 triangles: over the demo's limit.
     let dense = dir.join("dense.obj");
-    let (w, h) = (251usize, 201usize);
-    let mut text = String::new();
-    for j in 0..h {
-        for i in 0..w {
-            text.push_str(&format!("v {} {} 0\n", i as f32 * 0.01, j as f32 * 0.01));
-        }
-    }
-    for j in 0..h - 1 {
-        for i in 0..w - 1 {
-            let a = j * w + i + 1;
-            text.push_str(&format!(
-                "f {a} {} {}\nf {a} {} {}\n",
-                a + 1,
-                a + w + 1,
-                a + w + 1,
-                a + w
-            ));
-        }
-    }
+    let text = trj::mesh::shapes::grid(400, 300, 4.0, 3.0).to_obj();
     std::fs::write(&dense, text).unwrap();
     let files = [&corrupt, &not_mesh, &dense];
     let mut args: Vec<String> = ["--time", "0.7"].map(String::from).to_vec();
@@ -314,7 +296,7 @@ fn bad_input_is_reported(x: &Xvfb, reference: &RgbImage, empty: &RgbImage) {
         );
     }
     assert!(
-        log.contains("100000 faces"),
+        log.contains("240000 faces"),
         "the dense mesh is refused for its size:\n{log}"
     );
     // The good characters are there as in the reference (same clip and time).

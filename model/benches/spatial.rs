@@ -42,13 +42,7 @@ fn main() {
         "target"
     );
     for n in [9u32, 20, 41, 65] {
-        // A bumpy ellipsoid: a sphere's exactly repeated eigenvalues are not what characters
-        // have, and make Lanczos crawl.
-        let mut mesh = shapes::cube_sphere(n, 1.0);
-        for p in &mut mesh.positions {
-            let bump = 1.0 + 0.15 * (3.0 * p.x + 1.0).sin() * (2.0 * p.y).cos() + 0.1 * p.z * p.z;
-            *p = glam::DVec3::new(1.3 * p.x, 0.8 * p.y, p.z) * bump;
-        }
+        let mesh = shapes::blob(n);
         // Seams of the cube's faces are welded here, as an imported mesh's would be.
         let surface = Surface::prepare(&mesh, &PrepareOptions::default()).expect("sphere prepares");
         let (v, f) = (surface.positions.len(), surface.faces.len());

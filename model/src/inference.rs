@@ -5,6 +5,7 @@
 use crate::mesh::Surface;
 use crate::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
 use crate::motion::RootTransform;
+use crate::proxy::Proxy;
 use candle_core::Tensor;
 use glam::DVec3;
 use std::sync::Arc;
@@ -18,6 +19,14 @@ pub struct Animator {
     tensors: CharacterTensors,
     state: WindowState,
     rest_centroid: DVec3,
+    full: Option<Box<FullSurface>>,
+}
+
+/// The surface the caller gave, when the networks run on a proxy of it.
+#[derive(Debug, Clone)]
+struct FullSurface {
+    surface: Surface,
+    proxy: Proxy,
 }
 
 impl Animator {
@@ -33,10 +42,43 @@ impl Animator {
             tensors,
             state,
             rest_centroid,
+            full: None,
         })
     }
 
-    /// The prepared geometry.
+    /// Like [`new`](Self::new), but a surface with more than `face_budget` faces is animated
+    /// through a decimated proxy of about that many faces, its motion carried back to every
+    /// vertex by a wrap deformer ([`crate::proxy`]). Positions still come back for the whole
+    /// surface.
+    pub fn with_face_budget(
+        model: Arc<TrjModel>,
+        surface: Surface,
+        face_budget: usize,
+    ) -> Result<Self, ModelError> {
+        if surface.faces.len() <= face_budget {
+            return Self::new(model, surface);
+        }
+        let proxy = Proxy::build(&surface, face_budget)?;
+        let mut animator = Self::new(model, proxy.surface.clone())?;
+        animator.full = Some(Box::new(FullSurface { surface, proxy }));
+        Ok(animator)
+    }
+
+    /// The surface whose positions [`next_window`](Self::next_window) returns: the one given
+    /// at creation, even when the networks run on a proxy.
+    pub fn surface(&self) -> &Surface {
+        match &self.full {
+            Some(full) => &full.surface,
+            None => &self.geometry.surface,
+        }
+    }
+
+    /// The proxy the networks run on, if the surface was over the face budget.
+    pub fn proxy(&self) -> Option<&Proxy> {
+        self.full.as_ref().map(|f| &f.proxy)
+    }
+
+    /// The prepared geometry the networks run on (the proxy's, if there is one).
     pub fn geometry(&self) -> &CharacterGeometry {
         &self.geometry
     }
@@ -59,8 +101,9 @@ impl Animator {
     }
 
     /// The next window: `poses` holds `T <= window` frames of pose features (each
-    /// `pose_dim` long). Returns, per frame, the surface positions in the canonical frame,
-    /// in place (the root transform not applied), placed at the rest pose's centroid.
+    /// `pose_dim` long). Returns, per frame, the positions of [`surface`](Self::surface) in
+    /// the canonical frame, in place (the root transform not applied), placed at the rest
+    /// pose's centroid.
     pub fn next_window(&mut self, poses: &[Vec<f32>]) -> Result<Vec<Vec<DVec3>>, ModelError> {
         let p = self.model.config.pose_dim;
         if let Some(bad) = poses
@@ -87,10 +130,14 @@ impl Animator {
         let v = self.geometry.surface.positions.len();
         Ok(x.chunks_exact(3 * v)
             .map(|frame| {
-                frame
+                let model: Vec<DVec3> = frame
                     .chunks_exact(3)
                     .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + self.rest_centroid)
-                    .collect()
+                    .collect();
+                match &self.full {
+                    Some(full) => full.proxy.transfer(&model),
+                    None => model,
+                }
             })
             .collect())
     }
@@ -98,7 +145,7 @@ impl Animator {
     /// Surface positions of one frame taken to the imported vertex buffer in the avatar's own
     /// frame and units, after the root transform (in the canonical frame) is applied.
     pub fn to_imported(&self, positions: &[DVec3], root: Option<&RootTransform>) -> Vec<DVec3> {
-        let surface = &self.geometry.surface;
+        let surface = self.surface();
         surface
             .expand(positions)
             .into_iter()

@@ -13,7 +13,10 @@
 //! - [`synth`]: synthetic ground truth (parametric bodies, skinning, soft tissue, dataset);
 //! - the networks, one module each: [`pointnet`] (features `C`, `beta`), [`primary`]
 //!   (`f_P`, eq. 4-5), [`attention`] (`A^P`, `A^R`, eq. 10-11), [`residual_ode`] (`f_R`,
-//!   eq. 6-9), wired together with the differentiable Poisson op in [`model`].
+//!   eq. 6-9), wired together with the differentiable Poisson op in [`model`];
+//! - [`inference`]: the engine's API (prepare once, then window after window), with
+//!   [`proxy`] standing in for dense surfaces: a decimated copy and the wrap deformer that
+//!   carries its motion back to every vertex.
 //!
 //! Conventions (units, axes, face frames) are those of the project's design notes: metres,
 //! Y up, characters face +Z, feet on `y = 0`.
@@ -32,6 +35,7 @@ pub mod motion;
 pub mod pointnet;
 pub mod poisson;
 pub mod primary;
+pub mod proxy;
 pub mod residual_ode;
 pub mod synth;
 pub mod train;

@@ -362,33 +362,10 @@ impl TrjModel {
                 self.config.window, self.config.pose_dim
             )));
         }
-        let f = geometry.face_count();
-        let primary = self
-            .primary
-            .forward(&character.primary_face, poses, &geometry.j0)?;
-        let (residual, next) = match (&self.encoder_p, &self.encoder_r, &self.residual) {
-            (Some(enc_p), Some(enc_r), Some(ode)) => {
-                let times = self.window_times(t)?;
-                let e_p = enc_p.forward(&primary.transpose(0, 1)?.contiguous()?, &times)?;
-                let previous = match &state.previous {
-                    Some(prev) => prev.clone(),
-                    None => Tensor::zeros((f, self.config.window, 9), DType::F32, &self.device)?,
-                };
-                let e_r = enc_r.forward(&previous, &self.window_times(previous.dim(1)?)?)?;
-                let beta = character.beta.broadcast_as((f, self.config.beta_dim))?;
-                let face_inputs = Tensor::cat(&[&geometry.j0, &e_p, &e_r, &beta], D::Minus1)?;
-                let velocity = ode.velocity(&face_inputs, &times)?;
-                let (states, carry) =
-                    integrate(&velocity, &state.carry, 1.0 / self.config.window as f64)?;
-                let previous = Some(states.transpose(0, 1)?.contiguous()?);
-                (states, WindowState { carry, previous })
-            }
-            _ => (primary.zeros_like()?, state.clone()),
-        };
+        let primary = self.primary_jacobians(geometry, character, poses)?;
+        let (residual, next) = self.residual_jacobians(geometry, character, &primary, state)?;
         let jacobians = (&primary + &residual)?;
-        let positions = jacobians.apply_op1(PoissonOp {
-            solver: geometry.solver.clone(),
-        })?;
+        let positions = self.poisson_positions(geometry, &jacobians)?;
         Ok((
             WindowOutput {
                 primary,
@@ -398,6 +375,109 @@ impl TrjModel {
             },
             next,
         ))
+    }
+
+    /// Stage 1 of a window, primary posing (paper eq. 4-5): `J^P (T, F, 9)`.
+    pub fn primary_jacobians(
+        &self,
+        geometry: &CharacterGeometry,
+        character: &CharacterTensors,
+        poses: &Tensor,
+    ) -> Result<Tensor, ModelError> {
+        Ok(self
+            .primary
+            .forward(&character.primary_face, poses, &geometry.j0)?)
+    }
+
+    /// Stage 2, the temporal residual (paper eq. 6-11): the encoders of this window's primary
+    /// Jacobians and the previous window's residuals, the ODE's velocities and their Euler
+    /// integration. `J^R (T, F, 9)` and the state for the next window; zeros for NJF.
+    pub fn residual_jacobians(
+        &self,
+        geometry: &CharacterGeometry,
+        character: &CharacterTensors,
+        primary: &Tensor,
+        state: &WindowState,
+    ) -> Result<(Tensor, WindowState), ModelError> {
+        let (Some(enc_p), Some(enc_r), Some(ode)) =
+            (&self.encoder_p, &self.encoder_r, &self.residual)
+        else {
+            return Ok((primary.zeros_like()?, state.clone()));
+        };
+        let (t, f) = (primary.dim(0)?, geometry.face_count());
+        let times = self.window_times(t)?;
+        let e_p = enc_p.forward(&primary.transpose(0, 1)?.contiguous()?, &times)?;
+        let previous = match &state.previous {
+            Some(prev) => prev.clone(),
+            None => Tensor::zeros((f, self.config.window, 9), DType::F32, &self.device)?,
+        };
+        let e_r = enc_r.forward(&previous, &self.window_times(previous.dim(1)?)?)?;
+        let beta = character.beta.broadcast_as((f, self.config.beta_dim))?;
+        let face_inputs = Tensor::cat(&[&geometry.j0, &e_p, &e_r, &beta], D::Minus1)?;
+        let velocity = ode.velocity(&face_inputs, &times)?;
+        let (states, carry) = integrate(&velocity, &state.carry, 1.0 / self.config.window as f64)?;
+        let previous = Some(states.transpose(0, 1)?.contiguous()?);
+        Ok((states, WindowState { carry, previous }))
+    }
+
+    /// Stage 3, the Poisson solve (paper eq. 2): positions `(T, V, 3)` from Jacobians.
+    pub fn poisson_positions(
+        &self,
+        geometry: &CharacterGeometry,
+        jacobians: &Tensor,
+    ) -> Result<Tensor, ModelError> {
+        Ok(jacobians.apply_op1(PoissonOp {
+            solver: geometry.solver.clone(),
+        })?)
+    }
+
+    /// Floating-point operations of one window of `frames` frames on `faces` faces in the
+    /// dense layers and attention products (multiply and add counted apart; activations,
+    /// norms and the Poisson solve left out: they are linear in the size and small). The
+    /// figure a GFLOP/s rate is computed from.
+    pub fn window_flops(&self, faces: usize, frames: usize) -> u64 {
+        let c = &self.config;
+        let (t, f) = (frames as u64, faces as u64);
+        let rows = t * f;
+        let dense = |n: u64, i: usize, o: usize| 2 * n * (i as u64) * (o as u64);
+        let [w0, w1, w2] = c.primary_widths;
+        // f_P: the per-frame half of the split first layer, the outer sum (two rank-1
+        // products), the hidden layers with their rank-1 biases, the output layer.
+        let mut total = dense(t, c.pose_dim, w0)
+            + 2 * dense(rows, 1, w0)
+            + dense(rows, w0, w1)
+            + dense(rows, 1, w1)
+            + dense(rows, w1, w2)
+            + dense(rows, 1, w2)
+            + dense(rows, w2, 9)
+            + dense(rows, 1, 9);
+        if c.kind == ModelKind::Trj {
+            let (d, w) = (c.attention_dim, c.window as u64);
+            // One encoder over `n` frames per face: input, keys and values on every frame,
+            // the query, scores, weighted sum, output and feed-forward on the first only.
+            let encoder = |n: u64| {
+                let r = f * n;
+                dense(r, 9 + c.time_dim, d)
+                    + dense(r, 1, d)
+                    + 2 * (dense(r, d, d) + dense(r, 1, d))
+                    + 2 * dense(f, d, d)
+                    + 2 * dense(f * n, 1, d)
+                    + dense(f, d, c.attention_ff)
+                    + dense(f, c.attention_ff, d)
+            };
+            let [r0, r1] = c.residual_widths;
+            let face_dim = 9 + 2 * d + c.beta_dim;
+            total += encoder(t)
+                + encoder(w)
+                + dense(f, face_dim, r0)
+                + dense(t, c.time_dim, r0)
+                + 2 * dense(rows, 1, r0)
+                + dense(rows, r0, r1)
+                + dense(rows, 1, r1)
+                + dense(rows, r1, 9)
+                + dense(rows, 1, 9);
+        }
+        total
     }
 
     /// Loads weights written by [`save_weights`], checking the format version and that every

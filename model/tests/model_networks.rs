@@ -391,3 +391,45 @@ fn animator_windows_equal_the_rollout() {
     assert!(animator.next_window(&[vec![0.0; 4]]).is_err());
     assert!(animator.next_window(&[vec![f32::NAN; 5]]).is_err());
 }
+
+#[test]
+fn animator_over_the_face_budget_runs_on_a_proxy_and_returns_the_whole_surface() {
+    let (model, _vm) = live_model(ModelKind::Trj, 22);
+    let model = std::sync::Arc::new(model);
+    let options = PrepareOptions {
+        height: None,
+        ..PrepareOptions::default()
+    };
+    let full = Surface::prepare(&shapes::icosphere(3, 0.5), &options).unwrap();
+    let faces = full.faces.len();
+    let rows: Vec<Vec<f32>> = poses(6, 0.3).to_vec2().unwrap();
+    // Within the budget: no proxy, the same output as `new`.
+    let mut plain = trj::inference::Animator::new(model.clone(), full.clone()).unwrap();
+    let mut within =
+        trj::inference::Animator::with_face_budget(model.clone(), full.clone(), faces).unwrap();
+    assert!(within.proxy().is_none());
+    assert_eq!(
+        plain.next_window(&rows).unwrap(),
+        within.next_window(&rows).unwrap()
+    );
+    // Over it: the networks see about 300 faces, the caller still gets every vertex, and
+    // the output is the proxy's own output carried by the wrap.
+    let mut proxied =
+        trj::inference::Animator::with_face_budget(model.clone(), full.clone(), 300).unwrap();
+    let proxy = proxied.proxy().unwrap().clone();
+    assert!(proxied.geometry().face_count() <= 330);
+    assert_eq!(proxied.surface().faces.len(), faces);
+    let mut on_proxy = trj::inference::Animator::new(model, proxy.surface.clone()).unwrap();
+    let out = proxied.next_window(&rows).unwrap();
+    let expected = on_proxy.next_window(&rows).unwrap();
+    assert_eq!(out.len(), 6);
+    for (x, y) in out.iter().zip(&expected) {
+        assert_eq!(x.len(), full.positions.len());
+        let carried = proxy.transfer(y);
+        for (a, b) in x.iter().zip(&carried) {
+            assert!(a.distance(*b) < 1e-12);
+        }
+    }
+    let imported = proxied.to_imported(&out[0], None);
+    assert_eq!(imported.len(), full.links.len());
+}

@@ -24,6 +24,7 @@ fn app(workers: usize, manual: bool) -> App {
         TemporalJacobianPlugin {
             worker_threads: workers,
             frames_ahead: 64,
+            ..default()
         },
     ));
     if manual {

@@ -75,8 +75,11 @@ pub struct AnimatorReady {
     pub entity: Entity,
     /// Vertices of all its meshes.
     pub vertices: usize,
-    /// Faces of the surface the model sees.
+    /// Faces of the surface the model sees (a proxy's, when the character has more faces
+    /// than [`TemporalJacobianSettings::face_budget`](crate::TemporalJacobianSettings)).
     pub faces: usize,
+    /// Faces of the character's whole welded surface.
+    pub surface_faces: usize,
     /// Time the preparation took on its worker.
     pub prepare_time: Duration,
 }
@@ -107,8 +110,11 @@ pub struct CharacterStats {
     pub status: AnimatorStatus,
     /// Vertices of all its meshes.
     pub vertices: usize,
-    /// Faces of the surface the model sees.
+    /// Faces of the surface the model sees (a proxy's, when the character has more faces
+    /// than [`TemporalJacobianSettings::face_budget`](crate::TemporalJacobianSettings)).
     pub faces: usize,
+    /// Faces of the character's whole welded surface.
+    pub surface_faces: usize,
     /// Time its preparation took on a worker.
     pub prepare_time: Duration,
     /// Windows computed and shown (results of a motion left behind are not counted).
@@ -297,6 +303,7 @@ pub(crate) fn start_characters(
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_characters(
     workers: Res<Workers>,
+    settings: Res<crate::TemporalJacobianSettings>,
     weights: Res<Assets<TrjWeights>>,
     assets: Res<AssetServer>,
     meshes: Res<Assets<Mesh>>,
@@ -368,6 +375,7 @@ pub(crate) fn prepare_characters(
                         convention: animator.axes,
                         ..default()
                     },
+                    face_budget: settings.face_budget,
                     targets: gathered.targets.into_iter().map(|t| t.space).collect(),
                 });
                 runtime.phase = Phase::Preparing;
@@ -409,6 +417,7 @@ pub(crate) fn collect_results(
             }) {
                 Ok(character) => {
                     runtime.stats.faces = character.faces();
+                    runtime.stats.surface_faces = character.surface_faces();
                     runtime.window = character.window() as u64;
                     runtime.stats.prepare_time = elapsed;
                     runtime.character = Some(character);
@@ -418,6 +427,7 @@ pub(crate) fn collect_results(
                         entity,
                         vertices: runtime.stats.vertices,
                         faces: runtime.stats.faces,
+                        surface_faces: runtime.stats.surface_faces,
                         prepare_time: elapsed,
                     });
                 }

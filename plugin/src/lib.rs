@@ -80,6 +80,10 @@ pub struct TemporalJacobianPlugin {
     pub worker_threads: usize,
     /// Motion frames computed ahead of the playhead (default two windows, 64).
     pub frames_ahead: usize,
+    /// Characters with more faces than this are animated through a decimated proxy of about
+    /// this many faces, whose motion a wrap deformer carries to every vertex (default 5,000;
+    /// inference cost grows with the faces the networks see).
+    pub face_budget: usize,
 }
 
 impl Default for TemporalJacobianPlugin {
@@ -88,6 +92,7 @@ impl Default for TemporalJacobianPlugin {
         Self {
             worker_threads: cores.saturating_sub(1).max(1),
             frames_ahead: 64,
+            face_budget: DEFAULT_FACE_BUDGET,
         }
     }
 }
@@ -99,7 +104,13 @@ pub struct TemporalJacobianSettings {
     pub worker_threads: usize,
     /// Motion frames computed ahead of the playhead.
     pub frames_ahead: usize,
+    /// Faces above which characters are animated through a proxy (read when a character
+    /// is prepared).
+    pub face_budget: usize,
 }
+
+/// The default [`TemporalJacobianPlugin::face_budget`].
+pub const DEFAULT_FACE_BUDGET: usize = 5_000;
 
 #[derive(Resource, Default)]
 struct TickStart(Option<std::time::Instant>);
@@ -130,6 +141,7 @@ impl Plugin for TemporalJacobianPlugin {
             .insert_resource(TemporalJacobianSettings {
                 worker_threads: self.worker_threads,
                 frames_ahead: self.frames_ahead.max(1),
+                face_budget: self.face_budget.max(4),
             })
             .init_resource::<TemporalJacobianStats>()
             .init_resource::<TickStart>()

@@ -47,10 +47,12 @@ impl Character {
         model: Arc<TrjModel>,
         mesh: &TriMesh,
         options: &PrepareOptions,
+        face_budget: usize,
         targets: Vec<TargetSpace>,
     ) -> Result<Self, String> {
         let surface = Surface::prepare(mesh, options).map_err(|e| e.to_string())?;
-        let animator = Animator::new(model, surface).map_err(|e| e.to_string())?;
+        let animator =
+            Animator::with_face_budget(model, surface, face_budget).map_err(|e| e.to_string())?;
         let normal_maps = targets
             .iter()
             .map(|t| t.root_to_local.matrix3.inverse().transpose())
@@ -62,9 +64,14 @@ impl Character {
         })
     }
 
-    /// Faces of the surface the model sees.
+    /// Faces of the surface the model sees (the proxy's, above the face budget).
     pub fn faces(&self) -> usize {
         self.animator.geometry().face_count()
+    }
+
+    /// Faces of the character's whole welded surface.
+    pub fn surface_faces(&self) -> usize {
+        self.animator.surface().faces.len()
     }
 
     /// Frames per window.
@@ -94,7 +101,7 @@ impl Character {
 
     /// One frame from the surface positions in the canonical frame.
     fn frame(&self, x: &[DVec3], root: Option<&RootTransform>) -> FrameData {
-        let surface = &self.animator.geometry().surface;
+        let surface = self.animator.surface();
         let positions = self.animator.to_imported(x, root);
         let welded = vertex_normals(x, &surface.faces);
         let turn = root.map_or(glam::DQuat::IDENTITY, |r| r.orientation);
@@ -138,6 +145,7 @@ pub(crate) enum Job {
         model: Arc<TrjModel>,
         mesh: TriMesh,
         options: PrepareOptions,
+        face_budget: usize,
         targets: Vec<TargetSpace>,
     },
     Window {
@@ -185,10 +193,11 @@ fn run(job: Job) -> Outcome {
             model,
             mesh,
             options,
+            face_budget,
             targets,
         } => {
             let result = catch_unwind(AssertUnwindSafe(|| {
-                Character::prepare(model, &mesh, &options, targets)
+                Character::prepare(model, &mesh, &options, face_budget, targets)
             }))
             .unwrap_or_else(|p| Err(panic_message(p)))
             .map(Box::new);
@@ -255,5 +264,100 @@ impl WorkerPool {
     pub fn submit(&self, job: Job) {
         // The workers only stop when the pool itself is dropped.
         let _ = self.jobs.send(job);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assets::TrjWeights;
+    use trj::mesh::shapes;
+
+    fn receive(pool: &WorkerPool) -> Outcome {
+        pool.results
+            .recv_timeout(Duration::from_secs(300))
+            .expect("the worker answers")
+    }
+
+    fn window(poses: usize, pose_dim: usize) -> WindowRequest {
+        WindowRequest {
+            generation: 1,
+            first_frame: 0,
+            poses: vec![vec![0.0; pose_dim]; poses],
+            roots: vec![None; poses],
+            reset: false,
+        }
+    }
+
+    /// A panic inside a job (here a target range past the mesh's vertices, a bug the
+    /// plugin guards against elsewhere) comes back as an error with its message, the
+    /// character's untrustworthy state is dropped, and the same worker takes the next job.
+    #[test]
+    fn a_panicking_job_is_reported_and_the_worker_goes_on() {
+        let model = TrjWeights::shipped().model;
+        let pool = WorkerPool::new(1).unwrap();
+        let mesh = shapes::icosphere(1, 0.5);
+        let n = mesh.positions.len();
+        let entity = Entity::PLACEHOLDER;
+        let prepare = |targets| Job::Prepare {
+            id: 1,
+            entity,
+            model: model.clone(),
+            mesh: mesh.clone(),
+            options: PrepareOptions::default(),
+            face_budget: 5_000,
+            targets,
+        };
+        let space = |range| TargetSpace {
+            range,
+            root_to_local: DAffine3::IDENTITY,
+        };
+        let prepared = |outcome| match outcome {
+            Outcome::Prepared { result, .. } => result.expect("prepares"),
+            Outcome::Window { .. } => panic!("a window answered a preparation"),
+        };
+        pool.submit(prepare(vec![space(0..n + 10)]));
+        let broken = prepared(receive(&pool));
+        let pose_dim = broken.pose_dim();
+        pool.submit(Job::Window {
+            id: 1,
+            entity,
+            character: broken,
+            request: window(4, pose_dim),
+        });
+        match receive(&pool) {
+            Outcome::Window {
+                character, result, ..
+            } => {
+                assert!(
+                    character.is_none(),
+                    "a panicked character is not handed back"
+                );
+                let e = result.unwrap_err();
+                assert!(e.starts_with("inference panicked: "), "{e}");
+                assert!(e.contains("index out of bounds"), "{e}");
+            }
+            Outcome::Prepared { .. } => panic!("a preparation answered a window"),
+        }
+        // The worker survived and computes the next character's window.
+        pool.submit(prepare(vec![space(0..n)]));
+        let good = prepared(receive(&pool));
+        pool.submit(Job::Window {
+            id: 1,
+            entity,
+            character: good,
+            request: window(4, pose_dim),
+        });
+        match receive(&pool) {
+            Outcome::Window {
+                character, result, ..
+            } => {
+                assert!(character.is_some());
+                let frames = result.unwrap();
+                assert_eq!(frames.len(), 4);
+                assert_eq!(frames[0].positions.len(), n);
+            }
+            Outcome::Prepared { .. } => panic!("a preparation answered a window"),
+        }
     }
 }

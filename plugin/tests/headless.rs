@@ -19,6 +19,10 @@ use trj::motion::features::pose_features;
 const TICK: f64 = 1.0 / 30.0;
 
 fn app(workers: usize, frames_ahead: usize) -> App {
+    app_with_budget(workers, frames_ahead, bevy_trj::DEFAULT_FACE_BUDGET)
+}
+
+fn app_with_budget(workers: usize, frames_ahead: usize, face_budget: usize) -> App {
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
@@ -31,6 +35,7 @@ fn app(workers: usize, frames_ahead: usize) -> App {
         TemporalJacobianPlugin {
             worker_threads: workers,
             frames_ahead,
+            face_budget,
         },
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(
@@ -156,11 +161,27 @@ fn unpause(app: &mut App, player: Entity) {
 
 #[test]
 fn vertex_buffer_follows_direct_inference_every_tick() {
-    let mut app = app(1, 96);
+    follows_direct_inference(None);
+}
+
+#[test]
+fn over_the_face_budget_a_proxy_animates_every_vertex() {
+    follows_direct_inference(Some(400));
+}
+
+/// The character's vertex buffer tick by tick against the model's own inference API on the
+/// same mesh and frames (through a proxy when `face_budget` is below its 1,280 faces).
+fn follows_direct_inference(face_budget: Option<usize>) {
+    let mut app = app_with_budget(1, 96, face_budget.unwrap_or(bevy_trj::DEFAULT_FACE_BUDGET));
     let walk = clip("walk");
     let motion = walk.motion.clone();
     let (player, _) = spawn_player(&mut app, walk, true);
-    let mesh = capsule(3);
+    // As the plugin reads it back from the Bevy mesh: f32 positions (the proxy's decimation
+    // may choose differently on positions a rounding apart).
+    let mut mesh = capsule(3);
+    for p in &mut mesh.positions {
+        *p = p.as_vec3().as_dvec3();
+    }
     let character = spawn_character(&mut app, &mesh, player, Vec3::ZERO);
     let rest = positions(&app, character);
     run_until(
@@ -170,10 +191,18 @@ fn vertex_buffer_follows_direct_inference_every_tick() {
         |app| stats(app, character).frames_buffered >= 96,
     );
     assert_eq!(status(&app, character), AnimatorStatus::Ready);
-    // The model's own inference API on the same mesh and frames.
+    let s = stats(&app, character);
+    assert_eq!(s.surface_faces, mesh.triangles.len());
+    match face_budget {
+        Some(b) => assert!(s.faces <= b + b / 10, "the networks see {} faces", s.faces),
+        None => assert_eq!(s.faces, mesh.triangles.len()),
+    }
     let weights = shipped_model(&app);
     let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
-    let mut direct = Animator::new(weights, surface).unwrap();
+    let mut direct = match face_budget {
+        Some(b) => Animator::with_face_budget(weights, surface, b).unwrap(),
+        None => Animator::new(weights, surface).unwrap(),
+    };
     let frames: Vec<_> = (0..96).map(|k| timeline_frame(&motion, true, k)).collect();
     let mut expected = Vec::new();
     for (w, chunk) in frames.chunks(32).enumerate() {
@@ -519,7 +548,7 @@ fn sixty_four_characters_play_and_half_despawn_cleanly() {
 }
 
 #[test]
-fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
+fn a_hierarchy_with_a_skinned_part_animates_as_one_character_until_the_animator_is_removed() {
     let mut app = app(1, 64);
     let walk = clip("walk");
     let motion = walk.motion.clone();
@@ -543,6 +572,7 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
         .resource_mut::<Assets<Mesh>>()
         .add(mesh_from_trimesh(&body));
     let head_handle = world.resource_mut::<Assets<Mesh>>().add(head_mesh);
+    let (body_handle_kept, head_handle_kept) = (body_handle.clone(), head_handle.clone());
     let bindposes = world
         .resource_mut::<Assets<SkinnedMeshInverseBindposes>>()
         .add(SkinnedMeshInverseBindposes::from(vec![Mat4::IDENTITY]));
@@ -630,6 +660,40 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character() {
     assert!(
         (head_low - top).abs() < 0.15,
         "head {head_low} over body top {top}"
+    );
+    // Taking the animator off puts the original meshes and the skin back, and the
+    // character stops being animated.
+    app.world_mut()
+        .entity_mut(root)
+        .remove::<TemporalJacobianAnimator>();
+    app.update();
+    assert_eq!(
+        app.world().get::<Mesh3d>(body_entity).unwrap().0,
+        body_handle_kept
+    );
+    assert_eq!(
+        app.world().get::<Mesh3d>(head_entity).unwrap().0,
+        head_handle_kept
+    );
+    assert!(
+        app.world().get::<SkinnedMesh>(head_entity).is_some(),
+        "the skin is back"
+    );
+    assert!(app.world().get::<AnimatorStatus>(root).is_none());
+    let body_rest: Vec<[f32; 3]> = body
+        .positions
+        .iter()
+        .map(|p| p.to_array().map(|v| v as f32))
+        .collect();
+    for _ in 0..5 {
+        app.update();
+        assert_eq!(positions(&app, body_entity), body_rest);
+    }
+    assert!(
+        !app.world()
+            .resource::<TemporalJacobianStats>()
+            .characters
+            .contains_key(&root)
     );
 }
 

@@ -17,6 +17,7 @@ mod surface;
 
 pub use error::MeshError;
 pub use normalize::{Axis, AxisConvention, CANONICAL_HEIGHT, Normalization};
+pub use obj::{RenderBuffer, RenderOptions, load_obj_render};
 pub use surface::{Components, PrepareOptions, PrepareReport, Surface, VertexLink};
 
 use glam::DVec3;

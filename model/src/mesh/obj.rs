@@ -72,3 +72,217 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
     let what = (points + lines > 0).then(|| format!("{points} points and {lines} lines"));
     ImportedMesh::finish(mesh, parts, warnings, what)
 }
+
+/// Options of [`load_obj_render`].
+#[derive(Debug, Clone, Default)]
+pub struct RenderOptions {
+    /// Flip texture coordinates to the top-left origin of images (`v -> 1 - v`), as GPU
+    /// engines sample them; off keeps OBJ's bottom-left origin.
+    pub flip_v: bool,
+    /// Keep only objects and groups whose name contains this text.
+    pub part: Option<String>,
+}
+
+/// An OBJ as a renderer (or a decimator that must keep UV seams) needs it: one vertex per
+/// distinct position/UV/normal corner, triangles over that buffer.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RenderBuffer {
+    /// Positions in the file's units and axes.
+    pub positions: Vec<[f32; 3]>,
+    /// Per-vertex normals, when every kept part has them.
+    pub normals: Option<Vec<[f32; 3]>>,
+    /// Texture coordinates, when every kept part has them (a part without UVs makes the whole
+    /// buffer UV-less rather than half-mapped).
+    pub uvs: Option<Vec<[f32; 2]>>,
+    /// Triangle corners.
+    pub indices: Vec<u32>,
+    /// The first diffuse texture the material library names that exists on disk.
+    pub texture: Option<std::path::PathBuf>,
+    /// Names of the parts kept.
+    pub parts: Vec<String>,
+}
+
+/// Reads an OBJ into a [`RenderBuffer`] (ngons triangulated, points and lines ignored). A
+/// missing or broken material library only costs the texture.
+pub fn load_obj_render(
+    path: &std::path::Path,
+    options: &RenderOptions,
+) -> Result<RenderBuffer, MeshError> {
+    let load = tobj::LoadOptions {
+        single_index: true,
+        triangulate: true,
+        ignore_points: true,
+        ignore_lines: true,
+    };
+    let (models, materials) = tobj::load_obj(path, &load).map_err(|e| match e {
+        tobj::LoadError::OpenFileFailed => MeshError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open the file"),
+        },
+        e => MeshError::Obj(e.to_string()),
+    })?;
+    let materials = materials.unwrap_or_default();
+    let mut out = RenderBuffer {
+        normals: Some(Vec::new()),
+        uvs: Some(Vec::new()),
+        ..Default::default()
+    };
+    for model in &models {
+        if let Some(part) = &options.part
+            && !model.name.contains(part.as_str())
+        {
+            continue;
+        }
+        let m = &model.mesh;
+        if m.positions.len() % 3 != 0 {
+            return Err(MeshError::Obj(format!(
+                "object {:?} has a partial position",
+                model.name
+            )));
+        }
+        let base = out.positions.len() as u32;
+        let n = m.positions.len() / 3;
+        out.positions
+            .extend(m.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
+        match (&mut out.uvs, m.texcoords.len() == 2 * n) {
+            (Some(uvs), true) => uvs.extend(m.texcoords.chunks_exact(2).map(|t| {
+                if options.flip_v {
+                    [t[0], 1.0 - t[1]]
+                } else {
+                    [t[0], t[1]]
+                }
+            })),
+            _ => out.uvs = None,
+        }
+        match (&mut out.normals, m.normals.len() == 3 * n) {
+            (Some(normals), true) => {
+                normals.extend(m.normals.chunks_exact(3).map(|v| [v[0], v[1], v[2]]))
+            }
+            _ => out.normals = None,
+        }
+        for (k, &i) in m.indices.iter().enumerate() {
+            if i as usize >= n {
+                return Err(MeshError::IndexOutOfRange {
+                    triangle: out.indices.len() / 3 + k / 3,
+                    index: u64::from(i),
+                    count: n,
+                });
+            }
+        }
+        out.indices.extend(m.indices.iter().map(|&i| i + base));
+        if out.texture.is_none()
+            && let Some(texture) = m
+                .material_id
+                .and_then(|id| materials.get(id))
+                .and_then(|mat| mat.diffuse_texture.as_ref())
+        {
+            let file = path
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(texture);
+            out.texture = file.is_file().then_some(file);
+        }
+        out.parts.push(model.name.clone());
+    }
+    if out.indices.is_empty() {
+        let detail = match &options.part {
+            Some(p) => format!(" in parts named like {p:?}"),
+            None => String::new(),
+        };
+        return Err(MeshError::Empty { detail });
+    }
+    Ok(out)
+}
+
+impl TriMesh {
+    /// The mesh as OBJ text (positions and faces only).
+    pub fn to_obj(&self) -> String {
+        use std::fmt::Write as _;
+        let mut text = String::with_capacity(32 * (self.positions.len() + self.triangles.len()));
+        for p in &self.positions {
+            let _ = writeln!(text, "v {} {} {}", p.x, p.y, p.z);
+        }
+        for t in &self.triangles {
+            let _ = writeln!(text, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
+        }
+        text
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes;
+
+    fn temp(name: &str, text: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("trj-obj-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn to_obj_reads_back_as_the_same_mesh() {
+        let mesh = shapes::grid(3, 2, 1.5, 1.0);
+        let back = load_obj_bytes(mesh.to_obj().as_bytes()).unwrap().mesh;
+        // tobj renumbers vertices in order of first use: compare the triangles' corners.
+        assert_eq!(back.triangles.len(), mesh.triangles.len());
+        assert_eq!(back.positions.len(), mesh.positions.len());
+        for (a, b) in back.triangles.iter().zip(&mesh.triangles) {
+            for k in 0..3 {
+                let (p, q) = (back.positions[a[k] as usize], mesh.positions[b[k] as usize]);
+                assert!(p.distance(q) < 1e-6, "{p} vs {q}");
+            }
+        }
+    }
+
+    #[test]
+    fn render_buffer_splits_seams_flips_v_and_filters_parts() {
+        // Two triangles sharing an edge whose UVs differ across it: the shared positions
+        // appear twice in the render buffer.
+        let text = "o body\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 0.5 0.25\n\
+                    f 1/1 2/2 3/3\nf 2/4 4/2 3/4\no hat\nv 0 2 0\nv 1 2 0\nv 0 3 0\nf 5 6 7\n";
+        let path = temp("seams.obj", text);
+        let body = load_obj_render(
+            &path,
+            &RenderOptions {
+                flip_v: true,
+                part: Some("body".into()),
+            },
+        )
+        .unwrap();
+        assert_eq!(body.parts, ["body"]);
+        assert_eq!(body.indices.len(), 6);
+        assert_eq!(
+            body.positions.len(),
+            6,
+            "corners with distinct UVs stay apart"
+        );
+        let uvs = body.uvs.as_ref().unwrap();
+        assert_eq!(uvs[0], [0.0, 1.0], "v flipped");
+        assert!(body.normals.is_none());
+        // The hat has no UVs, so the whole buffer loses them.
+        let all = load_obj_render(&path, &RenderOptions::default()).unwrap();
+        assert_eq!(all.parts, ["body", "hat"]);
+        assert_eq!(all.indices.len(), 9);
+        assert!(all.uvs.is_none());
+        assert!(matches!(
+            load_obj_render(
+                &path,
+                &RenderOptions {
+                    part: Some("wheel".into()),
+                    ..Default::default()
+                }
+            ),
+            Err(MeshError::Empty { .. })
+        ));
+        assert!(matches!(
+            load_obj_render(
+                &path.with_file_name("missing.obj"),
+                &RenderOptions::default()
+            ),
+            Err(MeshError::Io { .. })
+        ));
+    }
+}

@@ -242,3 +242,16 @@ mod tests {
         }
     }
 }
+
+/// A bumpy ellipsoid of `12 n^2` triangles (a [`cube_sphere`] squashed and rippled): the
+/// benchmarks' stand-in for a character, since a sphere's exactly repeated Laplacian
+/// eigenvalues are not what characters have and make the eigensolver crawl. The cube's face
+/// seams are split, as an imported mesh's UV seams would be.
+pub fn blob(n: u32) -> TriMesh {
+    let mut mesh = cube_sphere(n, 1.0);
+    for p in &mut mesh.positions {
+        let bump = 1.0 + 0.15 * (3.0 * p.x + 1.0).sin() * (2.0 * p.y).cos() + 0.1 * p.z * p.z;
+        *p = DVec3::new(1.3 * p.x, 0.8 * p.y, p.z) * bump;
+    }
+    mesh
+}

@@ -5,6 +5,7 @@ mod eval;
 mod inspect;
 mod motion;
 mod plot;
+mod proxy;
 mod simplify;
 mod synth;
 mod train;
@@ -35,6 +36,8 @@ enum Command {
     Bake(bake::Args),
     /// Decimate an OBJ to a face budget, keeping its texture coordinates.
     Simplify(simplify::Args),
+    /// Measure the error and cost of animating a dense body through a decimated proxy.
+    Proxy(proxy::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -47,6 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Bake(args) => bake::run(args),
         Command::Simplify(args) => simplify::run(args),
+        Command::Proxy(args) => proxy::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

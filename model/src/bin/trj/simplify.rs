@@ -41,58 +41,23 @@ struct Buffer {
 }
 
 fn read(args: &Args) -> anyhow::Result<Buffer> {
-    let options = tobj::LoadOptions {
-        single_index: true,
-        triangulate: true,
-        ignore_points: true,
-        ignore_lines: true,
+    let options = trj::mesh::RenderOptions {
+        flip_v: false,
+        part: args.part.clone(),
     };
-    let (models, _) = tobj::load_obj(&args.input, &options)
-        .with_context(|| format!("cannot read {}", args.input.display()))?;
-    let mut out = Buffer {
-        positions: Vec::new(),
-        uvs: Some(Vec::new()),
-        indices: Vec::new(),
-    };
-    let mut kept = Vec::new();
-    for model in &models {
-        if args
-            .part
-            .as_ref()
-            .is_some_and(|p| !model.name.contains(p.as_str()))
-        {
-            continue;
-        }
-        kept.push(model.name.clone());
-        let m = &model.mesh;
-        let base = out.positions.len() as u32;
-        let n = m.positions.len() / 3;
-        out.positions
-            .extend(m.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
-        // A part without UVs makes the whole output UV-less rather than half-mapped.
-        match (&mut out.uvs, m.texcoords.len() == 2 * n) {
-            (Some(uvs), true) => uvs.extend(m.texcoords.chunks_exact(2).map(|t| [t[0], t[1]])),
-            _ => out.uvs = None,
-        }
-        out.indices.extend(m.indices.iter().map(|&i| i + base));
-    }
-    if out.indices.is_empty() {
-        bail!(
-            "no triangles{} in {}",
-            args.part
-                .as_ref()
-                .map(|p| format!(" in parts named like {p:?}"))
-                .unwrap_or_default(),
-            args.input.display()
-        );
-    }
+    let read = trj::mesh::load_obj_render(&args.input, &options)
+        .with_context(|| format!("cannot use {}", args.input.display()))?;
     eprintln!(
         "read {} triangles, {} vertices from parts {:?}",
-        out.indices.len() / 3,
-        out.positions.len(),
-        kept
+        read.indices.len() / 3,
+        read.positions.len(),
+        read.parts
     );
-    Ok(out)
+    Ok(Buffer {
+        positions: read.positions,
+        uvs: read.uvs,
+        indices: read.indices,
+    })
 }
 
 /// Keeps only the vertices the triangles use, renumbered in order of first use.
