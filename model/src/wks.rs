@@ -127,7 +127,7 @@ pub fn eigenpairs(
     let mass = geometry::lumped_mass(&p, faces);
     // Lanczos needs a Krylov space smaller than the matrix (faer panics otherwise); small
     // meshes are solved densely, which is also exact.
-    if n <= DENSE_LIMIT.max(2 * wanted + 33) {
+    if n <= DENSE_LIMIT.max(KRYLOV_FACTOR * wanted + 33) {
         return dense_eigenpairs(&l, &mass, count, components);
     }
     // A shift well below lambda_1 (about 25 for a unit-area sphere) keeps L + sM definite
@@ -139,7 +139,7 @@ pub fn eigenpairs(
         sqrt_mass: mass.iter().map(|m| m.sqrt()).collect(),
     };
     let params = PartialEigenParams {
-        max_dim: (2 * wanted).max(wanted + 32).min(n),
+        max_dim: (KRYLOV_FACTOR * wanted).max(wanted + 32).min(n),
         ..Default::default()
     };
     let par = Par::Seq;
@@ -179,6 +179,13 @@ pub fn eigenpairs(
     });
     Ok(Eigenpairs { values, vectors })
 }
+
+/// Krylov space size of the Lanczos solver, in multiples of the eigenpairs wanted. With
+/// twice (the usual choice) faer's re-orthogonalisation loop never ended for 33 eigenpairs
+/// (the model's 32 plus the constant mode) on every bumpy ellipsoid tried from 2,400 to
+/// 10,000 vertices, whatever the shift; three times converged on all of them, in 30 to
+/// 300 ms.
+const KRYLOV_FACTOR: usize = 3;
 
 /// Meshes up to this many vertices take the dense eigensolver. Besides being exact, it avoids
 /// a case seen on one generated 750-vertex body where faer's Lanczos re-orthogonalisation

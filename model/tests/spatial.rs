@@ -472,3 +472,26 @@ fn welding_merges_seams_and_keeps_the_map_back() {
             < 1e-15
     );
 }
+
+/// The Lanczos path (over 1,500 vertices) for the model's 32 eigenpairs: with a Krylov space
+/// of twice the pairs it never returned on these meshes. Run on a thread so that a hang is a
+/// failure, not a stuck test run.
+#[test]
+fn lanczos_returns_for_the_models_eigenpair_count() {
+    for n in [20u32, 29] {
+        let surface = prepared(&shapes::blob(n));
+        let vertices = surface.positions.len();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(wks::eigenpairs(&surface.positions, &surface.faces, 32, 1));
+        });
+        let pairs = rx
+            .recv_timeout(std::time::Duration::from_secs(120))
+            .unwrap_or_else(|_| panic!("no eigenpairs after 2 minutes for {vertices} vertices"))
+            .unwrap();
+        assert_eq!(pairs.values.len(), 32);
+        assert!(pairs.values.windows(2).all(|w| w[0] <= w[1] + 1e-9));
+        // The first non-trivial eigenvalue of a unit-area ellipsoid-like surface.
+        assert!((10.0..40.0).contains(&pairs.values[0]), "{:?}", &pairs.values[..3]);
+    }
+}
