@@ -73,23 +73,77 @@ impl WindowEncoder {
             .input
             .forward(&Tensor::cat(&[jacobians, &times.contiguous()?], D::Minus1)?)?;
         let dim = h.dim(2)?;
-        let dh = dim / self.heads;
         let first = h.narrow(1, 0, 1)?;
-        let split = |x: Tensor, n: usize| -> Result<Tensor> {
-            x.reshape((f, n, self.heads, dh))?
-                .transpose(1, 2)?
-                .contiguous()
+        let q = self.q.forward(&first)?;
+        let k = self.k.forward(&h)?;
+        let v = self.v.forward(&h)?;
+        let out = if q.track_op() || k.track_op() {
+            attend_products(&q, &k, &v, self.heads)?
+        } else {
+            attend_sums(&q, &k, &v, self.heads)?
         };
-        let q = split(self.q.forward(&first)?, 1)?;
-        let k = split(self.k.forward(&h)?, w)?;
-        let v = split(self.v.forward(&h)?, w)?;
-        let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
-        let attn = candle_nn::ops::softmax_last_dim(&scores)?;
-        let out = attn.matmul(&v)?.transpose(1, 2)?.reshape((f, dim))?;
+        debug_assert_eq!(out.dims(), &[f, dim]);
         let x = self
             .norm1
             .forward(&(first.squeeze(1)? + self.o.forward(&out)?)?)?;
         let y = self.ff2.forward(&self.ff1.forward(&x)?.relu()?)?;
         self.norm2.forward(&(x + y)?)
+    }
+}
+
+/// Multi-head attention of one query per face over that face's `W` keys and values:
+/// `q (F, 1, dim)`, `k`, `v (F, W, dim)` -> `(F, dim)`. As batched matrix products, whose
+/// backward is fast in candle (training).
+fn attend_products(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
+    let (f, w, dim) = k.dims3()?;
+    let dh = dim / heads;
+    let split = |x: &Tensor, n: usize| -> Result<Tensor> {
+        x.reshape((f, n, heads, dh))?.transpose(1, 2)?.contiguous()
+    };
+    let (q, k, v) = (split(q, 1)?, split(k, w)?, split(v, w)?);
+    let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
+    let attn = candle_nn::ops::softmax_last_dim(&scores)?;
+    attn.matmul(&v)?.transpose(1, 2)?.reshape((f, dim))
+}
+
+/// The same as [`attend_products`] with elementwise products and sums: at inference this
+/// avoids `F x heads` tiny matrix products (1 x dh by dh x W), whose per-call overhead
+/// dominated the encoders.
+fn attend_sums(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
+    let (f, w, dim) = k.dims3()?;
+    let dh = dim / heads;
+    let scores = (k.broadcast_mul(q)?.reshape((f, w, heads, dh))?.sum(3)? / (dh as f64).sqrt())?;
+    let attn = candle_nn::ops::softmax_last_dim(&scores.transpose(1, 2)?.contiguous()?)?;
+    let weights = attn.transpose(1, 2)?.unsqueeze(3)?;
+    v.reshape((f, w, heads, dh))?
+        .broadcast_mul(&weights)?
+        .sum(1)?
+        .reshape((f, dim))
+}
+
+#[cfg(test)]
+mod attend_tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn both_formulations_of_attention_agree() {
+        let d = Device::Cpu;
+        let (f, w, dim, heads) = (7, 5, 8, 2);
+        let q = Tensor::randn(0f32, 1.0, (f, 1, dim), &d).unwrap();
+        let k = Tensor::randn(0f32, 1.0, (f, w, dim), &d).unwrap();
+        let v = Tensor::randn(0f32, 1.0, (f, w, dim), &d).unwrap();
+        let a = attend_products(&q, &k, &v, heads).unwrap();
+        let b = attend_sums(&q, &k, &v, heads).unwrap();
+        assert_eq!(a.dims(), &[f, dim]);
+        let diff: f32 = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar()
+            .unwrap();
+        assert!(diff < 1e-5, "{diff}");
     }
 }

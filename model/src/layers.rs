@@ -1,9 +1,10 @@
 //! The dense layer every network here is made of.
 //!
 //! Same parameters and names as `candle_nn::Linear` (`weight` `(out, in)`, `bias` `(out)`),
-//! but the bias is added through a rank-1 matrix product instead of a broadcast: candle's
-//! backward of a broadcast over many rows is a strided reduction, which dominated training
-//! time on `T x F`-row inputs; the product's backward is a matrix product.
+//! but while gradients are tracked the bias is added through a rank-1 matrix product instead
+//! of a broadcast: candle's backward of a broadcast over many rows is a strided reduction,
+//! which dominated training time on `T x F`-row inputs; the product's backward is a matrix
+//! product. At inference (nothing tracked) the plain broadcast add is a single pass.
 
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
@@ -68,8 +69,13 @@ impl Module for Dense {
         let flat = x.reshape((rows, input))?;
         let mut y = flat.matmul(&self.weight.t()?)?;
         if let Some(b) = &self.bias {
-            let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
-            y = (y + ones.matmul(&b.unsqueeze(0)?)?)?;
+            y = if self.weight.track_op() || b.track_op() || x.track_op() {
+                // Training: a rank-1 product, whose backward is fast (see the module docs).
+                let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
+                (y + ones.matmul(&b.unsqueeze(0)?)?)?
+            } else {
+                y.broadcast_add(b)?
+            };
         }
         let mut out = dims;
         if let Some(last) = out.last_mut() {

@@ -120,12 +120,16 @@ impl ModelConfig {
 }
 
 /// `out[t, f] = face[f] + time[t]`, `(F, w)` and `(T, w)` to `(T, F, w)`: the split first
-/// layer of `f_P` and `f_R`. Written as two rank-1 matrix products rather than a broadcast
-/// add because candle's backward of a broadcast is a strided reduction that dominated
-/// training time; the products' backward are matrix products too.
+/// layer of `f_P` and `f_R`. While gradients are tracked it is two rank-1 matrix products
+/// rather than a broadcast add, because candle's backward of a broadcast is a strided
+/// reduction that dominated training time (the products' backward are matrix products too);
+/// at inference the broadcast add is one pass over the output instead of three.
 pub(crate) fn outer_sum(face: &Tensor, time: &Tensor) -> candle_core::Result<Tensor> {
     let (f, w) = face.dims2()?;
     let t = time.dim(0)?;
+    if !(face.track_op() || time.track_op()) {
+        return face.unsqueeze(0)?.broadcast_add(&time.unsqueeze(1)?);
+    }
     let ones_t = Tensor::ones((t, 1), face.dtype(), face.device())?;
     let a = ones_t
         .matmul(&face.reshape((1, f * w))?)?

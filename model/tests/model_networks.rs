@@ -307,9 +307,10 @@ fn same_seed_same_model_and_weights_round_trip() {
     save_weights(&vm_a, &meta, &path).unwrap();
     let (loaded, read) = TrjModel::load(&path, &Device::Cpu).unwrap();
     assert_eq!(read, meta);
-    assert_eq!(
-        max_diff(&run(&loaded), &xa),
-        0.0,
+    // Loaded weights are plain tensors, so the attention takes its inference formulation
+    // (elementwise sums instead of batched products): the same up to rounding.
+    assert!(
+        max_diff(&run(&loaded), &xa) < 1e-6,
         "loaded weights give the same output"
     );
 

@@ -492,6 +492,10 @@ fn lanczos_returns_for_the_models_eigenpair_count() {
         assert_eq!(pairs.values.len(), 32);
         assert!(pairs.values.windows(2).all(|w| w[0] <= w[1] + 1e-9));
         // The first non-trivial eigenvalue of a unit-area ellipsoid-like surface.
-        assert!((10.0..40.0).contains(&pairs.values[0]), "{:?}", &pairs.values[..3]);
+        assert!(
+            (10.0..40.0).contains(&pairs.values[0]),
+            "{:?}",
+            &pairs.values[..3]
+        );
     }
 }
