@@ -19,6 +19,12 @@ use bevy_egui::{EguiPlugin, EguiPrimaryContextPass, input::egui_wants_any_pointe
 use bevy_trj::prelude::*;
 use clap::Parser;
 
+// candle allocates every intermediate tensor; glibc hands large blocks back to the system and
+// faults them in again on every window, which mimalloc avoids (about 1.3x per window, see
+// BENCHMARKS.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> AppExit {
     let cli = cli::Cli::parse();
     let assets = cli.assets_dir();

@@ -11,6 +11,12 @@ use std::time::Instant;
 use trj::mesh::{PrepareOptions, Surface, shapes};
 use trj::model::{CharacterGeometry, TrjModel, WindowState};
 
+// candle allocates every intermediate tensor; glibc hands large blocks back to the system and
+// faults them in again on every window, which mimalloc avoids (about 1.3x per window, see
+// BENCHMARKS.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn median_s(runs: usize, mut f: impl FnMut()) -> f64 {
     let mut t: Vec<f64> = (0..runs)
         .map(|_| {

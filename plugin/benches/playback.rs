@@ -14,6 +14,12 @@ use bevy_trj::prelude::*;
 use std::time::{Duration, Instant};
 use trj::mesh::shapes;
 
+// candle allocates every intermediate tensor; glibc hands large blocks back to the system and
+// faults them in again on every window, which mimalloc avoids (about 1.3x per window, see
+// BENCHMARKS.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn app(workers: usize, manual: bool) -> App {
     let mut app = App::new();
     app.add_plugins((

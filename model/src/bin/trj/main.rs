@@ -12,6 +12,12 @@ mod train;
 
 use clap::{Parser, Subcommand};
 
+// candle allocates every intermediate tensor; glibc hands large blocks back to the system and
+// faults them in again on every window, which mimalloc avoids (about 1.3x per window, see
+// BENCHMARKS.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Temporal Residual Jacobians: rig-free motion transfer.
 #[derive(Debug, Parser)]
 #[command(name = "trj", version, about)]
