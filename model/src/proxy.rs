@@ -286,6 +286,12 @@ impl Proxy {
                 full_of[l.vertex as usize] = i as u32;
             }
         }
+        if full_of.contains(&u32::MAX) {
+            // Only if preparing the proxy welded two full vertices into one.
+            return Err(MeshError::InvalidOption(
+                "the decimated proxy merged vertices of the surface".into(),
+            ));
+        }
         let of_vertex = &full.components.of_vertex;
         let face_components: Vec<u32> = surface
             .faces
