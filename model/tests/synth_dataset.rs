@@ -58,3 +58,24 @@ fn held_out_clips_are_unseen_captures_in_every_category() {
         }
     }
 }
+
+#[test]
+fn a_shape_that_cannot_be_meshed_is_redrawn_from_its_own_stream() {
+    // Seed 7's body_006 fuses into a handle (genus 1) at 1,500 faces on every grid tried.
+    let plans = dataset::plan_bodies(7, 12, 2).unwrap();
+    let planned = plans[6].clone();
+    let mut one = vec![planned.clone()];
+    let (bodies, notes) = dataset::generate_bodies(7, &mut one, 1500).unwrap();
+    assert_eq!(bodies.len(), 1);
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(notes[0].starts_with("body_006: shape redrawn") && notes[0].contains("genus 1"));
+    // The plan now records the shape that was meshed, drawn from the body's own stream.
+    assert_ne!(one[0].beta, planned.beta);
+    assert_eq!(one[0].beta, bodies[0].beta);
+    assert_eq!(
+        one[0].beta,
+        trj::synth::body::redraw_beta(7, 6, 1),
+        "the first redraw of body 6"
+    );
+    trj::synth::check::validate_closed_surface(&bodies[0].mesh).unwrap();
+}

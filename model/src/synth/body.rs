@@ -1119,3 +1119,9 @@ fn compact(positions: &[DVec3], indices: &[u32]) -> TriMesh {
 pub fn sample_beta(seed: u64, index: u64) -> Beta {
     Beta::sample(&mut SplitMix64::derive(seed, 1, index))
 }
+
+/// The `redraw`-th replacement shape of body `index` (`redraw >= 1`), for a body whose
+/// shape could not be meshed cleanly: its own random stream, so other bodies are unchanged.
+pub fn redraw_beta(seed: u64, index: u64, redraw: u64) -> Beta {
+    Beta::sample(&mut SplitMix64::derive(seed, 1000 + redraw, index))
+}

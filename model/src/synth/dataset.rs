@@ -169,11 +169,12 @@ pub struct Manifest {
     pub splits: BTreeMap<String, usize>,
     /// Frames over all sequences.
     pub total_frames: usize,
-    /// Clip files that could not be imported, with the reason.
+    /// Clip files that could not be imported and body shapes that had to be redrawn, with
+    /// the reason.
     pub failures: Vec<String>,
 }
 
-/// A planned body: id, variant, split and shape.
+/// A planned body: index, id, variant, split and shape.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BodyPlan {
     /// Id.
@@ -184,20 +185,64 @@ pub struct BodyPlan {
     pub split: Split,
     /// Shape parameters.
     pub beta: Beta,
+    /// Position in the plan (names the body's random streams).
+    pub index: usize,
 }
 
-/// Meshes the planned bodies, in parallel, in plan order.
-pub fn generate_bodies(plans: &[BodyPlan], faces: usize) -> Result<Vec<Body>, SynthError> {
-    plans
+/// Shapes tried per body: the planned one, then replacements.
+pub const SHAPE_DRAWS: u64 = 4;
+
+/// Meshes the planned bodies, in parallel, in plan order. A shape that cannot be meshed
+/// cleanly (two parts fused into a handle, say) is replaced by a fresh draw from the body's
+/// own stream ([`redraw_beta`](super::body::redraw_beta)), at most [`SHAPE_DRAWS`] in all:
+/// the plan is updated and a note says why. Other errors, and a body whose every draw fails,
+/// are errors.
+pub fn generate_bodies(
+    seed: u64,
+    plans: &mut [BodyPlan],
+    faces: usize,
+) -> Result<(Vec<Body>, Vec<String>), SynthError> {
+    let results: Vec<Result<(Body, Option<String>), SynthError>> = plans
         .par_iter()
         .map(|plan| {
-            Body::generate(&BodyOptions {
-                beta: plan.beta,
-                variant: plan.variant,
-                faces,
-            })
+            let mut notes = Vec::new();
+            for draw in 0..SHAPE_DRAWS {
+                let beta = if draw == 0 {
+                    plan.beta
+                } else {
+                    super::body::redraw_beta(seed, plan.index as u64, draw)
+                };
+                let options = BodyOptions {
+                    beta,
+                    variant: plan.variant,
+                    faces,
+                };
+                match Body::generate(&options) {
+                    Ok(body) => {
+                        let note = (!notes.is_empty()).then(|| {
+                            format!("{}: shape redrawn {draw} time(s): {}", plan.id, notes.join("; "))
+                        });
+                        return Ok((body, note));
+                    }
+                    Err(SynthError::Meshing(e)) => notes.push(e),
+                    Err(e) => return Err(e),
+                }
+            }
+            Err(SynthError::Meshing(format!(
+                "{}: no shape of {SHAPE_DRAWS} could be meshed: {}",
+                plan.id,
+                notes.join("; ")
+            )))
         })
-        .collect()
+        .collect();
+    let (mut bodies, mut notes) = (Vec::with_capacity(plans.len()), Vec::new());
+    for (plan, result) in plans.iter_mut().zip(results) {
+        let (body, note) = result?;
+        plan.beta = body.beta;
+        bodies.push(body);
+        notes.extend(note);
+    }
+    Ok((bodies, notes))
 }
 
 /// The bodies of a dataset: `bodies - variants` humans (the last fifth of them held out,
@@ -231,6 +276,7 @@ pub fn plan_bodies(seed: u64, bodies: usize, variants: usize) -> Result<Vec<Body
             };
             BodyPlan {
                 id: format!("body_{i:03}"),
+                index: i,
                 variant,
                 split,
                 beta: sample_beta(seed, i as u64),
@@ -335,7 +381,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     if !(super::body::MIN_FACES..=super::body::MAX_FACES).contains(&options.faces) {
         return Err(SynthError::InvalidFaces(options.faces));
     }
-    let plans = plan_bodies(options.seed, options.bodies, options.variants)?;
+    let mut plans = plan_bodies(options.seed, options.bodies, options.variants)?;
     let library = Library::load(&options.clips, &library_options())?;
     if library.clips.is_empty() {
         return Err(SynthError::InvalidOption(format!(
@@ -350,7 +396,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         source,
     })?;
 
-    let bodies = generate_bodies(&plans, options.faces)?;
+    let (bodies, redrawn) = generate_bodies(options.seed, &mut plans, options.faces)?;
 
     // Pairs in a fixed order; held-out bodies only see held-out clips.
     let mut pairs = Vec::new();
@@ -448,6 +494,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
             .failures
             .iter()
             .map(|f| format!("{}: {}", f.path.display(), f.error))
+            .chain(redrawn)
             .collect(),
     };
     let path = options.out.join("manifest.json");

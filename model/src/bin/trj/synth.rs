@@ -98,7 +98,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             soft * 100.0
         );
         for f in &manifest.failures {
-            println!("  skipped clip {f}");
+            println!("  {f}");
         }
     }
     if args.preview || args.preview_only {
@@ -110,8 +110,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let plans = dataset::plan_bodies(options.seed, options.bodies, options.variants)?;
-    let bodies = dataset::generate_bodies(&plans, options.faces)?;
+    let mut plans = dataset::plan_bodies(options.seed, options.bodies, options.variants)?;
+    let (bodies, _) = dataset::generate_bodies(options.seed, &mut plans, options.faces)?;
     let refs: Vec<&Body> = bodies.iter().collect();
     let sheet = preview::bodies_sheet(&refs, 6, &View::default())?;
     let path = args.out.join("preview_bodies.png");
