@@ -6,6 +6,13 @@
 //! time within the window; the output at the first frame is the encoding. Only that output
 //! is used, so only its query is computed: the same value as the full layer's first row, at
 //! a fraction of the cost.
+//!
+//! At inference the keys and values are never formed. Both are affine in the 9-d Jacobians
+//! (`K = J A_k + c_k(t)`, `A_k = W_in,J^T W_k^T`, `c_k` from the time encoding alone), so
+//! the scores are `J . (A_k q) + c_k(t) . q` and the output `(sum_t a_t J_t) A_v + sum_t a_t
+//! c_v(t)`: a few passes over the `F x W x 9` Jacobians instead of two `F W x 32 x 32`
+//! products and their `F x W x 32` results. Training keeps the plain form, whose backward is
+//! the simpler graph.
 
 use crate::layers::Dense;
 use candle_core::Module;
@@ -67,6 +74,19 @@ impl WindowEncoder {
 
     /// `jacobians (F, W, 9)`, `times (W, te)` -> encodings `(F, dim)`.
     pub fn forward(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
+        let tracked = [self.input.weight(), self.q.weight(), self.k.weight()]
+            .iter()
+            .any(|t| t.track_op())
+            || jacobians.track_op();
+        if tracked {
+            self.forward_plain(jacobians, times)
+        } else {
+            self.forward_folded(jacobians, times)
+        }
+    }
+
+    /// The layer as written: input layer, keys and values on every frame.
+    fn forward_plain(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
         let (f, w, _) = jacobians.dims3()?;
         let times = times.unsqueeze(0)?.broadcast_as((f, w, times.dim(1)?))?;
         let h = self
@@ -83,9 +103,60 @@ impl WindowEncoder {
             attend_sums(&q, &k, &v, self.heads)?
         };
         debug_assert_eq!(out.dims(), &[f, dim]);
-        let x = self
-            .norm1
-            .forward(&(first.squeeze(1)? + self.o.forward(&out)?)?)?;
+        self.finish(&first.squeeze(1)?, &out)
+    }
+
+    /// The same layer with the keys and values folded into the Jacobians (module docs).
+    fn forward_folded(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
+        let (f, w, nj) = jacobians.dims3()?;
+        let input = self.input.weight();
+        let dim = input.dim(0)?;
+        let dh = dim / self.heads;
+        let w_j = input.narrow(1, 0, nj)?;
+        let mut time_part = times.matmul(&input.narrow(1, nj, times.dim(1)?)?.t()?)?;
+        if let Some(b) = self.input.bias() {
+            time_part = time_part.broadcast_add(b)?;
+        }
+        // Affine maps from the Jacobians (`A`, `(9, dim)`) and per-time offsets (`c`, `(W, dim)`).
+        let fold = |layer: &Dense| -> Result<(Tensor, Tensor)> {
+            let a = w_j.t()?.matmul(&layer.weight().t()?)?;
+            let mut c = time_part.matmul(&layer.weight().t()?)?;
+            if let Some(b) = layer.bias() {
+                c = c.broadcast_add(b)?;
+            }
+            Ok((a, c))
+        };
+        let ((a_k, c_k), (a_v, c_v)) = (fold(&self.k)?, fold(&self.v)?);
+        let first = jacobians
+            .narrow(1, 0, 1)?
+            .squeeze(1)?
+            .matmul(&w_j.t()?)?
+            .broadcast_add(&time_part.narrow(0, 0, 1)?)?;
+        let q = self.q.forward(&first)?;
+        let scale = 1.0 / (dh as f64).sqrt();
+        let mut heads = Vec::with_capacity(self.heads);
+        for h in 0..self.heads {
+            let q_h = q.narrow(1, h * dh, dh)?;
+            let (ak, ck) = (a_k.narrow(1, h * dh, dh)?, c_k.narrow(1, h * dh, dh)?);
+            let (av, cv) = (a_v.narrow(1, h * dh, dh)?, c_v.narrow(1, h * dh, dh)?);
+            // scores[f, t] = J[f, t] . (A_k q)[f] + c_k[t] . q[f]
+            let g = q_h.matmul(&ak.t()?)?;
+            let scores = (jacobians.broadcast_mul(&g.unsqueeze(1)?)?.sum(2)?
+                + q_h.matmul(&ck.t()?)?)?;
+            let attn = candle_nn::ops::softmax_last_dim(&(scores * scale)?)?;
+            // out[f] = (sum_t a J)[f] A_v + (a c_v)[f]
+            let aj = jacobians.broadcast_mul(&attn.unsqueeze(2)?)?.sum(1)?;
+            heads.push((aj.matmul(&av)? + attn.matmul(&cv)?)?);
+        }
+        let out = Tensor::cat(&heads, 1)?;
+        debug_assert_eq!(out.dims(), &[f, dim]);
+        debug_assert_eq!(time_part.dim(0)?, w);
+        self.finish(&first, &out)
+    }
+
+    /// Output projection, residual connections, feed-forward and the two norms.
+    fn finish(&self, first: &Tensor, attended: &Tensor) -> Result<Tensor> {
+        let x = self.norm1.forward(&(first + self.o.forward(attended)?)?)?;
         let y = self.ff2.forward(&self.ff1.forward(&x)?.relu()?)?;
         self.norm2.forward(&(x + y)?)
     }
@@ -145,5 +216,39 @@ mod attend_tests {
             .to_scalar()
             .unwrap();
         assert!(diff < 1e-5, "{diff}");
+    }
+
+    #[test]
+    fn the_folded_encoder_equals_the_plain_layer() {
+        let d = Device::Cpu;
+        let varmap = candle_nn::VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &d);
+        let enc = WindowEncoder::new(9 + 8, 16, 2, 12, vb).unwrap();
+        for (f, w) in [(6, 5), (3, 1)] {
+            let jac = Tensor::randn(0f32, 1.0, (f, w, 9), &d).unwrap();
+            let t: Vec<f32> = (0..w).map(|k| k as f32 / 8.0).collect();
+            let times = time_encoding(&t, 8, &d).unwrap();
+            let a = enc.forward_plain(&jac, &times).unwrap();
+            let b = enc.forward_folded(&jac, &times).unwrap();
+            assert_eq!(b.dims(), &[f, 16]);
+            let diff: f32 = (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(diff < 1e-4, "{diff}");
+        }
+        // Variables track gradients, so `forward` takes the plain form while training.
+        let jac = Tensor::randn(0f32, 1.0, (4, 3, 9), &d).unwrap();
+        let times = time_encoding(&[0.0, 0.1, 0.2], 8, &d).unwrap();
+        let plain = enc.forward_plain(&jac, &times).unwrap();
+        let via = enc.forward(&jac, &times).unwrap();
+        assert_eq!(
+            plain.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            via.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
     }
 }

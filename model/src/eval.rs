@@ -2,7 +2,7 @@
 //! does, plus what games need (design notes, section 6).
 
 use crate::geometry;
-use crate::model::{ModelError, TrjModel, WindowState};
+use crate::model::{ModelError, TrjModel};
 use crate::train::Sample;
 use candle_core::Tensor;
 use glam::DVec3;
@@ -20,7 +20,7 @@ pub struct Rollout {
 /// exactly as the engine does.
 pub fn rollout(model: &TrjModel, sample: &Sample, poses: &Tensor) -> Result<Rollout, ModelError> {
     let ch = model.character(&sample.geometry)?;
-    let mut state = WindowState::start(sample.geometry.face_count(), model.device())?;
+    let mut state = model.start_state(&sample.geometry)?;
     let (mut xs, mut js) = (Vec::new(), Vec::new());
     let t = poses.dim(0)?;
     let w = model.config.window;

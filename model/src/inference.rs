@@ -34,7 +34,7 @@ impl Animator {
     pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
         let geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
         let tensors = model.character(&geometry)?;
-        let state = WindowState::start(geometry.face_count(), model.device())?;
+        let state = model.start_state(&geometry)?;
         let rest_centroid = geometry.solver.centroid(&geometry.surface.positions);
         Ok(Self {
             model,
@@ -93,10 +93,15 @@ impl Animator {
         self.model.config.pose_dim
     }
 
+    /// `M_t` of one motion frame, in the encoding these weights were trained with.
+    pub fn pose_features(&self, frame: &crate::motion::Frame) -> Vec<f32> {
+        self.model.config.pose_features(frame)
+    }
+
     /// Forgets the residual state (a new sequence or a motion switch starts from the pose
     /// prediction alone).
     pub fn reset(&mut self) -> Result<(), ModelError> {
-        self.state = WindowState::start(self.geometry.face_count(), self.model.device())?;
+        self.state = self.model.start_state(&self.geometry)?;
         Ok(())
     }
 

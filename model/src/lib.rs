@@ -13,7 +13,8 @@
 //! - [`synth`]: synthetic ground truth (parametric bodies, skinning, soft tissue, dataset);
 //! - the networks, one module each: [`pointnet`] (features `C`, `beta`), [`primary`]
 //!   (`f_P`, eq. 4-5), [`attention`] (`A^P`, `A^R`, eq. 10-11), [`residual_ode`] (`f_R`,
-//!   eq. 6-9), wired together with the differentiable Poisson op in [`model`];
+//!   eq. 6-9), wired together with the differentiable Poisson op in [`model`], and the
+//!   VertexODE baseline [`vertex_ode`];
 //! - [`inference`]: the engine's API (prepare once, then window after window), with
 //!   [`proxy`] standing in for dense surfaces: a decimated copy and the wrap deformer that
 //!   carries its motion back to every vertex.
@@ -39,6 +40,7 @@ pub mod proxy;
 pub mod residual_ode;
 pub mod synth;
 pub mod train;
+pub mod vertex_ode;
 pub mod wks;
 
 pub(crate) use model::outer_sum;

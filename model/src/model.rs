@@ -10,10 +10,13 @@ use crate::attention::{WindowEncoder, time_encoding};
 use crate::geometry;
 use crate::jacobians::JacobianOperator;
 use crate::mesh::{MeshError, Surface};
+use crate::motion::Frame;
+use crate::motion::features::{RotationEncoding, pose_features};
 use crate::pointnet::{BetaPredictor, PointNet, face_features};
 use crate::poisson::{PoissonOp, PoissonSolver, mat3_to_row_major};
-use crate::primary::PrimaryNet;
+use crate::primary::{PrimaryNet, PrimaryOutput};
 use crate::residual_ode::{ResidualOde, integrate};
+use crate::vertex_ode::VertexOde;
 use crate::wks::{self, WksOptions};
 use candle_core::{D, DType, Device, Tensor};
 use candle_nn::VarBuilder;
@@ -54,6 +57,8 @@ pub enum ModelKind {
     Trj,
     /// The primary network alone, frame by frame (the NJF(M_t) baseline).
     Njf,
+    /// Per-vertex velocities integrated with Euler, no Jacobians (the VertexODE baseline).
+    VertexOde,
 }
 
 /// Architecture sizes; stored in every weights file.
@@ -63,6 +68,9 @@ pub struct ModelConfig {
     pub kind: ModelKind,
     /// Width of the per-frame pose features `M_t`.
     pub pose_dim: usize,
+    /// How `M_t` encodes the joint rotations (weights from before this field: Euler).
+    #[serde(default)]
+    pub pose_encoding: RotationEncoding,
     /// Width of the shape code `beta`.
     pub beta_dim: usize,
     /// WKS energies used as features.
@@ -75,6 +83,9 @@ pub struct ModelConfig {
     pub pointnet_out: usize,
     /// Hidden widths of `f_P`.
     pub primary_widths: [usize; 3],
+    /// How `f_P`'s output makes `J^P` (weights from before this field: additive).
+    #[serde(default)]
+    pub primary_output: PrimaryOutput,
     /// Hidden widths of `f_R`.
     pub residual_widths: [usize; 2],
     /// Attention keys/values width.
@@ -93,7 +104,8 @@ impl Default for ModelConfig {
     fn default() -> Self {
         Self {
             kind: ModelKind::Trj,
-            pose_dim: 63,
+            pose_dim: RotationEncoding::BodySixD.feature_len(),
+            pose_encoding: RotationEncoding::BodySixD,
             beta_dim: 10,
             wks_energies: 16,
             wks_eigenpairs: 32,
@@ -103,6 +115,7 @@ impl Default for ModelConfig {
             // T x F rows every window, and this width keeps training within an hour on two
             // CPU cores and inference real-time.
             primary_widths: [64, 64, 32],
+            primary_output: PrimaryOutput::LeftMultiplied,
             residual_widths: [32, 32],
             attention_dim: 32,
             attention_heads: 2,
@@ -114,6 +127,11 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
+    /// `M_t` of one motion frame in this model's encoding.
+    pub fn pose_features(&self, frame: &Frame) -> Vec<f32> {
+        pose_features(frame, self.pose_encoding)
+    }
+
     fn features_dim(&self) -> usize {
         2 * self.pointnet_out + self.wks_energies
     }
@@ -146,7 +164,8 @@ pub struct TrjModel {
     pub config: ModelConfig,
     pointnet: PointNet,
     beta: BetaPredictor,
-    primary: PrimaryNet,
+    primary: Option<PrimaryNet>,
+    vertex: Option<VertexOde>,
     encoder_p: Option<WindowEncoder>,
     encoder_r: Option<WindowEncoder>,
     residual: Option<ResidualOde>,
@@ -169,6 +188,13 @@ pub struct CharacterGeometry {
     pub wks: Tensor,
     /// Rest Jacobians, row-major `(F, 9)`.
     pub j0: Tensor,
+    /// Rest positions with the main component's centroid at the origin, `(V, 3)`.
+    pub rest: Tensor,
+    /// One face incident to each vertex (the first in face order), `(V,)`: how per-face
+    /// features reach the vertices.
+    pub vertex_face: Tensor,
+    /// The main component's centroid as a linear map of the positions, `(1, V)`.
+    pub centroid_weights: Tensor,
 }
 
 impl CharacterGeometry {
@@ -206,7 +232,33 @@ impl CharacterGeometry {
             .flat_map(mat3_to_row_major)
             .collect();
         let f = faces.len();
+        let v = pos.len();
+        let c = solver.centroid(pos);
+        let rest: Vec<f32> = pos
+            .iter()
+            .flat_map(|p| (*p - c).to_array().map(|x| x as f32))
+            .collect();
+        let mut vertex_face = vec![u32::MAX; v];
+        for (i, face) in faces.iter().enumerate() {
+            for &k in face {
+                if vertex_face[k as usize] == u32::MAX {
+                    vertex_face[k as usize] = i as u32;
+                }
+            }
+        }
+        // A vertex in no face (the surface drops none, but stay total) reads face 0.
+        let vertex_face: Vec<u32> = vertex_face
+            .into_iter()
+            .map(|i| if i == u32::MAX { 0 } else { i })
+            .collect();
+        let mut centroid_weights = vec![0f32; v];
+        for (k, w) in solver.centroid_weights() {
+            centroid_weights[k as usize] = w as f32;
+        }
         Ok(Self {
+            rest: Tensor::from_vec(rest, (v, 3), device)?,
+            vertex_face: Tensor::from_vec(vertex_face, v, device)?,
+            centroid_weights: Tensor::from_vec(centroid_weights, (1, v), device)?,
             points: Tensor::from_vec(points, (f, 6), device)?,
             wks: Tensor::from_vec(wks_flat, (f, config.wks_energies), device)?,
             j0: Tensor::from_vec(j0, (f, 9), device)?,
@@ -229,8 +281,9 @@ pub struct CharacterTensors {
     pub features: Tensor,
     /// Predicted shape code, `(1, beta)`.
     pub beta: Tensor,
-    /// First-layer per-face part of `f_P`, `(F, w0)`.
-    pub primary_face: Tensor,
+    /// The per-element part of the first layer of the per-frame network: per face for
+    /// `f_P`, `(F, w0)`; per vertex for the VertexODE baseline, `(V, w0)`.
+    pub first_layer: Tensor,
 }
 
 /// The state carried from one window to the next.
@@ -280,6 +333,7 @@ impl TrjModel {
         let c = &config;
         let encoder_input = 9 + c.time_dim;
         let trj = c.kind == ModelKind::Trj;
+        let vertex_ode = c.kind == ModelKind::VertexOde;
         let encoder = |name: &str| {
             WindowEncoder::new(
                 encoder_input,
@@ -292,12 +346,27 @@ impl TrjModel {
         Ok(Self {
             pointnet: PointNet::new(c.pointnet_hidden, c.pointnet_out, vb.pp("pointnet"))?,
             beta: BetaPredictor::new(c.pointnet_out, c.pointnet_hidden, c.beta_dim, vb.pp("beta"))?,
-            primary: PrimaryNet::new(
-                9 + c.features_dim(),
-                c.pose_dim,
-                c.primary_widths,
-                vb.pp("primary"),
-            )?,
+            primary: if vertex_ode {
+                None
+            } else {
+                Some(PrimaryNet::new(
+                    9 + c.features_dim(),
+                    c.pose_dim,
+                    c.primary_widths,
+                    c.primary_output,
+                    vb.pp("primary"),
+                )?)
+            },
+            vertex: if vertex_ode {
+                Some(VertexOde::new(
+                    3 + c.features_dim() + c.beta_dim,
+                    c.pose_dim,
+                    c.primary_widths,
+                    vb.pp("vertex_ode"),
+                )?)
+            } else {
+                None
+            },
             encoder_p: if trj {
                 Some(encoder("attention_p")?)
             } else {
@@ -328,18 +397,46 @@ impl TrjModel {
         &self.device
     }
 
-    /// Features, shape code and the per-face part of `f_P` for a character.
+    /// Features, shape code and the per-face (or, for VertexODE, per-vertex) part of the
+    /// per-frame network's first layer for a character.
     pub fn character(&self, geometry: &CharacterGeometry) -> Result<CharacterTensors, ModelError> {
         let (local, global) = self.pointnet.forward(&geometry.points)?;
         let features = face_features(&local, &global, &geometry.wks)?;
         let beta = self.beta.forward(&global)?;
-        let primary_face = self
-            .primary
-            .face_part(&Tensor::cat(&[&geometry.j0, &features], D::Minus1)?)?;
+        let first_layer = match (&self.primary, &self.vertex) {
+            (Some(primary), _) => {
+                primary.face_part(&Tensor::cat(&[&geometry.j0, &features], D::Minus1)?)?
+            }
+            (None, Some(vertex)) => {
+                let v = geometry.rest.dim(0)?;
+                let inputs = Tensor::cat(
+                    &[
+                        &geometry.rest,
+                        &features.index_select(&geometry.vertex_face, 0)?,
+                        &beta.broadcast_as((v, self.config.beta_dim))?,
+                    ],
+                    D::Minus1,
+                )?;
+                vertex.vertex_part(&inputs)?
+            }
+            (None, None) => return Err(ModelError::Input("a model without a network".into())),
+        };
         Ok(CharacterTensors {
             features,
             beta,
-            primary_face,
+            first_layer,
+        })
+    }
+
+    /// The state at the start of a sequence: no residual and no history for TRJ and NJF,
+    /// the rest pose for VertexODE.
+    pub fn start_state(&self, geometry: &CharacterGeometry) -> Result<WindowState, ModelError> {
+        Ok(match self.config.kind {
+            ModelKind::VertexOde => WindowState {
+                carry: geometry.rest.clone(),
+                previous: None,
+            },
+            _ => WindowState::start(geometry.face_count(), &self.device)?,
         })
     }
 
@@ -366,6 +463,9 @@ impl TrjModel {
                 self.config.window, self.config.pose_dim
             )));
         }
+        if let Some(vertex) = &self.vertex {
+            return self.vertex_window(vertex, geometry, character, poses, state);
+        }
         let primary = self.primary_jacobians(geometry, character, poses)?;
         let (residual, next) = self.residual_jacobians(geometry, character, &primary, state)?;
         let jacobians = (&primary + &residual)?;
@@ -388,9 +488,66 @@ impl TrjModel {
         character: &CharacterTensors,
         poses: &Tensor,
     ) -> Result<Tensor, ModelError> {
-        Ok(self
-            .primary
-            .forward(&character.primary_face, poses, &geometry.j0)?)
+        let primary = self.primary.as_ref().ok_or_else(|| {
+            ModelError::Input("the VertexODE baseline has no primary network".into())
+        })?;
+        Ok(primary.forward(&character.first_layer, poses, &geometry.j0)?)
+    }
+
+    /// A window of the VertexODE baseline: the Euler-integrated vertices, centred like the
+    /// Poisson output; its Jacobians are measured from the positions (they carry no
+    /// gradient: the baseline trains on the vertex term alone).
+    fn vertex_window(
+        &self,
+        vertex: &VertexOde,
+        geometry: &CharacterGeometry,
+        character: &CharacterTensors,
+        poses: &Tensor,
+        state: &WindowState,
+    ) -> Result<(WindowOutput, WindowState), ModelError> {
+        let dt = 1.0 / self.config.window as f64;
+        let (states, carry) = vertex.integrate(
+            &character.first_layer,
+            poses,
+            &geometry.rest,
+            &state.carry,
+            dt,
+        )?;
+        let t = states.dim(0)?;
+        let centroids = geometry
+            .centroid_weights
+            .unsqueeze(0)?
+            .broadcast_as((t, 1, geometry.rest.dim(0)?))?
+            .matmul(&states)?;
+        let positions = states.broadcast_sub(&centroids)?;
+        let frames = positions.detach().to_vec3::<f32>()?;
+        let mut jacobians = Vec::with_capacity(t * geometry.face_count() * 9);
+        for frame in &frames {
+            let x: Vec<glam::DVec3> = frame
+                .iter()
+                .map(|p| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .collect();
+            jacobians.extend(
+                geometry
+                    .jacobians
+                    .jacobians(&x)
+                    .iter()
+                    .flat_map(mat3_to_row_major),
+            );
+        }
+        let jacobians = Tensor::from_vec(jacobians, (t, geometry.face_count(), 9), &self.device)?;
+        Ok((
+            WindowOutput {
+                primary: jacobians.clone(),
+                residual: jacobians.zeros_like()?,
+                jacobians,
+                positions,
+            },
+            WindowState {
+                carry,
+                previous: None,
+            },
+        ))
     }
 
     /// Stage 2, the temporal residual (paper eq. 6-11): the encoders of this window's primary
@@ -445,6 +602,18 @@ impl TrjModel {
         let rows = t * f;
         let dense = |n: u64, i: usize, o: usize| 2 * n * (i as u64) * (o as u64);
         let [w0, w1, w2] = c.primary_widths;
+        if c.kind == ModelKind::VertexOde {
+            // Per step and vertex: the offset's share of the first layer, two hidden layers
+            // with biases, the output layer; `faces` stands for the vertices here.
+            return dense(t, c.pose_dim, w0)
+                + dense(rows, 3, w0)
+                + dense(rows, w0, w1)
+                + dense(rows, 1, w1)
+                + dense(rows, w1, w2)
+                + dense(rows, 1, w2)
+                + dense(rows, w2, 3)
+                + dense(rows, 1, 3);
+        }
         // f_P: the per-frame half of the split first layer, the outer sum (two rank-1
         // products), the hidden layers with their rank-1 biases, the output layer.
         let mut total = dense(t, c.pose_dim, w0)
@@ -457,15 +626,23 @@ impl TrjModel {
             + dense(rows, 1, 9);
         if c.kind == ModelKind::Trj {
             let (d, w) = (c.attention_dim, c.window as u64);
-            // One encoder over `n` frames per face: input, keys and values on every frame,
-            // the query, scores, weighted sum, output and feed-forward on the first only.
+            // One encoder over `n` frames per face, in the folded form inference runs
+            // (attention module docs): the first frame's input layer and query; per head the
+            // folded query, both score terms, the weighted Jacobians and values; then the
+            // output, feed-forward and norms on one row per face. The per-time offsets and
+            // folded weights are independent of the faces and left out.
             let encoder = |n: u64| {
-                let r = f * n;
-                dense(r, 9 + c.time_dim, d)
-                    + dense(r, 1, d)
-                    + 2 * (dense(r, d, d) + dense(r, 1, d))
-                    + 2 * dense(f, d, d)
-                    + 2 * dense(f * n, 1, d)
+                let (heads, dh) = (c.attention_heads as u64, (d / c.attention_heads) as u64);
+                let per_head = dense(f, dh as usize, 9)
+                    + 2 * f * n * 9
+                    + dense(f, dh as usize, n as usize)
+                    + 2 * f * n * 9
+                    + dense(f, 9, dh as usize)
+                    + dense(f, n as usize, dh as usize);
+                dense(f, 9, d)
+                    + dense(f, d, d)
+                    + heads * per_head
+                    + dense(f, d, d)
                     + dense(f, d, c.attention_ff)
                     + dense(f, c.attention_ff, d)
             };

@@ -253,6 +253,12 @@ impl PoissonSolver {
             .sum()
     }
 
+    /// The weights of [`centroid`](Self::centroid): `(vertex, weight)` of the main component.
+    pub fn centroid_weights(&self) -> impl Iterator<Item = (u32, f64)> + '_ {
+        let main = &self.components[0];
+        main.vertices.iter().copied().zip(main.weights.iter().copied())
+    }
+
     /// Positions for one frame of Jacobians (one per face), the main component's centroid
     /// placed at `centroid`.
     pub fn solve(&self, jacobians: &[DMat3], centroid: DVec3) -> Vec<DVec3> {

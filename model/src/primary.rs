@@ -5,12 +5,33 @@
 //! at the rest pose). Its first layer is split into a per-face part (`J_0`, `C`: fixed for a
 //! character, computed once) and a per-frame part (`M_t`: shared by all faces), which is
 //! exactly the same affine map as one layer over the concatenation.
+//!
+//! Where the MLP's output goes is a choice ([`PrimaryOutput`]): added to `J_0` as it
+//! stands (the paper's literal form, and the shipped weights' before the choice existed),
+//! or taken as a 3x3 matrix `D` and applied to the rest frame, `J^P = J_0 + D J_0`. The
+//! second is still a function of `J_0`, `M_t` and `C`, but it lets the MLP say how each
+//! face turns in body coordinates (for a face that follows one bone, `D = R_bone - I`)
+//! instead of having to multiply its pose inputs with its `J_0` inputs itself, which a
+//! narrow ReLU MLP learns slowly.
 
 use crate::layers::Dense;
 use crate::outer_sum;
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
+
+/// How the output of `f_P` makes `J^P` (see the module docs).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum PrimaryOutput {
+    /// `J^P = J_0 + f`, the nine outputs read as a row-major 3x3.
+    #[default]
+    Additive,
+    /// `J^P = J_0 + D J_0`, `D` the nine outputs read as a row-major 3x3.
+    LeftMultiplied,
+}
 
 /// The primary posing network.
 #[derive(Debug, Clone)]
@@ -19,6 +40,7 @@ pub struct PrimaryNet {
     pose_in: Dense,
     hidden: [Dense; 2],
     out: Dense,
+    output: PrimaryOutput,
 }
 
 impl PrimaryNet {
@@ -27,6 +49,7 @@ impl PrimaryNet {
         face_dim: usize,
         pose_dim: usize,
         widths: [usize; 3],
+        output: PrimaryOutput,
         vb: VarBuilder,
     ) -> Result<Self> {
         Ok(Self {
@@ -37,6 +60,7 @@ impl PrimaryNet {
                 Dense::new(widths[1], widths[2], vb.pp("h2"))?,
             ],
             out: Dense::zeros(widths[2], 9, vb.pp("out"))?,
+            output,
         })
     }
 
@@ -55,6 +79,62 @@ impl PrimaryNet {
             h = l.forward(&h)?.relu()?;
         }
         let delta = self.out.forward(&h)?.reshape((t, f, 9))?;
+        let delta = match self.output {
+            PrimaryOutput::Additive => delta,
+            PrimaryOutput::LeftMultiplied => left_multiply(&delta, j0)?,
+        };
         delta.broadcast_add(&j0.unsqueeze(0)?)
+    }
+}
+
+/// `D J_0` per frame and face: `d (T, F, 9)` and `j0 (F, 9)`, both row-major 3x3, to
+/// `(T, F, 9)`. Three broadcast products over the inner index rather than `T F` tiny matrix
+/// products.
+pub fn left_multiply(d: &Tensor, j0: &Tensor) -> Result<Tensor> {
+    let (t, f, _) = d.dims3()?;
+    let d = d.reshape((t, f, 3, 3))?;
+    let j = j0.reshape((1, f, 3, 3))?;
+    let mut out: Option<Tensor> = None;
+    for k in 0..3 {
+        // out[i][j] += d[i][k] * j0[k][j]
+        let term = d.narrow(3, k, 1)?.broadcast_mul(&j.narrow(2, k, 1)?)?;
+        out = Some(match out {
+            None => term,
+            Some(o) => (o + term)?,
+        });
+    }
+    out.expect("three terms").reshape((t, f, 9))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::poisson::{mat3_from_row_major, mat3_to_row_major};
+    use candle_core::Device;
+    use glam::{DMat3, DVec3};
+
+    #[test]
+    fn left_multiply_is_the_matrix_product_per_frame_and_face() {
+        let m = |s: f64| {
+            DMat3::from_cols(
+                DVec3::new(1.0 + s, 0.3 * s, -0.2),
+                DVec3::new(0.5, -s, 0.7 * s),
+                DVec3::new(-0.4 * s, 0.1, 2.0 - s),
+            )
+        };
+        let (t, f) = (2, 3);
+        let ds: Vec<DMat3> = (0..t * f).map(|i| m(i as f64 * 0.37)).collect();
+        let js: Vec<DMat3> = (0..f).map(|i| m(1.0 - i as f64 * 0.61).transpose()).collect();
+        let flat = |v: &[DMat3]| v.iter().flat_map(mat3_to_row_major).collect::<Vec<f32>>();
+        let d = Tensor::from_vec(flat(&ds), (t, f, 9), &Device::Cpu).unwrap();
+        let j = Tensor::from_vec(flat(&js), (f, 9), &Device::Cpu).unwrap();
+        let out = left_multiply(&d, &j).unwrap().to_vec3::<f32>().unwrap();
+        for k in 0..t {
+            for i in 0..f {
+                let want = ds[k * f + i] * js[i];
+                let got = mat3_from_row_major(&out[k][i]);
+                assert!((got - want).abs().to_cols_array().iter().all(|e| *e < 1e-5));
+            }
+        }
     }
 }

@@ -4,7 +4,8 @@
 
 use crate::mesh::{PrepareOptions, Surface, TriMesh};
 use crate::model::{
-    CharacterGeometry, ModelConfig, ModelError, TrjModel, WindowState, seed_variables,
+    CharacterGeometry, ModelConfig, ModelError, ModelKind, TrjModel, WindowState,
+    seed_variables,
 };
 use crate::poisson::mat3_to_row_major;
 use crate::synth::Sequence;
@@ -72,20 +73,13 @@ impl Sample {
                     .flat_map(mat3_to_row_major),
             );
         }
-        let pose_dim = seq.pose_features.len() / t.max(1);
-        if pose_dim != config.pose_dim {
-            return Err(ModelError::Input(format!(
-                "sequence has {pose_dim} pose features, the model takes {}",
-                config.pose_dim
-            )));
-        }
         let beta = (seq.beta_normalized.len() == config.beta_dim)
             .then(|| Tensor::from_vec(seq.beta_normalized.to_vec(), (1, config.beta_dim), device))
             .transpose()?;
         Ok(Self {
             name: format!("{}__{}", seq.ids.body, seq.ids.clip),
             category: seq.ids.category.clone(),
-            poses: Tensor::from_vec(seq.pose_features.clone(), (t, pose_dim), device)?,
+            poses: pose_tensor(seq, config, device)?,
             positions: Tensor::from_vec(positions, (t, v, 3), device)?,
             jacobians: Tensor::from_vec(jacobians, (t, f, 9), device)?,
             beta,
@@ -97,6 +91,31 @@ impl Sample {
     pub fn frames(&self) -> usize {
         self.poses.dim(0).unwrap_or(0)
     }
+}
+
+/// The pose features `(T, pose_dim)` of a sequence's motion in `config`'s encoding.
+pub fn pose_tensor(
+    seq: &Sequence,
+    config: &ModelConfig,
+    device: &Device,
+) -> Result<Tensor, ModelError> {
+    if config.pose_dim != config.pose_encoding.feature_len() {
+        return Err(ModelError::Input(format!(
+            "the model takes {} pose features, {:?} gives {}",
+            config.pose_dim,
+            config.pose_encoding,
+            config.pose_encoding.feature_len()
+        )));
+    }
+    let t = seq.frames();
+    let mut poses = Vec::with_capacity(t * config.pose_dim);
+    for k in 0..t {
+        let frame = seq.motion_frame(k).ok_or_else(|| {
+            ModelError::Input(format!("sequence has no joint rotations for frame {k}"))
+        })?;
+        poses.extend(config.pose_features(&frame));
+    }
+    Ok(Tensor::from_vec(poses, (t, config.pose_dim), device)?)
 }
 
 /// Training settings; recorded in the weights' metadata.
@@ -114,7 +133,20 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Stop after this many seconds (the run still ends on a finished window).
     pub time_limit_s: Option<f64>,
+    /// Cosine decay of the learning rate over the planned `epochs`, window by window, down
+    /// to [`COSINE_FLOOR`] of it (deterministic: it counts windows, not seconds). Off: the
+    /// rate stays where [`Trainer::set_learning_rate`] puts it.
+    #[serde(default)]
+    pub cosine: bool,
+    /// TRJ only: the first this many epochs train the primary network alone (`J^R = 0`, at
+    /// the cost of an NJF step), so the residual starts learning from poses that are
+    /// already roughly right.
+    #[serde(default)]
+    pub primary_epochs: usize,
 }
+
+/// Where the cosine schedule ends, as a fraction of the starting learning rate.
+pub const COSINE_FLOOR: f64 = 0.05;
 
 impl Default for TrainOptions {
     fn default() -> Self {
@@ -125,6 +157,8 @@ impl Default for TrainOptions {
             beta_weight: 0.1,
             seed: 1,
             time_limit_s: None,
+            cosine: false,
+            primary_epochs: 0,
         }
     }
 }
@@ -212,20 +246,48 @@ impl Trainer {
         start: usize,
         state: &WindowState,
     ) -> Result<(Tensor, WindowLoss, WindowState), ModelError> {
+        self.window_loss_with(sample, start, state, false)
+    }
+
+    /// [`window_loss`](Self::window_loss), with `primary_only` running the primary network
+    /// alone (no residual, the state passed through).
+    fn window_loss_with(
+        &self,
+        sample: &Sample,
+        start: usize,
+        state: &WindowState,
+        primary_only: bool,
+    ) -> Result<(Tensor, WindowLoss, WindowState), ModelError> {
         let len = (sample.frames() - start).min(self.model.config.window);
         let ch = self.model.character(&sample.geometry)?;
-        let (out, next) = self.model.forward_window(
-            &sample.geometry,
-            &ch,
-            &sample.poses.narrow(0, start, len)?,
-            state,
-        )?;
+        let poses = sample.poses.narrow(0, start, len)?;
+        let (out, next) = if primary_only {
+            let j = self
+                .model
+                .primary_jacobians(&sample.geometry, &ch, &poses)?;
+            let positions = self.model.poisson_positions(&sample.geometry, &j)?;
+            let out = crate::model::WindowOutput {
+                primary: j.clone(),
+                residual: j.zeros_like()?,
+                jacobians: j,
+                positions,
+            };
+            (out, state.clone())
+        } else {
+            self.model
+                .forward_window(&sample.geometry, &ch, &poses, state)?
+        };
         let gt_x = sample.positions.narrow(0, start, len)?;
         let gt_j = sample.jacobians.narrow(0, start, len)?;
         // Squared error summed over xyz, mean over vertices and frames (eq. 12).
         let vertex = (out.positions - gt_x)?.sqr()?.sum(2)?.mean_all()?;
         let jacobian = (out.jacobians - gt_j)?.sqr()?.sum(2)?.mean_all()?;
-        let mut loss = (&vertex + (&jacobian * self.options.jacobian_weight)?)?;
+        // The VertexODE baseline's Jacobians are measured, not predicted: no gradient.
+        let mut loss = if self.model.config.kind == ModelKind::VertexOde {
+            vertex.clone()
+        } else {
+            (&vertex + (&jacobian * self.options.jacobian_weight)?)?
+        };
         let mut beta_loss = 0.0;
         if let Some(beta) = &sample.beta {
             let b = (&ch.beta - beta)?.sqr()?.mean_all()?;
@@ -256,12 +318,23 @@ impl Trainer {
         let (mut sum, mut count) = (WindowLoss::default(), 0usize);
         for &i in &order {
             let sample = &samples[i];
-            let mut state = WindowState::start(sample.geometry.face_count(), self.model.device())?;
+            let mut state = self.model.start_state(&sample.geometry)?;
             for start in (0..sample.frames()).step_by(w) {
                 if deadline.is_some_and(|d| std::time::Instant::now() >= d) {
                     return Ok((count > 0).then(|| scale(sum, count)));
                 }
-                let (loss, terms, next) = self.window_loss(sample, start, &state)?;
+                if self.options.cosine {
+                    let total = (windows * self.options.epochs).max(1) as f64;
+                    let done = (epoch * windows + count) as f64 / total;
+                    let cos = 0.5 * (1.0 + (std::f64::consts::PI * done.min(1.0)).cos());
+                    self.optimizer.set_learning_rate(
+                        self.options.learning_rate * (COSINE_FLOOR + (1.0 - COSINE_FLOOR) * cos),
+                    );
+                }
+                let primary_only = self.model.config.kind == ModelKind::Trj
+                    && epoch < self.options.primary_epochs;
+                let (loss, terms, next) =
+                    self.window_loss_with(sample, start, &state, primary_only)?;
                 self.optimizer.backward_step(&loss)?;
                 state = next;
                 sum.vertex += terms.vertex;
@@ -282,6 +355,11 @@ impl Trainer {
     /// The training options.
     pub fn options(&self) -> &TrainOptions {
         &self.options
+    }
+
+    /// The learning rate of the last step.
+    pub fn learning_rate(&self) -> f64 {
+        self.optimizer.learning_rate()
     }
 
     /// Changes the learning rate (for a plateau schedule).

@@ -9,18 +9,22 @@ use trj::model::{
     CharacterGeometry, ModelConfig, ModelKind, TrjModel, WeightsMetadata, WindowState,
     save_weights, seed_variables,
 };
+use trj::motion::RotationEncoding;
+use trj::primary::PrimaryOutput;
 use trj::residual_ode::integrate;
 
 fn tiny_config(kind: ModelKind) -> ModelConfig {
     ModelConfig {
         kind,
         pose_dim: 5,
+        pose_encoding: Default::default(),
         beta_dim: 3,
         wks_energies: 4,
         wks_eigenpairs: 8,
         pointnet_hidden: 8,
         pointnet_out: 4,
         primary_widths: [16, 12, 8],
+        primary_output: Default::default(),
         residual_widths: [8, 8],
         attention_dim: 8,
         attention_heads: 2,
@@ -41,9 +45,13 @@ fn geometry(config: &ModelConfig) -> CharacterGeometry {
 
 /// A model whose zero-initialised output layers are randomised too, so every path is live.
 fn live_model(kind: ModelKind, seed: u64) -> (TrjModel, VarMap) {
+    live(tiny_config(kind), seed)
+}
+
+fn live(config: ModelConfig, seed: u64) -> (TrjModel, VarMap) {
     let varmap = VarMap::new();
     let model = TrjModel::new(
-        tiny_config(kind),
+        config,
         VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
     )
     .unwrap();
@@ -158,7 +166,17 @@ fn fresh_model_starts_at_the_rest_pose_with_the_right_shapes() {
 
 #[test]
 fn window_equals_the_frame_by_frame_reference() {
-    let (model, _vm) = live_model(ModelKind::Trj, 7);
+    for output in [PrimaryOutput::Additive, PrimaryOutput::LeftMultiplied] {
+        let config = ModelConfig {
+            primary_output: output,
+            ..tiny_config(ModelKind::Trj)
+        };
+        window_equals_the_frame_by_frame_reference_for(config);
+    }
+}
+
+fn window_equals_the_frame_by_frame_reference_for(config: ModelConfig) {
+    let (model, _vm) = live(config, 7);
     let geo = geometry(&model.config);
     let ch = model.character(&geo).unwrap();
     let p = poses(8, 0.3);
@@ -433,4 +451,70 @@ fn animator_over_the_face_budget_runs_on_a_proxy_and_returns_the_whole_surface()
     }
     let imported = proxied.to_imported(&out[0], None);
     assert_eq!(imported.len(), full.links.len());
+}
+
+#[test]
+fn vertex_ode_baseline_starts_at_rest_and_carries_its_state_across_windows() {
+    let config = tiny_config(ModelKind::VertexOde);
+    let varmap = VarMap::new();
+    let fresh = TrjModel::new(
+        config.clone(),
+        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    let geo = geometry(&config);
+    let ch = fresh.character(&geo).unwrap();
+    let start = fresh.start_state(&geo).unwrap();
+    let (out, _) = fresh
+        .forward_window(&geo, &ch, &poses(8, 0.0), &start)
+        .unwrap();
+    let v = geo.surface.positions.len();
+    assert_eq!(out.positions.dims(), &[8, v, 3]);
+    let rest = geo.rest.unsqueeze(0).unwrap().broadcast_as((8, v, 3)).unwrap();
+    assert!(max_diff(&out.positions, &rest) < 1e-6, "zero output layer: at rest");
+    let j0 = geo.j0.unsqueeze(0).unwrap().broadcast_as(out.jacobians.shape()).unwrap();
+    assert!(max_diff(&out.jacobians, &j0) < 1e-4, "measured Jacobians of the rest pose");
+
+    let (model, _vm) = live_model(ModelKind::VertexOde, 5);
+    let ch = model.character(&geo).unwrap();
+    let start = model.start_state(&geo).unwrap();
+    let p = poses(8, 0.3);
+    let (whole, _) = model.forward_window(&geo, &ch, &p, &start).unwrap();
+    assert!(max_diff(&whole.positions, &rest) > 1e-3, "a live model moves the vertices");
+    // The same eight frames as two windows of four: the state carries over exactly.
+    let (a, mid) = model
+        .forward_window(&geo, &ch, &p.narrow(0, 0, 4).unwrap(), &start)
+        .unwrap();
+    let (b, _) = model
+        .forward_window(&geo, &ch, &p.narrow(0, 4, 4).unwrap(), &mid)
+        .unwrap();
+    let chained = Tensor::cat(&[&a.positions, &b.positions], 0).unwrap();
+    assert!(max_diff(&whole.positions, &chained) < 1e-5);
+    // The output is centred like the Poisson solve's: main centroid at the origin.
+    let c = geo.solver.centroid(
+        &whole.positions.get(7).unwrap().to_vec2::<f32>().unwrap()
+            .iter()
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect::<Vec<_>>(),
+    );
+    assert!(c.length() < 1e-5, "centroid {c}");
+    // A primary-only entry point has nothing to run.
+    assert!(model.primary_jacobians(&geo, &ch, &p).is_err());
+}
+
+#[test]
+fn configs_written_before_the_encoding_choices_read_as_euler_and_additive() {
+    let mut json = serde_json::to_value(ModelConfig::default()).unwrap();
+    let map = json.as_object_mut().unwrap();
+    map.remove("pose_encoding");
+    map.remove("primary_output");
+    map.insert("pose_dim".into(), 63.into());
+    let old: ModelConfig = serde_json::from_value(json).unwrap();
+    assert_eq!(old.pose_encoding, RotationEncoding::Euler);
+    assert_eq!(old.primary_output, PrimaryOutput::Additive);
+    // The default for new training: body-frame 6-D rotations, left-multiplied output.
+    let new = ModelConfig::default();
+    assert_eq!(new.pose_encoding, RotationEncoding::BodySixD);
+    assert_eq!(new.pose_dim, new.pose_encoding.feature_len());
+    assert_eq!(new.primary_output, PrimaryOutput::LeftMultiplied);
 }

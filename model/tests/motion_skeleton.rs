@@ -287,7 +287,11 @@ fn loops_wrap_seamlessly_and_advance() {
 fn six_d_and_euler_round_trip() {
     let m = wavy_motion(10, 30.0);
     for f in m.frames() {
-        for enc in [RotationEncoding::Euler, RotationEncoding::SixD] {
+        for enc in [
+            RotationEncoding::Euler,
+            RotationEncoding::SixD,
+            RotationEncoding::BodySixD,
+        ] {
             let v = pose_features(f, enc);
             assert_eq!(v.len(), enc.feature_len());
             let g = frame_from_features(&v, enc, f.root).unwrap();
@@ -309,6 +313,30 @@ fn six_d_and_euler_round_trip() {
     let a = pose_features(&f, RotationEncoding::SixD);
     f.rotations[0] = DQuat::from_rotation_y(2.0);
     assert_eq!(a, pose_features(&f, RotationEncoding::SixD));
+    let b = pose_features(&f, RotationEncoding::BodySixD);
+    f.rotations[0] = DQuat::from_rotation_x(-1.0);
+    assert_eq!(b, pose_features(&f, RotationEncoding::BodySixD));
+}
+
+#[test]
+fn body_rotations_compose_down_the_tree() {
+    let m = wavy_motion(3, 30.0);
+    let f = m.frames()[2];
+    let body = features::body_rotations(&f);
+    // left_wrist (20) <- left_elbow (18) <- left_shoulder (16) <- left_collar (13) <-
+    // spine3 (9) <- spine2 (6) <- spine1 (3) <- pelvis (root, zeroed).
+    let chain = [3, 6, 9, 13, 16, 18, 20];
+    let composed = chain
+        .iter()
+        .fold(DQuat::IDENTITY, |acc, &j| acc * f.rotations[j]);
+    assert!(body[20].angle_between(composed) < 1e-12);
+    assert_eq!(body[0], DQuat::IDENTITY);
+    // A bent elbow turns the wrist's body-frame entry but not the shoulder's.
+    let mut g = f;
+    g.rotations[18] = DQuat::from_rotation_z(0.7) * g.rotations[18];
+    let (a, b) = (features::body_rotations(&g), body);
+    assert!(a[16].angle_between(b[16]) < 1e-12);
+    assert!(a[20].angle_between(b[20]) > 0.1);
 }
 
 #[test]

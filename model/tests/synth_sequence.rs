@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use glam::{DQuat, DVec3};
 use trj::motion::skeleton::{JOINT_COUNT, Joint};
+use trj::motion::features::{self, RotationEncoding};
 use trj::motion::{Frame, Motion, Skeleton};
 use trj::synth::dataset::{self, Dataset, DatasetOptions, Split};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
@@ -125,6 +126,19 @@ fn root_motion_is_kept_apart_and_the_world_is_recovered() {
     }
     assert_eq!(seq.pose_features.len(), seq.frames() * 63);
     assert_eq!(seq.joint_rotations.len(), seq.frames() * JOINT_COUNT);
+    // The stored rotations give back the motion's frames, so any encoding of M_t can be
+    // computed from a dataset written with Euler features.
+    for t in 0..seq.frames() {
+        let f = seq.motion_frame(t).unwrap();
+        for (a, b) in f.rotations.iter().zip(&motion.frames()[t].rotations) {
+            assert!(a.angle_between(*b) < 1e-5);
+        }
+        let euler = features::pose_features(&f, RotationEncoding::Euler);
+        for (a, b) in euler.iter().zip(seq.frame_features(t)) {
+            assert!((a - b).abs() < 1e-4, "frame {t}: {a} vs {b}");
+        }
+    }
+    assert!(seq.motion_frame(seq.frames()).is_none());
 }
 
 #[test]

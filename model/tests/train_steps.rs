@@ -11,12 +11,14 @@ fn config() -> ModelConfig {
     ModelConfig {
         kind: ModelKind::Trj,
         pose_dim: 2,
+        pose_encoding: Default::default(),
         beta_dim: 2,
         wks_energies: 4,
         wks_eigenpairs: 8,
         pointnet_hidden: 16,
         pointnet_out: 8,
         primary_widths: [32, 32, 16],
+        primary_output: Default::default(),
         residual_widths: [16, 16],
         attention_dim: 8,
         attention_heads: 2,
@@ -71,7 +73,11 @@ fn sample(config: &ModelConfig) -> Sample {
 }
 
 fn run(seed: u64, epochs: usize) -> Vec<f64> {
-    let c = config();
+    run_kind(ModelKind::Trj, seed, epochs)
+}
+
+fn run_kind(kind: ModelKind, seed: u64, epochs: usize) -> Vec<f64> {
+    let c = ModelConfig { kind, ..config() };
     let s = vec![sample(&c)];
     let mut trainer = Trainer::new(
         c,
@@ -94,4 +100,12 @@ fn training_reduces_the_loss_and_is_deterministic() {
     assert!(a[19] < 0.5 * a[0], "vertex loss went {:?}", a);
     let b = run(5, 3);
     assert_eq!(a[..3], b[..], "same seed, same losses");
+}
+
+#[test]
+fn the_baselines_train_too() {
+    for kind in [ModelKind::Njf, ModelKind::VertexOde] {
+        let a = run_kind(kind, 3, 20);
+        assert!(a[19] < 0.5 * a[0], "{kind:?}: vertex loss went {a:?}");
+    }
 }

@@ -17,8 +17,6 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use trj::mesh::{AxisConvention, CANONICAL_HEIGHT, PrepareOptions};
-use trj::motion::RotationEncoding;
-use trj::motion::features::pose_features;
 
 /// Makes the mesh (or every mesh of the glTF scene) on this entity follow a stick-figure
 /// motion: add it next to `Mesh3d`, or on a glTF scene root (`WorldAssetRoot`).
@@ -515,14 +513,6 @@ fn own_meshes(
     Ok(())
 }
 
-fn encoding_for(pose_dim: usize) -> RotationEncoding {
-    if pose_dim == RotationEncoding::SixD.feature_len() {
-        RotationEncoding::SixD
-    } else {
-        RotationEncoding::Euler
-    }
-}
-
 /// Notices motion switches and seeks, and queues the next window of every idle character
 /// that has fewer frames computed ahead than the settings ask for.
 pub(crate) fn dispatch_windows(
@@ -610,13 +600,12 @@ pub(crate) fn dispatch_windows(
         let Some(character) = runtime.character.take() else {
             continue;
         };
-        let encoding = encoding_for(character.pose_dim());
         let first = &motion.frames()[0];
         let (poses, roots) = (start..end)
             .map(|f| {
                 let frame = timeline_frame(motion, player.looping, f);
                 (
-                    pose_features(&frame, encoding),
+                    character.pose_features(&frame),
                     animator
                         .root_motion
                         .transform(motion, &frame, first, CANONICAL_HEIGHT),

@@ -80,8 +80,14 @@ impl Character {
     }
 
     /// Length of the pose features the model takes.
+    #[cfg(test)]
     pub fn pose_dim(&self) -> usize {
         self.animator.pose_dim()
+    }
+
+    /// `M_t` of one motion frame, in the encoding the character's weights take.
+    pub fn pose_features(&self, frame: &trj::motion::Frame) -> Vec<f32> {
+        self.animator.pose_features(frame)
     }
 
     fn compute_window(&mut self, request: &WindowRequest) -> Result<Vec<FrameData>, String> {

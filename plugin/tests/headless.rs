@@ -13,8 +13,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use trj::inference::Animator;
 use trj::mesh::{CANONICAL_HEIGHT, PrepareOptions, Surface, TriMesh, shapes};
-use trj::motion::RotationEncoding;
-use trj::motion::features::pose_features;
 
 const TICK: f64 = 1.0 / 30.0;
 
@@ -208,7 +206,7 @@ fn follows_direct_inference(face_budget: Option<usize>) {
     for (w, chunk) in frames.chunks(32).enumerate() {
         let poses: Vec<_> = chunk
             .iter()
-            .map(|f| pose_features(f, RotationEncoding::Euler))
+            .map(|f| direct.pose_features(f))
             .collect();
         for (i, x) in direct.next_window(&poses).unwrap().iter().enumerate() {
             let root = RootMotion::Full.transform(
@@ -628,7 +626,7 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character_until_the_animator_
     )
     .unwrap();
     let poses: Vec<_> = (0..32)
-        .map(|k| pose_features(&timeline_frame(&motion, true, k), RotationEncoding::Euler))
+        .map(|k| direct.pose_features(&timeline_frame(&motion, true, k)))
         .collect();
     let window = direct.next_window(&poses).unwrap();
     let first = direct.to_imported(&window[0], None);
@@ -644,22 +642,37 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character_until_the_animator_
         .collect();
     assert!(max_distance(&body_now, &body_want) < 1e-4);
     assert!(max_distance(&head_now, &head_want) < 1e-4);
-    // The head stays on top of the body while it moves.
+    // The head stays attached while the body moves: its centre keeps its distance to the
+    // body vertex it started nearest to (the head's space is 0.5 m above the body's).
+    let centre = |head: &[[f32; 3]]| {
+        let n = head.len() as f32;
+        let s = head.iter().fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
+        [s[0] / n, s[1] / n + 0.5, s[2] / n]
+    };
+    let dist = |a: [f32; 3], b: [f32; 3]| {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    let c0 = centre(&head_now);
+    let k = (0..body_now.len())
+        .min_by(|&i, &j| dist(c0, body_now[i]).total_cmp(&dist(c0, body_now[j])))
+        .unwrap();
+    let d0 = dist(c0, body_now[k]);
     unpause(&mut app, player);
     for _ in 0..30 {
         app.update();
     }
-    let top = positions(&app, body_entity)
-        .iter()
-        .map(|p| p[1])
-        .fold(f32::MIN, f32::max);
-    let head_low = positions(&app, head_entity)
-        .iter()
-        .map(|p| p[1] + 0.5)
-        .fold(f32::MAX, f32::min);
+    let (body_later, head_later) = (positions(&app, body_entity), positions(&app, head_entity));
+    let d1 = dist(centre(&head_later), body_later[k]);
     assert!(
-        (head_low - top).abs() < 0.15,
-        "head {head_low} over body top {top}"
+        (d1 - d0).abs() < 0.01,
+        "the head's centre went from {d0} to {d1} from its body vertex"
+    );
+    // ...while that vertex itself moves three times the tolerance, so a head left behind
+    // would fail.
+    assert!(
+        dist(body_later[k], body_now[k]) > 0.03,
+        "the body under the head moves ({} m)",
+        dist(body_later[k], body_now[k])
     );
     // Taking the animator off puts the original meshes and the skin back, and the
     // character stops being animated.

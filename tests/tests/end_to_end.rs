@@ -10,7 +10,7 @@ use trj::inference::Animator;
 use trj::mesh::{self, PrepareOptions, Surface};
 use trj::model::TrjModel;
 use trj::motion::{
-    ImportOptions, RotationEncoding, features::pose_features, retarget::import_bvh_file,
+    ImportOptions, retarget::import_bvh_file,
 };
 use trj::synth::sequence::SequenceIds;
 use trj::synth::{Body, BodyOptions, Sequence, SequenceOptions, Variant, body::sample_beta};
@@ -109,7 +109,7 @@ fn a_real_character_animates_through_the_inference_api() {
     let motion = walk();
     let poses: Vec<Vec<f32>> = motion.frames()[..64]
         .iter()
-        .map(|f| pose_features(f, RotationEncoding::Euler))
+        .map(|f| animator.pose_features(f))
         .collect();
     let mut frames = Vec::new();
     for chunk in poses.chunks(animator.window()) {

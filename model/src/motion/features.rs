@@ -1,9 +1,11 @@
 //! Network inputs from a motion: the pose features `M_t` and the root transform.
 //!
-//! `M_t` holds the relative rotations of joints 1..22 (the root is left out: its
-//! orientation is zeroed so the body always faces front, design notes section 4). Two
-//! encodings: Euler angles (the paper's choice) and the continuous 6-D encoding (first two
-//! columns of the rotation matrix, Zhou et al. 2019), which has no jump at +-pi.
+//! `M_t` holds the rotations of joints 1..22 (the root is left out: its orientation is
+//! zeroed so the body always faces front, design notes section 4). Three encodings: relative
+//! rotations as Euler angles (the paper's choice) or in the continuous 6-D encoding (first
+//! two columns of the rotation matrix, Zhou et al. 2019, no jump at +-pi), and the body-frame
+//! rotations in 6-D: each joint's rotation composed down the tree from the (zeroed) root, so
+//! a face needs only its own joint's entry instead of composing a chain of Euler angles.
 //!
 //! The root transform (pelvis position and orientation) is applied to the Poisson output
 //! afterwards, with the translation scaled by target height / source height.
@@ -11,7 +13,7 @@
 use glam::{DMat3, DQuat, DVec3, EulerRot};
 
 use super::clip::{Frame, Motion};
-use super::skeleton::JOINT_COUNT;
+use super::skeleton::{JOINT_COUNT, PARENTS};
 
 /// Euler convention of the Euler encoding: intrinsic Z, then Y, then X (`Rz * Ry * Rx`), the
 /// same as the exported BVH's `Zrotation Yrotation Xrotation` channels. Angles in radians,
@@ -22,13 +24,20 @@ pub const EULER_ORDER: EulerRot = EulerRot::ZYX;
 pub const FEATURE_JOINTS: usize = JOINT_COUNT - 1;
 
 /// How joint rotations are encoded in `M_t`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum RotationEncoding {
-    /// Three Euler angles per joint, [`EULER_ORDER`], radians.
+    /// Three Euler angles per joint relative to its parent, [`EULER_ORDER`], radians.
     #[default]
     Euler,
-    /// Six numbers per joint: the rotation matrix's first column then its second.
+    /// Six numbers per joint relative to its parent: the rotation matrix's first column then
+    /// its second.
     SixD,
+    /// Six numbers per joint, as [`SixD`](Self::SixD), of the joint's rotation in the body
+    /// frame (the product of the local rotations from the root down, root zeroed).
+    BodySixD,
 }
 
 impl RotationEncoding {
@@ -36,7 +45,7 @@ impl RotationEncoding {
     pub fn width(self) -> usize {
         match self {
             RotationEncoding::Euler => 3,
-            RotationEncoding::SixD => 6,
+            RotationEncoding::SixD | RotationEncoding::BodySixD => 6,
         }
     }
 
@@ -71,16 +80,30 @@ pub fn rotation_from_6d(v: [f64; 6]) -> DQuat {
 /// `M_t` of one frame: joints 1..22 in index order, `encoding.width()` numbers each.
 pub fn pose_features(frame: &Frame, encoding: RotationEncoding) -> Vec<f32> {
     let mut out = Vec::with_capacity(encoding.feature_len());
-    for q in &frame.rotations[1..] {
+    let body = body_rotations(frame);
+    for (j, q) in frame.rotations.iter().enumerate().skip(1) {
         match encoding {
             RotationEncoding::Euler => {
                 let (z, y, x) = q.to_euler(EULER_ORDER);
                 out.extend([z as f32, y as f32, x as f32]);
             }
             RotationEncoding::SixD => out.extend(rotation_to_6d(*q).map(|v| v as f32)),
+            RotationEncoding::BodySixD => out.extend(rotation_to_6d(body[j]).map(|v| v as f32)),
         }
     }
     out
+}
+
+/// Each joint's rotation in the body frame: the local rotations composed from the root down
+/// with the root orientation zeroed (the root's own entry is the identity).
+pub fn body_rotations(frame: &Frame) -> [DQuat; JOINT_COUNT] {
+    let mut body = [DQuat::IDENTITY; JOINT_COUNT];
+    // PARENTS lists every parent before its children.
+    for j in 1..JOINT_COUNT {
+        let parent = PARENTS[j].map_or(DQuat::IDENTITY, |p| body[p]);
+        body[j] = (parent * frame.rotations[j]).normalize();
+    }
+    body
 }
 
 /// `M_t` of every frame, frame-major: `motion.len() * encoding.feature_len()` numbers.
@@ -111,8 +134,18 @@ pub fn frame_from_features(
         let c: Vec<f64> = chunk.iter().map(|&v| v as f64).collect();
         rotations[j + 1] = match encoding {
             RotationEncoding::Euler => DQuat::from_euler(EULER_ORDER, c[0], c[1], c[2]),
-            RotationEncoding::SixD => rotation_from_6d([c[0], c[1], c[2], c[3], c[4], c[5]]),
+            RotationEncoding::SixD | RotationEncoding::BodySixD => {
+                rotation_from_6d([c[0], c[1], c[2], c[3], c[4], c[5]])
+            }
         };
+    }
+    if encoding == RotationEncoding::BodySixD {
+        // Back from body-frame to local rotations, children before their parents change.
+        let body = rotations;
+        for j in 1..JOINT_COUNT {
+            let parent = PARENTS[j].map_or(DQuat::IDENTITY, |p| body[p]);
+            rotations[j] = (parent.inverse() * body[j]).normalize();
+        }
     }
     Ok(Frame { root, rotations })
 }

@@ -245,6 +245,21 @@ impl Sequence {
         self.rest_positions.iter().map(|&p| d3(p)).collect()
     }
 
+    /// The source motion's frame `t` (root orientation and local joint rotations as stored,
+    /// f32; pelvis at the stored root translation); `None` past the end.
+    pub fn motion_frame(&self, t: usize) -> Option<Frame> {
+        let q = self.joint_rotations.get(t * JOINT_COUNT..(t + 1) * JOINT_COUNT)?;
+        let root = self.root_translation.get(t)?;
+        let mut rotations = [DQuat::IDENTITY; JOINT_COUNT];
+        for (r, q) in rotations.iter_mut().zip(q) {
+            *r = DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64).normalize();
+        }
+        Some(Frame {
+            root: d3(*root),
+            rotations,
+        })
+    }
+
     /// In-place stick-figure joints of frame `t`.
     pub fn frame_joints(&self, t: usize) -> &[[f32; 3]] {
         self.joint_positions

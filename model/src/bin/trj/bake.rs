@@ -9,9 +9,9 @@ use std::sync::Arc;
 use trj::inference::Animator;
 use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
 use trj::model::TrjModel;
-use trj::motion::features::{pose_features, root_transform};
+use trj::motion::features::root_transform;
 use trj::motion::retarget::import_bvh_file;
-use trj::motion::{ImportOptions, RotationEncoding};
+use trj::motion::ImportOptions;
 use trj::synth::preview::{View, mesh_strip, save_png};
 
 /// Arguments of `trj bake`.
@@ -74,7 +74,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut animator = Animator::new(Arc::new(model), surface)?;
     let poses: Vec<Vec<f32>> = motion.frames()[..count]
         .iter()
-        .map(|f| pose_features(f, RotationEncoding::Euler))
+        .map(|f| animator.pose_features(f))
         .collect();
     let mut canonical = Vec::with_capacity(count);
     for chunk in poses.chunks(animator.window()) {

@@ -7,10 +7,10 @@ use clap::Args as ClapArgs;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use trj::eval::{Metrics, metrics, ping_pong, rollout};
+use trj::eval::{Metrics, Rollout, metrics, ping_pong, rollout};
 use trj::model::TrjModel;
 use trj::synth::{Dataset, Split};
-use trj::train::Sample;
+use trj::train::{Sample, pose_tensor};
 
 /// Arguments of `trj eval`.
 #[derive(Debug, ClapArgs)]
@@ -19,7 +19,11 @@ pub struct Args {
     #[arg(long, default_value = "data/synth")]
     pub data: PathBuf,
     /// Models to compare, as NAME=WEIGHTS (the first is the method).
-    #[arg(long, num_args = 1.., default_values = ["TRJ=model/weights/trj.safetensors", "NJF=model/weights/njf.safetensors"])]
+    #[arg(long, num_args = 1.., default_values = [
+        "TRJ=model/weights/trj.safetensors",
+        "NJF=model/weights/njf.safetensors",
+        "VertexODE=model/weights/vertex_ode.safetensors",
+    ])]
     pub models: Vec<String>,
     /// Which split to measure (test or test_variant).
     #[arg(long, default_value = "test")]
@@ -33,6 +37,10 @@ pub struct Args {
     /// Use at most this many sequences.
     #[arg(long)]
     pub max_sequences: Option<usize>,
+    /// Leave out the reference column of the rest pose held still (what doing nothing
+    /// scores).
+    #[arg(long)]
+    pub no_rest: bool,
 }
 
 /// Runs `trj eval`.
@@ -62,14 +70,16 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         entries.truncate(n);
     }
     anyhow::ensure!(!entries.is_empty(), "no sequences in split {}", args.split);
-    // Per model, per category: the metrics of each sequence.
-    let mut table: Vec<BTreeMap<String, Vec<Metrics>>> = vec![BTreeMap::new(); models.len()];
+    // Per model (and the rest pose last), per category: the metrics of each sequence.
+    let columns_n = models.len() + usize::from(!args.no_rest);
+    let mut table: Vec<BTreeMap<String, Vec<Metrics>>> = vec![BTreeMap::new(); columns_n];
     let mut drift: Vec<f64> = vec![f64::NAN; models.len()];
     for (n, entry) in entries.iter().enumerate() {
         let seq = dataset.load(entry)?;
         let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
         for (m, (name, model)) in models.iter().enumerate() {
-            let pred = rollout(model, &sample, &sample.poses)?;
+            let poses = pose_tensor(&seq, &model.config, &device)?;
+            let pred = rollout(model, &sample, &poses)?;
             let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
             println!(
                 "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}",
@@ -82,7 +92,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     .map(|&i| i as u32)
                     .collect();
                 let idx = Tensor::from_vec(idx, args.drift_frames, &device)?;
-                let poses = sample.poses.index_select(&idx, 0)?;
+                let poses = poses.index_select(&idx, 0)?;
                 let long = rollout(model, &sample, &poses)?;
                 let r = metrics(
                     &sample,
@@ -97,9 +107,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 drift[m] = r.drift_ratio;
             }
         }
+        if !args.no_rest {
+            let r = metrics(&sample, &sample.positions, &sample.jacobians, &rest_pose(&sample)?)?;
+            table[models.len()]
+                .entry(sample.category.clone())
+                .or_default()
+                .push(r);
+        }
     }
     std::fs::create_dir_all(&args.out)?;
-    let names: Vec<&str> = models.iter().map(|(n, _)| n.as_str()).collect();
+    let mut names: Vec<&str> = models.iter().map(|(n, _)| n.as_str()).collect();
+    if !args.no_rest {
+        names.push("rest pose");
+    }
     let categories: Vec<String> = table[0].keys().cloned().collect();
     let mean =
         |v: &[Metrics], f: fn(&Metrics) -> f64| v.iter().map(f).sum::<f64>() / v.len() as f64;
@@ -127,7 +147,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             "---|".repeat(names.len())
         )?;
         for c in categories.iter().chain(std::iter::once(&"all".to_string())) {
-            let cells: Vec<String> = (0..models.len())
+            let cells: Vec<String> = (0..names.len())
                 .map(|m| {
                     let v: Vec<Metrics> = if c == "all" {
                         table[m].values().flatten().copied().collect()
@@ -150,13 +170,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "## Drift\n\nv2v over the last 10% of a {}-frame sequence (a held-out clip played forwards and backwards) over the first 10%:\n",
         args.drift_frames
     )?;
-    for (m, name) in names.iter().enumerate() {
+    for (m, name) in names.iter().take(models.len()).enumerate() {
         writeln!(md, "- {name}: {:.3}", drift[m])?;
     }
     let md_path = args.out.join(format!("eval_{}.md", args.split));
     std::fs::write(&md_path, md)?;
     for (title, f) in &columns[..4] {
-        let values: Vec<Vec<f64>> = (0..models.len())
+        let values: Vec<Vec<f64>> = (0..names.len())
             .map(|m| {
                 categories
                     .iter()
@@ -176,4 +196,16 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     println!("wrote {} and charts", md_path.display());
     Ok(())
+}
+
+/// The rest pose held still for every frame (positions centred like the models' output):
+/// the score of doing nothing.
+fn rest_pose(sample: &Sample) -> anyhow::Result<Rollout> {
+    let g = &sample.geometry;
+    let t = sample.frames();
+    let (v, f) = (g.rest.dim(0)?, g.face_count());
+    Ok(Rollout {
+        positions: g.rest.unsqueeze(0)?.broadcast_as((t, v, 3))?.contiguous()?,
+        jacobians: g.j0.unsqueeze(0)?.broadcast_as((t, f, 9))?.contiguous()?,
+    })
 }

@@ -11,8 +11,9 @@ fn register_font() -> anyhow::Result<()> {
         .map_err(|_| anyhow::anyhow!("the bundled font could not be loaded"))
 }
 
-/// Training loss per epoch (vertex and Jacobian terms), log scale.
-pub fn loss_curve(history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
+/// Training loss per epoch (vertex and Jacobian terms), log scale; `model` names the
+/// network in the caption.
+pub fn loss_curve(model: &str, history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
     register_font()?;
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -28,7 +29,7 @@ pub fn loss_curve(history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
         .max(1e-12);
     let hi = values.iter().copied().fold(0.0, f64::max).max(lo * 10.0);
     let mut chart = ChartBuilder::on(&root)
-        .caption("TRJ training loss", ("sans-serif", 26))
+        .caption(format!("{model} training loss"), ("sans-serif", 26))
         .margin(16)
         .x_label_area_size(44)
         .y_label_area_size(80)
@@ -120,6 +121,7 @@ pub fn grouped_bars(
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
+        RGBColor(150, 150, 150),
     ];
     let width = 0.8 / methods.len() as f64;
     for (m, name) in methods.iter().enumerate() {
@@ -140,6 +142,75 @@ pub fn grouped_bars(
     }
     chart
         .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Lines through measured points, one per series, with an optional horizontal reference line
+/// (a budget) across the chart.
+pub fn lines(
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[(&str, Vec<(f64, f64)>)],
+    reference: Option<(f64, &str)>,
+    path: &Path,
+) -> anyhow::Result<()> {
+    register_font()?;
+    let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let points = || series.iter().flat_map(|(_, p)| p.iter().copied());
+    let x_hi = points().map(|p| p.0).fold(0.0, f64::max).max(1.0) * 1.05;
+    let y_hi = points()
+        .map(|p| p.1)
+        .chain(reference.map(|r| r.0))
+        .fold(0.0, f64::max)
+        .max(1e-9)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(44)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0f64..x_hi, 0f64..y_hi)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+    ];
+    for (i, (name, pts)) in series.iter().enumerate() {
+        let color = palette[i % palette.len()];
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))?
+            .label(*name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, color.filled())))?;
+    }
+    if let Some((y, name)) = reference {
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, y), (x_hi, y)],
+                BLACK.mix(0.6).stroke_width(2),
+            ))?
+            .label(name)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.6)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font(("sans-serif", 15))

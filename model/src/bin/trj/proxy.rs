@@ -15,7 +15,6 @@ use std::time::Instant;
 use trj::inference::Animator;
 use trj::mesh::{PrepareOptions, Surface};
 use trj::model::TrjModel;
-use trj::motion::features::pose_features;
 use trj::motion::{ImportOptions, retarget::import_bvh_file};
 use trj::proxy::{Proxy, transfer_error};
 use trj::synth::sequence::SequenceIds;
@@ -122,11 +121,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         )),
         None => None,
     };
-    let poses: Vec<Vec<f32>> = motion
-        .frames()
-        .iter()
-        .map(|f| pose_features(f, trj::motion::RotationEncoding::Euler))
-        .collect();
+    let poses: Vec<Vec<f32>> = model.as_ref().map_or_else(Vec::new, |m| {
+        motion
+            .frames()
+            .iter()
+            .map(|f| m.config.pose_features(f))
+            .collect()
+    });
 
     let mut table = String::new();
     writeln!(

@@ -11,6 +11,8 @@ use std::time::Instant;
 use trj::model::{
     ModelConfig, ModelKind, TrjModel, WEIGHTS_FORMAT_VERSION, WeightsMetadata, save_weights,
 };
+use trj::motion::RotationEncoding;
+use trj::primary::PrimaryOutput;
 use trj::synth::{Dataset, Split};
 use trj::train::{Sample, TrainOptions, Trainer};
 
@@ -24,14 +26,33 @@ pub struct Args {
     #[arg(long, default_value = "model/weights/trj.safetensors")]
     pub out: PathBuf,
     /// Train the NJF baseline (primary network alone) instead of TRJ.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "vertex_ode")]
     pub njf: bool,
+    /// Train the VertexODE baseline (per-vertex velocities, no Jacobians) instead of TRJ.
+    #[arg(long)]
+    pub vertex_ode: bool,
+    /// How the pose features `M_t` encode the joint rotations (a fresh model only; resuming
+    /// keeps the weights' own).
+    #[arg(long, default_value = "body_six_d", value_parser = ["euler", "six_d", "body_six_d"])]
+    pub pose_encoding: String,
+    /// How `f_P`'s output makes `J^P` (a fresh model only).
+    #[arg(long, default_value = "left_multiplied", value_parser = ["additive", "left_multiplied"])]
+    pub primary_output: String,
+    /// Hidden widths of `f_P` (and of the VertexODE baseline's MLP), a fresh model only.
+    #[arg(long, value_delimiter = ',', num_args = 1..=3, default_values_t = ModelConfig::default().primary_widths)]
+    pub primary_widths: Vec<usize>,
     /// Passes over the training sequences.
     #[arg(long, default_value_t = 10)]
     pub epochs: usize,
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Learning-rate schedule: cosine decay over `--epochs`, or reduce on plateau.
+    #[arg(long, default_value = "cosine", value_parser = ["cosine", "plateau"])]
+    pub schedule: String,
+    /// TRJ: train the primary network alone for this many of the epochs first.
+    #[arg(long, default_value_t = 0)]
+    pub primary_epochs: usize,
     /// Seed of initialisation and order.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -54,10 +75,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
     if let Some(path) = &args.replot {
         let (_, meta) = TrjModel::load(path, &device)?;
+        let name = kind_name(meta.config.kind);
         let history: Vec<[f64; 3]> = serde_json::from_value(meta.training["loss_history"].clone())
             .context("the weights carry no loss history")?;
         let png = path.with_extension("loss.png");
-        crate::plot::loss_curve(&history, &png)?;
+        crate::plot::loss_curve(name, &history, &png)?;
         println!("wrote {}", png.display());
         return Ok(());
     }
@@ -68,16 +90,41 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         entries.truncate(n);
     }
     anyhow::ensure!(!entries.is_empty(), "the dataset has no training sequences");
+    anyhow::ensure!(
+        args.primary_widths.len() == 3,
+        "--primary-widths takes three widths, e.g. 64,64,32"
+    );
     let config = match &args.resume {
         Some(path) => TrjModel::load(path, &device)?.1.config,
-        None => ModelConfig {
-            kind: if args.njf {
-                ModelKind::Njf
-            } else {
-                ModelKind::Trj
-            },
-            ..Default::default()
-        },
+        None => {
+            let pose_encoding = match args.pose_encoding.as_str() {
+                "euler" => RotationEncoding::Euler,
+                "six_d" => RotationEncoding::SixD,
+                _ => RotationEncoding::BodySixD,
+            };
+            ModelConfig {
+                kind: if args.njf {
+                    ModelKind::Njf
+                } else if args.vertex_ode {
+                    ModelKind::VertexOde
+                } else {
+                    ModelKind::Trj
+                },
+                pose_dim: pose_encoding.feature_len(),
+                primary_widths: [
+                    args.primary_widths[0],
+                    args.primary_widths[1],
+                    args.primary_widths[2],
+                ],
+                primary_output: if args.primary_output == "additive" {
+                    PrimaryOutput::Additive
+                } else {
+                    PrimaryOutput::LeftMultiplied
+                },
+                pose_encoding,
+                ..Default::default()
+            }
+        }
     };
     let started = Instant::now();
     let bar = ProgressBar::new(entries.len() as u64).with_style(ProgressStyle::with_template(
@@ -101,6 +148,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         learning_rate: args.lr,
         seed: args.seed,
         time_limit_s: args.minutes.map(|m| m * 60.0),
+        cosine: args.schedule == "cosine",
+        primary_epochs: args.primary_epochs,
         ..Default::default()
     };
     let mut trainer = match &args.resume {
@@ -146,8 +195,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             break;
         };
         history.push([loss.vertex, loss.jacobian, loss.beta]);
+        let lr_now = trainer.learning_rate();
         let line = format!(
-            "epoch {:>3}: vertex {:.3e} (rms {:.2} cm), jacobian {:.3e}, beta {:.3e}, lr {lr:.1e}",
+            "epoch {:>3}: vertex {:.3e} (rms {:.2} cm), jacobian {:.3e}, beta {:.3e}, lr {lr_now:.1e}",
             epoch + 1,
             loss.vertex,
             100.0 * loss.vertex.sqrt(),
@@ -159,16 +209,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         } else {
             bar.println(line)
         }
-        // Reduce on plateau (x0.7, patience 2), as the reference implementation does.
-        if loss.vertex < best * 0.999 {
-            best = loss.vertex;
-            stale = 0;
-        } else {
-            stale += 1;
-            if stale >= 2 {
-                lr *= 0.7;
-                trainer.set_learning_rate(lr);
+        // Without the cosine schedule: reduce on plateau (x0.7, patience 2), as the
+        // reference implementation does.
+        if !options.cosine {
+            if loss.vertex < best * 0.999 {
+                best = loss.vertex;
                 stale = 0;
+            } else {
+                stale += 1;
+                if stale >= 2 {
+                    lr *= 0.7;
+                    trainer.set_learning_rate(lr);
+                    stale = 0;
+                }
             }
         }
         write(
@@ -190,7 +243,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "the time limit ended training before the first window"
     );
     let png = args.out.with_extension("loss.png");
-    crate::plot::loss_curve(&history, &png)?;
+    crate::plot::loss_curve(kind_name(config.kind), &history, &png)?;
     println!(
         "weights: {} ({} epochs, {:.1} min); loss curve: {}",
         args.out.display(),
@@ -227,4 +280,12 @@ fn write(
     };
     save_weights(&trainer.varmap, &metadata, &args.out)?;
     Ok(())
+}
+
+fn kind_name(kind: ModelKind) -> &'static str {
+    match kind {
+        ModelKind::Trj => "TRJ",
+        ModelKind::Njf => "NJF",
+        ModelKind::VertexOde => "VertexODE",
+    }
 }
