@@ -4,8 +4,10 @@ mod bake;
 mod eval;
 mod inspect;
 mod motion;
+mod peer;
 mod plot;
 mod proxy;
+mod scaling;
 mod simplify;
 mod synth;
 mod train;
@@ -44,6 +46,10 @@ enum Command {
     Simplify(simplify::Args),
     /// Measure the error and cost of animating a dense body through a decimated proxy.
     Proxy(proxy::Args),
+    /// Measure a window's cost against faces and against characters, with charts.
+    Scaling(scaling::Args),
+    /// Write one window of the networks (inputs, outputs, time) for a peer implementation.
+    Peer(peer::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -57,6 +63,8 @@ fn main() -> std::process::ExitCode {
         Command::Bake(args) => bake::run(args),
         Command::Simplify(args) => simplify::run(args),
         Command::Proxy(args) => proxy::run(args),
+        Command::Peer(args) => peer::run(args),
+        Command::Scaling(args) => scaling::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
