@@ -141,8 +141,8 @@ impl WindowEncoder {
             let (av, cv) = (a_v.narrow(1, h * dh, dh)?, c_v.narrow(1, h * dh, dh)?);
             // scores[f, t] = J[f, t] . (A_k q)[f] + c_k[t] . q[f]
             let g = q_h.matmul(&ak.t()?)?;
-            let scores = (jacobians.broadcast_mul(&g.unsqueeze(1)?)?.sum(2)?
-                + q_h.matmul(&ck.t()?)?)?;
+            let scores =
+                (jacobians.broadcast_mul(&g.unsqueeze(1)?)?.sum(2)? + q_h.matmul(&ck.t()?)?)?;
             let attn = candle_nn::ops::softmax_last_dim(&(scores * scale)?)?;
             // out[f] = (sum_t a J)[f] A_v + (a c_v)[f]
             let aj = jacobians.broadcast_mul(&attn.unsqueeze(2)?)?.sum(1)?;

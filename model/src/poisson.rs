@@ -256,7 +256,10 @@ impl PoissonSolver {
     /// The weights of [`centroid`](Self::centroid): `(vertex, weight)` of the main component.
     pub fn centroid_weights(&self) -> impl Iterator<Item = (u32, f64)> + '_ {
         let main = &self.components[0];
-        main.vertices.iter().copied().zip(main.weights.iter().copied())
+        main.vertices
+            .iter()
+            .copied()
+            .zip(main.weights.iter().copied())
     }
 
     /// Positions for one frame of Jacobians (one per face), the main component's centroid

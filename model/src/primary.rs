@@ -21,9 +21,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 /// How the output of `f_P` makes `J^P` (see the module docs).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PrimaryOutput {
     /// `J^P = J_0 + f`, the nine outputs read as a row-major 3x3.
@@ -124,7 +122,9 @@ mod tests {
         };
         let (t, f) = (2, 3);
         let ds: Vec<DMat3> = (0..t * f).map(|i| m(i as f64 * 0.37)).collect();
-        let js: Vec<DMat3> = (0..f).map(|i| m(1.0 - i as f64 * 0.61).transpose()).collect();
+        let js: Vec<DMat3> = (0..f)
+            .map(|i| m(1.0 - i as f64 * 0.61).transpose())
+            .collect();
         let flat = |v: &[DMat3]| v.iter().flat_map(mat3_to_row_major).collect::<Vec<f32>>();
         let d = Tensor::from_vec(flat(&ds), (t, f, 9), &Device::Cpu).unwrap();
         let j = Tensor::from_vec(flat(&js), (f, 9), &Device::Cpu).unwrap();

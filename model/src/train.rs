@@ -4,8 +4,7 @@
 
 use crate::mesh::{PrepareOptions, Surface, TriMesh};
 use crate::model::{
-    CharacterGeometry, ModelConfig, ModelError, ModelKind, TrjModel, WindowState,
-    seed_variables,
+    CharacterGeometry, ModelConfig, ModelError, ModelKind, TrjModel, WindowState, seed_variables,
 };
 use crate::poisson::mat3_to_row_major;
 use crate::synth::Sequence;
@@ -331,8 +330,8 @@ impl Trainer {
                         self.options.learning_rate * (COSINE_FLOOR + (1.0 - COSINE_FLOOR) * cos),
                     );
                 }
-                let primary_only = self.model.config.kind == ModelKind::Trj
-                    && epoch < self.options.primary_epochs;
+                let primary_only =
+                    self.model.config.kind == ModelKind::Trj && epoch < self.options.primary_epochs;
                 let (loss, terms, next) =
                     self.window_loss_with(sample, start, &state, primary_only)?;
                 self.optimizer.backward_step(&loss)?;

@@ -470,17 +470,36 @@ fn vertex_ode_baseline_starts_at_rest_and_carries_its_state_across_windows() {
         .unwrap();
     let v = geo.surface.positions.len();
     assert_eq!(out.positions.dims(), &[8, v, 3]);
-    let rest = geo.rest.unsqueeze(0).unwrap().broadcast_as((8, v, 3)).unwrap();
-    assert!(max_diff(&out.positions, &rest) < 1e-6, "zero output layer: at rest");
-    let j0 = geo.j0.unsqueeze(0).unwrap().broadcast_as(out.jacobians.shape()).unwrap();
-    assert!(max_diff(&out.jacobians, &j0) < 1e-4, "measured Jacobians of the rest pose");
+    let rest = geo
+        .rest
+        .unsqueeze(0)
+        .unwrap()
+        .broadcast_as((8, v, 3))
+        .unwrap();
+    assert!(
+        max_diff(&out.positions, &rest) < 1e-6,
+        "zero output layer: at rest"
+    );
+    let j0 = geo
+        .j0
+        .unsqueeze(0)
+        .unwrap()
+        .broadcast_as(out.jacobians.shape())
+        .unwrap();
+    assert!(
+        max_diff(&out.jacobians, &j0) < 1e-4,
+        "measured Jacobians of the rest pose"
+    );
 
     let (model, _vm) = live_model(ModelKind::VertexOde, 5);
     let ch = model.character(&geo).unwrap();
     let start = model.start_state(&geo).unwrap();
     let p = poses(8, 0.3);
     let (whole, _) = model.forward_window(&geo, &ch, &p, &start).unwrap();
-    assert!(max_diff(&whole.positions, &rest) > 1e-3, "a live model moves the vertices");
+    assert!(
+        max_diff(&whole.positions, &rest) > 1e-3,
+        "a live model moves the vertices"
+    );
     // The same eight frames as two windows of four: the state carries over exactly.
     let (a, mid) = model
         .forward_window(&geo, &ch, &p.narrow(0, 0, 4).unwrap(), &start)
@@ -492,7 +511,12 @@ fn vertex_ode_baseline_starts_at_rest_and_carries_its_state_across_windows() {
     assert!(max_diff(&whole.positions, &chained) < 1e-5);
     // The output is centred like the Poisson solve's: main centroid at the origin.
     let c = geo.solver.centroid(
-        &whole.positions.get(7).unwrap().to_vec2::<f32>().unwrap()
+        &whole
+            .positions
+            .get(7)
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap()
             .iter()
             .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .collect::<Vec<_>>(),

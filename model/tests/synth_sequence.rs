@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use glam::{DQuat, DVec3};
-use trj::motion::skeleton::{JOINT_COUNT, Joint};
 use trj::motion::features::{self, RotationEncoding};
+use trj::motion::skeleton::{JOINT_COUNT, Joint};
 use trj::motion::{Frame, Motion, Skeleton};
 use trj::synth::dataset::{self, Dataset, DatasetOptions, Split};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};

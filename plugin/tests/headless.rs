@@ -204,10 +204,7 @@ fn follows_direct_inference(face_budget: Option<usize>) {
     let frames: Vec<_> = (0..96).map(|k| timeline_frame(&motion, true, k)).collect();
     let mut expected = Vec::new();
     for (w, chunk) in frames.chunks(32).enumerate() {
-        let poses: Vec<_> = chunk
-            .iter()
-            .map(|f| direct.pose_features(f))
-            .collect();
+        let poses: Vec<_> = chunk.iter().map(|f| direct.pose_features(f)).collect();
         for (i, x) in direct.next_window(&poses).unwrap().iter().enumerate() {
             let root = RootMotion::Full.transform(
                 &motion,
@@ -646,7 +643,9 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character_until_the_animator_
     // body vertex it started nearest to (the head's space is 0.5 m above the body's).
     let centre = |head: &[[f32; 3]]| {
         let n = head.len() as f32;
-        let s = head.iter().fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
+        let s = head
+            .iter()
+            .fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
         [s[0] / n, s[1] / n + 0.5, s[2] / n]
     };
     let dist = |a: [f32; 3], b: [f32; 3]| {

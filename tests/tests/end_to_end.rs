@@ -9,9 +9,7 @@ use trj::eval::{metrics, rollout};
 use trj::inference::Animator;
 use trj::mesh::{self, PrepareOptions, Surface};
 use trj::model::TrjModel;
-use trj::motion::{
-    ImportOptions, retarget::import_bvh_file,
-};
+use trj::motion::{ImportOptions, retarget::import_bvh_file};
 use trj::synth::sequence::SequenceIds;
 use trj::synth::{Body, BodyOptions, Sequence, SequenceOptions, Variant, body::sample_beta};
 use trj::train::Sample;

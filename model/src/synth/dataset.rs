@@ -220,7 +220,11 @@ pub fn generate_bodies(
                 match Body::generate(&options) {
                     Ok(body) => {
                         let note = (!notes.is_empty()).then(|| {
-                            format!("{}: shape redrawn {draw} time(s): {}", plan.id, notes.join("; "))
+                            format!(
+                                "{}: shape redrawn {draw} time(s): {}",
+                                plan.id,
+                                notes.join("; ")
+                            )
                         });
                         return Ok((body, note));
                     }

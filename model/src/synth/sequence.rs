@@ -248,7 +248,9 @@ impl Sequence {
     /// The source motion's frame `t` (root orientation and local joint rotations as stored,
     /// f32; pelvis at the stored root translation); `None` past the end.
     pub fn motion_frame(&self, t: usize) -> Option<Frame> {
-        let q = self.joint_rotations.get(t * JOINT_COUNT..(t + 1) * JOINT_COUNT)?;
+        let q = self
+            .joint_rotations
+            .get(t * JOINT_COUNT..(t + 1) * JOINT_COUNT)?;
         let root = self.root_translation.get(t)?;
         let mut rotations = [DQuat::IDENTITY; JOINT_COUNT];
         for (r, q) in rotations.iter_mut().zip(q) {

@@ -9,9 +9,9 @@ use std::sync::Arc;
 use trj::inference::Animator;
 use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
 use trj::model::TrjModel;
+use trj::motion::ImportOptions;
 use trj::motion::features::root_transform;
 use trj::motion::retarget::import_bvh_file;
-use trj::motion::ImportOptions;
 use trj::synth::preview::{View, mesh_strip, save_png};
 
 /// Arguments of `trj bake`.

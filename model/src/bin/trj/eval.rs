@@ -108,7 +108,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             }
         }
         if !args.no_rest {
-            let r = metrics(&sample, &sample.positions, &sample.jacobians, &rest_pose(&sample)?)?;
+            let r = metrics(
+                &sample,
+                &sample.positions,
+                &sample.jacobians,
+                &rest_pose(&sample)?,
+            )?;
             table[models.len()]
                 .entry(sample.category.clone())
                 .or_default()

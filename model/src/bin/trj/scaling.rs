@@ -139,7 +139,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         .workers
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let surface = Surface::prepare(&shapes::blob(args.character_blob), &PrepareOptions::default())?;
+    let surface = Surface::prepare(
+        &shapes::blob(args.character_blob),
+        &PrepareOptions::default(),
+    )?;
     let faces = surface.faces.len();
     writeln!(
         md,
