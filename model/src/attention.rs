@@ -197,6 +197,17 @@ mod attend_tests {
     use super::*;
     use candle_core::Device;
 
+    fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar()
+            .unwrap()
+    }
+
     #[test]
     fn both_formulations_of_attention_agree() {
         let d = Device::Cpu;
@@ -207,14 +218,7 @@ mod attend_tests {
         let a = attend_products(&q, &k, &v, heads).unwrap();
         let b = attend_sums(&q, &k, &v, heads).unwrap();
         assert_eq!(a.dims(), &[f, dim]);
-        let diff: f32 = (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let diff = max_abs_diff(&a, &b);
         assert!(diff < 1e-5, "{diff}");
     }
 
@@ -231,14 +235,7 @@ mod attend_tests {
             let a = enc.forward_plain(&jac, &times).unwrap();
             let b = enc.forward_folded(&jac, &times).unwrap();
             assert_eq!(b.dims(), &[f, 16]);
-            let diff: f32 = (a - b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let diff = max_abs_diff(&a, &b);
             assert!(diff < 1e-4, "{diff}");
         }
         // Variables track gradients, so `forward` takes the plain form while training.
