@@ -12,6 +12,11 @@ use trj::synth::dataset::{self, Dataset, DatasetOptions, Split};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
 use trj::synth::{Body, BodyOptions, Sequence, SynthError, Variant};
 
+/// The artist-rigged character that ships with the demo.
+fn cesium_man() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/avatars/CesiumMan.glb")
+}
+
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("trj_synth_{name}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -282,7 +287,37 @@ fn the_dataset_is_deterministic_and_holds_out_bodies_and_clips() {
     assert_eq!(seq.vertex_count(), entry.vertices);
     assert_eq!(seq.ids.split, "test_variant");
 
-    // Same seed, same bytes.
+    // Same seed, same bytes; adding an artist-rigged character changes nothing else and
+    // gives it the held-out clips.
+    let mut with_rigged = options("b");
+    with_rigged.rigged = vec![cesium_man()];
+    let again = dataset::build(&with_rigged).unwrap();
+    let (rigged, others): (Vec<_>, Vec<_>) = again
+        .sequences
+        .iter()
+        .cloned()
+        .partition(|s| s.split == Split::TestRigged);
+    assert_eq!(others, manifest.sequences);
+    assert_eq!(again.bodies, manifest.bodies);
+    assert_eq!(again.characters.len(), 1);
+    assert_eq!(again.characters[0].id, "rigged_cesiumman");
+    let held_out = manifest
+        .clips
+        .iter()
+        .filter(|c| c.split == Split::Test)
+        .count();
+    assert_eq!(rigged.len(), held_out);
+    for s in &rigged {
+        assert_eq!(clip_split(&s.clip), Split::Test);
+        assert_eq!(s.body, "rigged_cesiumman");
+        assert!(s.poisson_error < 1e-5, "{}: {}", s.file, s.poisson_error);
+    }
+    let seq = Dataset::open(root.join("b"))
+        .unwrap()
+        .load(&rigged[0])
+        .unwrap();
+    assert_eq!(seq.ids.split, "test_rigged");
+    assert_eq!(seq.variant, "rigged");
     let again = dataset::build(&options("b")).unwrap();
     assert_eq!(again, manifest);
     assert_eq!(

@@ -2,9 +2,10 @@
 //!
 //! Every triangle primitive of every mesh in the default scene is taken with its node's
 //! world transform. Skinned meshes are posed by their skin at the rest transforms of the
-//! joints (what a viewer shows before any animation plays); the rig is then forgotten.
+//! joints (what a viewer shows before any animation plays). The rig is kept aside in
+//! [`ImportedSkin`] (the first skin only) for ground-truth generation; the method ignores it.
 
-use super::{ImportedMesh, MeshError, Part, TriMesh};
+use super::{ImportedMesh, ImportedSkin, MeshError, Part, SkinJoint, TriMesh};
 use glam::{DMat4, DVec3};
 use gltf::mesh::Mode;
 use std::path::Path;
@@ -45,6 +46,9 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
     let mut warnings = Vec::new();
     let mut ignored = 0usize;
     let mut parts = Vec::new();
+    // The first skin met, and per vertex its weights (empty where another skin or none).
+    let mut skin_data: Option<(usize, ImportedSkin)> = None;
+    let mut influences: Vec<Vec<(u16, f64)>> = Vec::new();
     let roots: Vec<gltf::Node> = match document
         .default_scene()
         .or_else(|| document.scenes().next())
@@ -105,6 +109,16 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                             gmesh.name()
                         )));
                     }
+                    let first_skin = skin_data.get_or_insert_with(|| {
+                        (skin.index(), skin_joints(&document, &skin, &globals))
+                    });
+                    let keep_weights = first_skin.0 == skin.index();
+                    if !keep_weights {
+                        warnings.push(format!(
+                            "mesh {:?} uses a second skin; only the first is kept",
+                            gmesh.name()
+                        ));
+                    }
                     let mut out = Vec::with_capacity(local.len());
                     for ((p, j), w) in local.iter().zip(&joints).zip(&weights) {
                         let mut m = DMat4::ZERO;
@@ -121,6 +135,18 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                             m += *jm * w[k] as f64;
                             total += w[k] as f64;
                         }
+                        let mut inf: Vec<(u16, f64)> = Vec::new();
+                        if keep_weights && total > 1e-8 {
+                            for k in 0..4 {
+                                if w[k] > 0.0 {
+                                    match inf.iter_mut().find(|(jk, _)| *jk == j[k]) {
+                                        Some(e) => e.1 += w[k] as f64 / total,
+                                        None => inf.push((j[k], w[k] as f64 / total)),
+                                    }
+                                }
+                            }
+                        }
+                        influences.push(inf);
                         // Unweighted vertices stay where the file put them.
                         out.push(if total > 1e-8 {
                             (m * (1.0 / total)).transform_point3(*p)
@@ -134,10 +160,13 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
             };
             let world: Vec<DVec3> = match skinned {
                 Some(p) => p,
-                None => local
-                    .iter()
-                    .map(|&p| globals[node.index()].transform_point3(p))
-                    .collect(),
+                None => {
+                    influences.resize(mesh.positions.len() + local.len(), Vec::new());
+                    local
+                        .iter()
+                        .map(|&p| globals[node.index()].transform_point3(p))
+                        .collect()
+                }
             };
             let count = world.len();
             let indices: Vec<u32> = match reader.read_indices() {
@@ -171,7 +200,48 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
         warnings.push(format!("ignored {ignored} point or line primitives"));
     }
     let what = (ignored > 0).then(|| format!("{ignored} point or line primitives"));
-    ImportedMesh::finish(mesh, parts, warnings, what)
+    let mut imported = ImportedMesh::finish(mesh, parts, warnings, what)?;
+    imported.skin = skin_data.map(|(_, mut skin)| {
+        skin.influences = influences;
+        skin
+    });
+    Ok(imported)
+}
+
+/// The joints of a skin: names, parents within the skin, rest positions.
+fn skin_joints(document: &gltf::Document, skin: &gltf::Skin, globals: &[DMat4]) -> ImportedSkin {
+    let mut node_parent = vec![None; document.nodes().count()];
+    for node in document.nodes() {
+        for child in node.children() {
+            node_parent[child.index()] = Some(node.index());
+        }
+    }
+    let nodes: Vec<usize> = skin.joints().map(|j| j.index()).collect();
+    let joints = skin
+        .joints()
+        .map(|j| {
+            // The nearest ancestor node that is itself a joint of this skin.
+            let mut up = node_parent[j.index()];
+            let parent = loop {
+                match up {
+                    None => break None,
+                    Some(p) => match nodes.iter().position(|&n| n == p) {
+                        Some(k) => break Some(k),
+                        None => up = node_parent[p],
+                    },
+                }
+            };
+            SkinJoint {
+                name: j.name().unwrap_or_default().to_string(),
+                parent,
+                position: globals[j.index()].w_axis.truncate(),
+            }
+        })
+        .collect();
+    ImportedSkin {
+        joints,
+        influences: Vec::new(),
+    }
 }
 
 fn mat4(m: [[f32; 4]; 4]) -> DMat4 {

@@ -44,6 +44,31 @@ pub struct ImportedMesh {
     pub parts: Vec<Part>,
     /// Things skipped or repaired during import (points and lines ignored, ngons split, ...).
     pub warnings: Vec<String>,
+    /// The file's skin, for code that drives the mesh by its own rig (ground truth of an
+    /// artist-rigged character); `None` for OBJ and unskinned glTF. The method ignores it.
+    pub skin: Option<ImportedSkin>,
+}
+
+/// A glTF skin as imported: the joints at their rest transforms and each vertex's weights.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ImportedSkin {
+    /// Joints in the skin's order.
+    pub joints: Vec<SkinJoint>,
+    /// Per vertex of [`ImportedMesh::mesh`]: `(joint, weight)` pairs with positive weights
+    /// summing to one; empty for a vertex of an unskinned part.
+    pub influences: Vec<Vec<(u16, f64)>>,
+}
+
+/// One joint of an [`ImportedSkin`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkinJoint {
+    /// The node's name (may be empty).
+    pub name: String,
+    /// Parent joint (an index into [`ImportedSkin::joints`]), `None` for a root.
+    pub parent: Option<usize>,
+    /// The joint's position at rest, in the file's units and axes (the frame of
+    /// [`TriMesh::positions`]).
+    pub position: DVec3,
 }
 
 /// A named run of triangles of an imported mesh.
@@ -76,6 +101,7 @@ impl ImportedMesh {
             convention: AxisConvention::default(),
             parts,
             warnings,
+            skin: None,
         })
     }
 

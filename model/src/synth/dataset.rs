@@ -3,7 +3,9 @@
 //! Splits (fixed by the seed and the clip folder):
 //! - `train`: training human bodies x training clips;
 //! - `test`: held-out human bodies x held-out clips;
-//! - `test_variant`: the non-human bodies x held-out clips.
+//! - `test_variant`: the non-human bodies x held-out clips;
+//! - `test_rigged`: artist-rigged characters ([`RiggedCharacter`], e.g. CesiumMan) x
+//!   held-out clips, when [`DatasetOptions::rigged`] names any.
 //!
 //! Every category holds out clips the training never sees: with clips of two or more
 //! captures, one capture (drawn from the seed; conversions of the same CMU trial count as
@@ -18,6 +20,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::body::{Beta, Body, BodyOptions, Variant, sample_beta};
+use super::rigged::RiggedCharacter;
 use super::sequence::{Sequence, SequenceIds, SequenceOptions};
 use super::soft::SoftParams;
 use super::{FORMAT_VERSION, SplitMix64, SynthError};
@@ -33,6 +36,8 @@ pub enum Split {
     Test,
     /// Non-human bodies x held-out clips.
     TestVariant,
+    /// Artist-rigged characters x held-out clips.
+    TestRigged,
 }
 
 impl Split {
@@ -42,7 +47,20 @@ impl Split {
             Split::Train => "train",
             Split::Test => "test",
             Split::TestVariant => "test_variant",
+            Split::TestRigged => "test_rigged",
         }
+    }
+
+    /// The split called `name`, if any.
+    pub fn from_name(name: &str) -> Option<Split> {
+        [
+            Split::Train,
+            Split::Test,
+            Split::TestVariant,
+            Split::TestRigged,
+        ]
+        .into_iter()
+        .find(|s| s.name() == name)
     }
 }
 
@@ -70,6 +88,9 @@ pub struct DatasetOptions {
     pub progress: bool,
     /// Soft-tissue spring parameters.
     pub soft: SoftParams,
+    /// Skinned glTF characters (CesiumMan) driven with their own weights into the
+    /// `test_rigged` split.
+    pub rigged: Vec<PathBuf>,
 }
 
 impl Default for DatasetOptions {
@@ -85,6 +106,7 @@ impl Default for DatasetOptions {
             check_frames: 3,
             progress: false,
             soft: SoftParams::default(),
+            rigged: Vec::new(),
         }
     }
 }
@@ -101,6 +123,21 @@ pub struct BodyEntry {
     /// Shape parameters.
     pub beta: Beta,
     /// Vertices of the rest mesh.
+    pub vertices: usize,
+    /// Faces of the rest mesh.
+    pub faces: usize,
+}
+
+/// An artist-rigged character of the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CharacterEntry {
+    /// Id, e.g. `rigged_cesiumman`.
+    pub id: String,
+    /// The file it came from (its name only).
+    pub source: String,
+    /// Height of its T-posed mesh, metres.
+    pub height: f64,
+    /// Vertices of the rest (T-posed, welded) mesh.
     pub vertices: usize,
     /// Faces of the rest mesh.
     pub faces: usize,
@@ -161,6 +198,9 @@ pub struct Manifest {
     pub fps: f64,
     /// Bodies.
     pub bodies: Vec<BodyEntry>,
+    /// Artist-rigged characters (absent from datasets built without any).
+    #[serde(default)]
+    pub characters: Vec<CharacterEntry>,
     /// Clips.
     pub clips: Vec<ClipEntry>,
     /// Sequences.
@@ -401,14 +441,30 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     })?;
 
     let (bodies, redrawn) = generate_bodies(options.seed, &mut plans, options.faces)?;
+    let characters: Vec<(String, RiggedCharacter)> = options
+        .rigged
+        .iter()
+        .map(|path| {
+            let character = RiggedCharacter::load(path, None)?;
+            Ok((
+                format!("rigged_{}", character.name.to_lowercase()),
+                character,
+            ))
+        })
+        .collect::<Result<_, SynthError>>()?;
 
-    // Pairs in a fixed order; held-out bodies only see held-out clips.
+    // Pairs in a fixed order; held-out bodies only see held-out clips. Rigged characters
+    // come after the bodies (indices past them), so adding one changes nothing else.
     let mut pairs = Vec::new();
-    for (b, plan) in plans.iter().enumerate() {
+    let splits_of = plans
+        .iter()
+        .map(|p| p.split)
+        .chain(characters.iter().map(|_| Split::TestRigged));
+    for (b, split) in splits_of.enumerate() {
         for (c, (clip, _)) in clips.iter().enumerate() {
-            let wanted = match plan.split {
+            let wanted = match split {
                 Split::Train => Split::Train,
-                Split::Test | Split::TestVariant => Split::Test,
+                Split::Test | Split::TestVariant | Split::TestRigged => Split::Test,
             };
             if clip.split == wanted {
                 pairs.push((b, c));
@@ -437,25 +493,30 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         .par_iter()
         .map(|&(b, c)| {
             let (clip, motion) = &clips[c];
-            let plan = &plans[b];
-            let split = plan.split;
+            let (id, split, driven) = match plans.get(b) {
+                Some(plan) => (&plan.id, plan.split, bodies[b].driven()),
+                None => {
+                    let (id, character) = &characters[b - plans.len()];
+                    (id, Split::TestRigged, character.driven())
+                }
+            };
             let ids = SequenceIds {
-                body: plan.id.clone(),
+                body: id.clone(),
                 clip: clip.id.clone(),
                 category: clip.category.clone(),
                 split: split.name().to_string(),
             };
-            let seq = Sequence::simulate(&bodies[b], motion, ids, &sequence_options)?;
+            let seq = Sequence::drive(&driven, motion, ids, &sequence_options)?;
             let check: Vec<usize> = check_frames(seq.frames(), options.check_frames);
             let poisson_error = seq.poisson_error(&check)?;
-            let file = format!("sequences/{}__{}.safetensors", plan.id, clip.id);
+            let file = format!("sequences/{}__{}.safetensors", id, clip.id);
             seq.save(&options.out.join(&file))?;
             bar.inc(seq.frames() as u64);
             let k = done.fetch_add(1, Ordering::Relaxed) + 1;
             bar.set_message(format!("{k}/{} sequences", pairs.len()));
             Ok(SequenceEntry {
                 file,
-                body: plan.id.clone(),
+                body: id.clone(),
                 clip: clip.id.clone(),
                 category: clip.category.clone(),
                 split,
@@ -488,6 +549,20 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
                 beta: p.beta,
                 vertices: b.mesh.positions.len(),
                 faces: b.mesh.triangles.len(),
+            })
+            .collect(),
+        characters: characters
+            .iter()
+            .zip(&options.rigged)
+            .map(|((id, c), path)| CharacterEntry {
+                id: id.clone(),
+                source: path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                height: c.height,
+                vertices: c.mesh.positions.len(),
+                faces: c.mesh.triangles.len(),
             })
             .collect(),
         clips: clips.iter().map(|(c, _)| c.clone()).collect(),

@@ -15,6 +15,8 @@
 //! - [`sequence`]: a body driven by a [`Motion`](crate::motion::Motion): in-place positions
 //!   per frame, root motion kept apart, pose features, the safetensors file of one sequence
 //!   and its ground-truth Jacobians.
+//! - [`rigged`]: an artist-rigged character (CesiumMan) retargeted to the stick figure with
+//!   its own weights, for ground truth on a real mesh.
 //! - [`dataset`]: bodies x clips with fixed splits, written in parallel, and the manifest.
 //! - [`preview`]: PNG contact sheets (bodies at rest, frames of a sequence).
 //!
@@ -53,11 +55,13 @@
 //! integrate back to the positions.
 //!
 //! `manifest.json` (see [`Manifest`]): `format_version`, `seed`, `faces`, `fps`, `bodies`
-//! (id, variant, split, beta, height, vertex and face counts), `clips` (id, category,
+//! (id, variant, split, beta, height, vertex and face counts), `characters` (the rigged
+//! ones: id, source file, height, vertex and face counts), `clips` (id, category,
 //! source file, frame range, split), `sequences` (file, body, clip, category, split,
 //! frames, largest soft-tissue offset, Poisson round-trip error) and `splits`
 //! (sequence counts). Splits: `train` = training bodies x training clips; `test` =
 //! held-out human bodies x held-out clips; `test_variant` = non-human bodies x held-out
+//! clips; `test_rigged` = artist-rigged characters ([`RiggedCharacter`]) x held-out
 //! clips. Held-out clips differ from training clips in every category: categories with
 //! clips of two or more captures hold one capture out (the MotionBuilder and DAZ files of
 //! one CMU trial are one capture); a category with a single capture is cut in time (first
@@ -67,13 +71,15 @@ pub mod body;
 pub mod check;
 pub mod dataset;
 pub mod preview;
+pub mod rigged;
 pub mod sequence;
 pub mod skin;
 pub mod soft;
 
 pub use body::{BETA_LEN, Beta, Body, BodyOptions, Variant};
 pub use dataset::{Dataset, DatasetOptions, Manifest, Split};
-pub use sequence::{Sequence, SequenceOptions};
+pub use rigged::{JointMap, RiggedCharacter};
+pub use sequence::{Driven, Sequence, SequenceOptions};
 pub use skin::SkinWeights;
 pub use soft::SoftTissue;
 

@@ -14,11 +14,12 @@ use std::path::Path;
 use glam::{DMat3, DQuat, DVec3};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
-use super::body::{BETA_LEN, Body};
+use super::body::{BETA_LEN, Beta, Body, Rig};
+use super::skin::SkinWeights;
 use super::soft::{SoftParams, SoftTissue};
 use super::{FORMAT_VERSION, SynthError, skin};
 use crate::jacobians::JacobianOperator;
-use crate::mesh::Components;
+use crate::mesh::{Components, TriMesh};
 use crate::motion::features::{self, RootTransform, RotationEncoding};
 use crate::motion::skeleton::JOINT_COUNT;
 use crate::motion::{Frame, Motion};
@@ -56,6 +57,42 @@ pub struct SequenceIds {
     pub category: String,
     /// Split name (`train`, `test`, `test_variant`).
     pub split: String,
+}
+
+/// What [`Sequence::drive`] moves: a rest mesh skinned to a rig whose bones `0..22` are the
+/// stick joints. [`Body::driven`] and
+/// [`RiggedCharacter::driven`](super::RiggedCharacter::driven) make one.
+#[derive(Debug, Clone, Copy)]
+pub struct Driven<'a> {
+    /// The rest mesh (the stick figure's T-pose).
+    pub mesh: &'a TriMesh,
+    /// The rig.
+    pub rig: &'a Rig,
+    /// Skinning weights over the rig's bones.
+    pub weights: &'a SkinWeights,
+    /// Softness per vertex and the overall scale of the soft tissue; `None` for none.
+    pub softness: Option<(&'a [f64], f64)>,
+    /// Variant name stored with the sequence (`human`, `four_arms`, `rigged`, ...).
+    pub variant: &'a str,
+    /// Height of the rest mesh, metres.
+    pub height: f64,
+    /// Shape parameters stored with the sequence.
+    pub beta: Beta,
+}
+
+impl Body {
+    /// The body as [`Sequence::drive`] moves it.
+    pub fn driven(&self) -> Driven<'_> {
+        Driven {
+            mesh: &self.mesh,
+            rig: &self.rig,
+            weights: &self.weights,
+            softness: Some((&self.softness, self.softness_scale())),
+            variant: self.variant.name(),
+            height: self.height(),
+            beta: self.beta,
+        }
+    }
 }
 
 /// Ground truth of one body driven by one clip. Positions are frame-major flat arrays.
@@ -118,10 +155,37 @@ impl Sequence {
         ids: SequenceIds,
         options: &SequenceOptions,
     ) -> Result<Sequence, SynthError> {
+        Self::drive(&body.driven(), motion, ids, options)
+    }
+
+    /// Drives any skinned rest mesh with `motion` (what [`simulate`](Self::simulate) does
+    /// for a generated body). Soft tissue needs `body.softness` and `options.soft_tissue`.
+    pub fn drive(
+        body: &Driven<'_>,
+        motion: &Motion,
+        ids: SequenceIds,
+        options: &SequenceOptions,
+    ) -> Result<Sequence, SynthError> {
         let frames = motion.frames();
         let t_count = frames.len();
         let dt = 1.0 / motion.fps();
-        let rig = &body.rig;
+        let rig = body.rig;
+        if rig.len() < JOINT_COUNT || body.weights.influences.len() != body.mesh.positions.len() {
+            return Err(SynthError::InvalidOption(format!(
+                "a rig of {} bones and weights for {} vertices cannot drive a mesh of {}",
+                rig.len(),
+                body.weights.influences.len(),
+                body.mesh.positions.len()
+            )));
+        }
+        if body
+            .softness
+            .is_some_and(|(s, _)| s.len() != body.mesh.positions.len())
+        {
+            return Err(SynthError::InvalidOption(
+                "the softness map does not match the mesh".into(),
+            ));
+        }
         let rest_root = rig.rest_root();
         let motion_pelvis = motion.skeleton().rest_root().y;
         if motion_pelvis.is_nan() || motion_pelvis <= 0.0 {
@@ -138,10 +202,12 @@ impl Sequence {
         let n = rest.len();
         let skinned = |f: &Frame| {
             let pose = rig.pose(f, body_root(f));
-            let x = skin::linear_blend(rest, &body.weights, rig, &pose);
+            let x = skin::linear_blend(rest, body.weights, rig, &pose);
             (pose, x)
         };
-        let mut soft = SoftTissue::new(&body.softness, body.softness_scale(), options.soft);
+        let soft_tissue = options.soft_tissue && body.softness.is_some();
+        let (softness, scale) = body.softness.unwrap_or((&[], 0.0));
+        let mut soft = SoftTissue::new(softness, scale, options.soft);
 
         let mut positions = Vec::with_capacity(t_count * n);
         let mut joint_positions = Vec::with_capacity(t_count * JOINT_COUNT);
@@ -169,11 +235,11 @@ impl Sequence {
             let root = body_root(f);
             let q0 = f.rotations[0];
             let unturn = q0.inverse();
-            if options.soft_tissue {
+            if soft_tissue {
                 for i in 0..n {
                     accel[i] = (x[i] - prev1[i] * 2.0 + prev2[i]) / (dt * dt);
                 }
-                let vertex_frames = skin::blended_rotations(&body.weights, &pose);
+                let vertex_frames = skin::blended_rotations(body.weights, &pose);
                 soft.step(&accel, &vertex_frames, dt, &mut offsets);
             } else {
                 offsets.clear();
@@ -195,9 +261,9 @@ impl Sequence {
         let beta_n = body.beta.normalized();
         Ok(Sequence {
             ids,
-            variant: body.variant.name().to_string(),
+            variant: body.variant.to_string(),
             fps: motion.fps(),
-            height: body.height(),
+            height: body.height,
             rest_positions: rest.iter().map(|&p| f3(p)).collect(),
             faces: body.mesh.triangles.clone(),
             positions,

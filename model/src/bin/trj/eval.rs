@@ -25,7 +25,7 @@ pub struct Args {
         "VertexODE=model/weights/vertex_ode.safetensors",
     ])]
     pub models: Vec<String>,
-    /// Which split to measure (test or test_variant).
+    /// Which split to measure (test, test_variant or test_rigged).
     #[arg(long, default_value = "test")]
     pub split: String,
     /// Folder for the table and charts.
@@ -48,12 +48,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
     let dataset =
         Dataset::open(&args.data).with_context(|| format!("opening {}", args.data.display()))?;
-    let split = match args.split.as_str() {
-        "test" => Split::Test,
-        "test_variant" => Split::TestVariant,
-        "train" => Split::Train,
-        other => anyhow::bail!("unknown split {other:?} (test, test_variant or train)"),
-    };
+    let split = Split::from_name(&args.split).with_context(|| {
+        format!(
+            "unknown split {:?} (test, test_variant, test_rigged or train)",
+            args.split
+        )
+    })?;
     let mut models = Vec::new();
     for spec in &args.models {
         let (name, path) = spec

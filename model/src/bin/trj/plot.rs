@@ -1,6 +1,7 @@
 //! Charts people would rather look at than read: loss curves and error bars, as PNG.
 
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 /// The project's bundled font (DejaVu Sans), so charts render the same on any machine.
@@ -96,7 +97,8 @@ pub fn grouped_bars(
         .filter(|v| v.is_finite())
         .fold(0.0, f64::max)
         .max(1e-9)
-        * 1.15;
+        // Headroom for the legend above the tallest bar.
+        * 1.4;
     let n = categories.len().max(1);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 24))
@@ -107,13 +109,9 @@ pub fn grouped_bars(
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(n)
-        .x_label_formatter(&|x| {
-            categories
-                .get(x.floor() as usize)
-                .cloned()
-                .unwrap_or_default()
-        })
+        // Category names are drawn under their groups below (the axis' own labels fall on
+        // round numbers, not on group centres).
+        .x_label_formatter(&|_| String::new())
         .y_desc(unit)
         .label_style(("sans-serif", 14))
         .draw()?;
@@ -142,10 +140,17 @@ pub fn grouped_bars(
     }
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font(("sans-serif", 15))
         .draw()?;
+    let style =
+        TextStyle::from(("sans-serif", 15).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+    for (c, name) in categories.iter().enumerate() {
+        let (x, y) = chart.backend_coord(&(c as f64 + 0.5, 0.0));
+        root.draw(&Text::new(name.as_str(), (x, y + 8), style.clone()))?;
+    }
     root.present()?;
     Ok(())
 }

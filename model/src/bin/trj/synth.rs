@@ -8,7 +8,7 @@ use clap::Args as ClapArgs;
 use trj::synth::dataset::{self, DatasetOptions, Split};
 use trj::synth::preview::{self, View};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
-use trj::synth::{Body, Sequence};
+use trj::synth::{Body, RiggedCharacter, Sequence};
 
 /// Arguments of `trj synth`.
 #[derive(Debug, ClapArgs)]
@@ -43,6 +43,10 @@ pub struct Args {
     /// Clip (file stem) of the sequence preview.
     #[arg(long, default_value = "cmu_jumping_jacks_max30")]
     pub preview_clip: String,
+    /// A skinned glTF character (such as `assets/avatars/CesiumMan.glb`) to drive with its
+    /// own weights into the `test_rigged` split; repeat for several.
+    #[arg(long)]
+    pub rigged: Vec<PathBuf>,
 }
 
 /// Runs `trj synth`.
@@ -62,6 +66,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         faces: args.faces,
         max_clip_seconds: args.max_seconds,
         progress: true,
+        rigged: args.rigged.clone(),
         ..DatasetOptions::default()
     };
     if !args.preview_only {
@@ -160,6 +165,36 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
         plans[body_index].id,
         frames
     );
+
+    for file in &args.rigged {
+        let character = RiggedCharacter::load(file, None)
+            .with_context(|| format!("preparing {}", file.display()))?;
+        let sequence = Sequence::drive(
+            &character.driven(),
+            motion,
+            SequenceIds {
+                body: character.name.clone(),
+                clip: clip.id.clone(),
+                category: clip.category.clone(),
+                split: "preview".into(),
+            },
+            &SequenceOptions::default(),
+        )?;
+        // The file's bind pose, the T-pose made from it, then frames of the clip.
+        let poses = [character.bind.clone(), character.mesh.positions.clone()];
+        let bind = preview::mesh_strip(
+            &[(&poses[..], [0.86, 0.72, 0.58])],
+            &character.mesh.triangles,
+            &view,
+        )?;
+        let strip = preview::sequence_strip(&sequence, &frames, n, &view)?;
+        let name = character.name.to_lowercase();
+        for (image, what) in [(bind, "rest"), (strip, "sequence")] {
+            let path = args.out.join(format!("preview_{name}_{what}.png"));
+            preview::save_png(&image, &path)?;
+            println!("wrote {}", path.display());
+        }
+    }
     Ok(())
 }
 

@@ -1,0 +1,484 @@
+//! Ground truth for an artist-rigged character: its own mesh and its own skinning weights,
+//! driven by the stick figure.
+//!
+//! The generated bodies share one generator; a character made and rigged by an artist
+//! (CesiumMan) tests whether what the networks learnt carries over to real meshes. Its rig is
+//! not the stick figure's, so it is retargeted in two steps:
+//!
+//! 1. **To the T-pose.** Each of the character's joints that corresponds to a stick joint
+//!    ([`JointMap`]) is swung (the shortest rotation) so that its bone points the way the
+//!    stick bone points in the T-pose; unmapped joints follow their parent. Linear blend
+//!    skinning with the character's own weights gives the T-posed mesh, the rest pose the
+//!    method expects.
+//! 2. **Along the motion.** A [`Rig`] of the 22 stick joints is built at the character's
+//!    proportions (mapped joints at the T-posed joint positions, the others placed along
+//!    their chain), and the character's weights are carried over to it: a joint's weight
+//!    goes to the stick bone it maps to, or to that of its nearest mapped ancestor. From
+//!    there the generated bodies' path ([`Sequence::drive`](super::Sequence::drive)) poses
+//!    it frame by frame.
+//!
+//! Soft tissue is left out: the character's skin is the artist's, and adding the
+//! generator's springs would make it partly generated again.
+
+use glam::{DQuat, DVec3};
+use std::path::Path;
+
+use super::SynthError;
+use super::body::{Beta, Driver, Rig, RigBone};
+use super::sequence::Driven;
+use super::skin::SkinWeights;
+use crate::mesh::{ImportedSkin, PrepareOptions, Surface, TriMesh};
+use crate::motion::skeleton::PRIMARY_CHILD;
+use crate::motion::{JOINT_COUNT, Joint, PARENTS, Skeleton};
+
+/// Which joint of a character's rig plays each stick joint. Stick joints left out (the
+/// collars, say, for a rig without clavicles) are placed along their chain.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JointMap {
+    /// The rig's name, for messages (`CesiumMan`).
+    pub name: String,
+    /// `(stick joint, rig joint name)` pairs.
+    pub pairs: Vec<(Joint, String)>,
+}
+
+/// Stick joints every map must name: without them the limbs cannot be posed.
+pub const REQUIRED_JOINTS: [Joint; 15] = [
+    Joint::Pelvis,
+    Joint::LeftHip,
+    Joint::RightHip,
+    Joint::LeftKnee,
+    Joint::RightKnee,
+    Joint::LeftAnkle,
+    Joint::RightAnkle,
+    Joint::Neck,
+    Joint::Head,
+    Joint::LeftShoulder,
+    Joint::RightShoulder,
+    Joint::LeftElbow,
+    Joint::RightElbow,
+    Joint::LeftWrist,
+    Joint::RightWrist,
+];
+
+impl JointMap {
+    /// The rig of Khronos' CesiumMan sample (the COLLADA2GLTF export: 19 joints, no
+    /// clavicles; `L` is the character's left).
+    pub fn cesium_man() -> JointMap {
+        let pairs = [
+            (Joint::Pelvis, "Skeleton_torso_joint_1"),
+            (Joint::Spine1, "Skeleton_torso_joint_2"),
+            (Joint::Spine3, "torso_joint_3"),
+            (Joint::Neck, "Skeleton_neck_joint_1"),
+            (Joint::Head, "Skeleton_neck_joint_2"),
+            (Joint::LeftShoulder, "Skeleton_arm_joint_L__4_"),
+            (Joint::LeftElbow, "Skeleton_arm_joint_L__3_"),
+            (Joint::LeftWrist, "Skeleton_arm_joint_L__2_"),
+            (Joint::RightShoulder, "Skeleton_arm_joint_R"),
+            (Joint::RightElbow, "Skeleton_arm_joint_R__2_"),
+            (Joint::RightWrist, "Skeleton_arm_joint_R__3_"),
+            (Joint::LeftHip, "leg_joint_L_1"),
+            (Joint::LeftKnee, "leg_joint_L_2"),
+            (Joint::LeftAnkle, "leg_joint_L_3"),
+            (Joint::LeftFoot, "leg_joint_L_5"),
+            (Joint::RightHip, "leg_joint_R_1"),
+            (Joint::RightKnee, "leg_joint_R_2"),
+            (Joint::RightAnkle, "leg_joint_R_3"),
+            (Joint::RightFoot, "leg_joint_R_5"),
+        ];
+        JointMap {
+            name: "CesiumMan".into(),
+            pairs: pairs.iter().map(|(j, n)| (*j, n.to_string())).collect(),
+        }
+    }
+
+    /// The known maps ([`JointMap::cesium_man`]).
+    pub fn known() -> Vec<JointMap> {
+        vec![JointMap::cesium_man()]
+    }
+
+    /// The first known map whose every joint the skin has.
+    pub fn detect(skin: &ImportedSkin) -> Option<JointMap> {
+        JointMap::known().into_iter().find(|m| {
+            m.pairs
+                .iter()
+                .all(|(_, n)| skin.joints.iter().any(|j| &j.name == n))
+        })
+    }
+
+    /// Per stick joint, the index of its rig joint in `skin`. Errors name what is missing.
+    fn resolve(&self, skin: &ImportedSkin) -> Result<[Option<usize>; JOINT_COUNT], SynthError> {
+        let mut of_stick = [None; JOINT_COUNT];
+        for (joint, name) in &self.pairs {
+            let k = skin
+                .joints
+                .iter()
+                .position(|j| &j.name == name)
+                .ok_or_else(|| {
+                    SynthError::InvalidOption(format!(
+                        "joint map {}: the rig has no joint {name:?} (for {})",
+                        self.name,
+                        joint.name()
+                    ))
+                })?;
+            if of_stick[joint.index()].replace(k).is_some() {
+                return Err(SynthError::InvalidOption(format!(
+                    "joint map {}: {} is mapped twice",
+                    self.name,
+                    joint.name()
+                )));
+            }
+        }
+        if let Some(j) = REQUIRED_JOINTS
+            .iter()
+            .find(|j| of_stick[j.index()].is_none())
+        {
+            return Err(SynthError::InvalidOption(format!(
+                "joint map {}: {} must be mapped",
+                self.name,
+                j.name()
+            )));
+        }
+        Ok(of_stick)
+    }
+}
+
+/// Stick joints whose rig bone is not swung to the T-pose (the ankles).
+const KEEP_ANGLE: [usize; 2] = [Joint::LeftAnkle as usize, Joint::RightAnkle as usize];
+
+/// An artist-rigged character ready to be driven: the T-posed mesh in the canonical frame,
+/// a rig of the 22 stick joints at its proportions, and its own weights carried over.
+#[derive(Debug, Clone)]
+pub struct RiggedCharacter {
+    /// Name (the file stem, e.g. `CesiumMan`).
+    pub name: String,
+    /// The welded surface in the T-pose: the rest mesh of its sequences.
+    pub mesh: TriMesh,
+    /// The same surface in the file's bind pose (canonical frame), for comparison.
+    pub bind: Vec<DVec3>,
+    /// Bones `0..22` are the stick joints, each driven by its joint.
+    pub rig: Rig,
+    /// The character's weights, per surface vertex, over the rig's bones.
+    pub weights: SkinWeights,
+    /// Height of the T-posed mesh, metres.
+    pub height: f64,
+}
+
+impl RiggedCharacter {
+    /// Loads a skinned glTF/GLB and retargets it with `map`, or with the known map its
+    /// joints match when `map` is `None`.
+    pub fn load(path: impl AsRef<Path>, map: Option<&JointMap>) -> Result<Self, SynthError> {
+        let path = path.as_ref();
+        let imported = crate::mesh::load(path).map_err(|e| SynthError::Format {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        let name = path.file_stem().map_or_else(
+            || "character".to_string(),
+            |s| s.to_string_lossy().into_owned(),
+        );
+        let in_file = |detail: String| SynthError::Format {
+            path: path.to_path_buf(),
+            detail,
+        };
+        let skin = imported
+            .skin
+            .as_ref()
+            .ok_or_else(|| in_file("the file has no skin to drive".into()))?;
+        let detected;
+        let map = match map {
+            Some(m) => m,
+            None => {
+                detected = JointMap::detect(skin).ok_or_else(|| {
+                    let names: Vec<&str> = skin
+                        .joints
+                        .iter()
+                        .map(|j| j.name.as_str())
+                        .take(24)
+                        .collect();
+                    in_file(format!(
+                        "no known joint map fits this rig (its joints: {})",
+                        names.join(", ")
+                    ))
+                })?;
+                &detected
+            }
+        };
+        Self::from_skin(name, &imported.mesh, skin, map)
+    }
+
+    /// Retargets an imported mesh and its skin (see the module notes).
+    pub fn from_skin(
+        name: String,
+        mesh: &TriMesh,
+        skin: &ImportedSkin,
+        map: &JointMap,
+    ) -> Result<Self, SynthError> {
+        if skin.influences.len() != mesh.positions.len() {
+            return Err(SynthError::InvalidOption(format!(
+                "the skin has weights for {} vertices, the mesh has {}",
+                skin.influences.len(),
+                mesh.positions.len()
+            )));
+        }
+        let stick_of = map.resolve(skin)?;
+        let surface = Surface::prepare(mesh, &PrepareOptions::default())
+            .map_err(|e| SynthError::Meshing(e.to_string()))?;
+        if surface.components.count() != 1 {
+            return Err(SynthError::Meshing(format!(
+                "{name} has {} separate parts; ground truth needs one closed surface",
+                surface.components.count()
+            )));
+        }
+        let norm = &surface.normalization;
+        let joints_n = skin.joints.len();
+        let bind_joints: Vec<DVec3> = skin
+            .joints
+            .iter()
+            .map(|j| norm.apply_point(j.position))
+            .collect();
+        // Parents before children, whatever order the file lists the joints in.
+        let order = topological(skin)?;
+
+        // Per surface vertex, the weights of the first imported vertex welded to it.
+        let mut influences: Vec<Option<&Vec<(u16, f64)>>> = vec![None; surface.positions.len()];
+        for (i, link) in surface.links.iter().enumerate() {
+            if link.offset == DVec3::ZERO && influences[link.vertex as usize].is_none() {
+                influences[link.vertex as usize] = Some(&skin.influences[i]);
+            }
+        }
+        let influences: Vec<&Vec<(u16, f64)>> = influences
+            .into_iter()
+            .enumerate()
+            .map(|(v, inf)| match inf {
+                Some(inf) if !inf.is_empty() => Ok(inf),
+                _ => Err(SynthError::InvalidOption(format!(
+                    "{name}: surface vertex {v} has no skinning weights"
+                ))),
+            })
+            .collect::<Result<_, _>>()?;
+        if let Some(bad) = influences
+            .iter()
+            .flat_map(|inf| inf.iter())
+            .find(|(j, _)| *j as usize >= joints_n)
+        {
+            return Err(SynthError::InvalidOption(format!(
+                "{name}: a weight refers to joint {} of a {joints_n}-joint skin",
+                bad.0
+            )));
+        }
+
+        // The stick figure at the character's height: the directions of the T-pose.
+        let (lo, hi) = crate::mesh::bounds(&surface.positions)
+            .ok_or_else(|| SynthError::Meshing("empty surface".into()))?;
+        let stick = Skeleton::with_height(hi.y - lo.y)?;
+        let stick_rest = stick.rest_positions();
+        let rig_of: Vec<Option<usize>> = (0..joints_n)
+            .map(|k| stick_of.iter().position(|s| *s == Some(k)))
+            .collect();
+
+        // 1. World swings to the T-pose, parents first; FK of the joint positions.
+        let mut swing = vec![DQuat::IDENTITY; joints_n];
+        let mut tpose_joints = bind_joints.clone();
+        for &k in &order {
+            let parent = skin.joints[k].parent;
+            let inherited = parent.map_or(DQuat::IDENTITY, |p| swing[p]);
+            swing[k] = match rig_of[k].and_then(|j| mapped_descendant(j, &stick_of)) {
+                // The pelvis keeps its orientation: facing is the normalisation's business.
+                Some(_) if rig_of[k] == Some(0) => DQuat::IDENTITY,
+                // The stick figure's foot joint is the ball of the foot, an artist's toe joint
+                // need not be: feet keep their own angle to the shin.
+                Some(_) if matches!(rig_of[k], Some(j) if KEEP_ANGLE.contains(&j)) => inherited,
+                Some((d, kd)) => {
+                    let from = bind_joints[kd] - bind_joints[k];
+                    let to = stick_rest[d] - stick_rest[rig_of[k].unwrap_or(0)];
+                    if from.length() < 1e-9 || to.length() < 1e-9 {
+                        inherited
+                    } else {
+                        DQuat::from_rotation_arc(from.normalize(), to.normalize())
+                    }
+                }
+                None => inherited,
+            };
+            if let Some(p) = parent {
+                tpose_joints[k] = tpose_joints[p] + swing[p] * (bind_joints[k] - bind_joints[p]);
+            }
+        }
+        let tposed: Vec<DVec3> = surface
+            .positions
+            .iter()
+            .zip(&influences)
+            .map(|(&x, inf)| {
+                inf.iter().fold(DVec3::ZERO, |acc, &(k, w)| {
+                    let k = k as usize;
+                    acc + (tpose_joints[k] + swing[k] * (x - bind_joints[k])) * w
+                })
+            })
+            .collect();
+        // Feet back on the ground (the swing moves them a little).
+        let floor = tposed.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
+        let lift = DVec3::new(0.0, -floor, 0.0);
+        let tposed: Vec<DVec3> = tposed.iter().map(|&p| p + lift).collect();
+        let tpose_joints: Vec<DVec3> = tpose_joints.iter().map(|&p| p + lift).collect();
+
+        // 2. The stick rig at these proportions.
+        let heads = stick_heads(&stick_of, &tpose_joints, &stick_rest);
+        let bones: Vec<RigBone> = (0..JOINT_COUNT)
+            .map(|j| {
+                let tail = match PRIMARY_CHILD[j] {
+                    Some(c) => heads[c],
+                    None => heads[j] + (stick_rest[j] - stick_rest[PARENTS[j].unwrap_or(0)]) * 0.3,
+                };
+                RigBone {
+                    parent: PARENTS[j],
+                    head: heads[j],
+                    tail,
+                    driver: Driver::Joint(j),
+                }
+            })
+            .collect();
+        // A rig joint's weight goes to its stick bone, or its nearest mapped ancestor's.
+        let bone_of: Vec<u16> = (0..joints_n)
+            .map(|k| {
+                let mut up = Some(k);
+                while let Some(a) = up {
+                    if let Some(j) = rig_of[a] {
+                        return j as u16;
+                    }
+                    up = skin.joints[a].parent;
+                }
+                0
+            })
+            .collect();
+        let weights = SkinWeights {
+            bones: JOINT_COUNT,
+            influences: influences
+                .iter()
+                .map(|inf| {
+                    let mut out: Vec<(u16, f64)> = Vec::new();
+                    for &(k, w) in inf.iter() {
+                        let b = bone_of[k as usize];
+                        match out.iter_mut().find(|(ob, _)| *ob == b) {
+                            Some(e) => e.1 += w,
+                            None => out.push((b, w)),
+                        }
+                    }
+                    out.sort_by_key(|(b, _)| *b);
+                    out
+                })
+                .collect(),
+        };
+        let (lo, hi) = crate::mesh::bounds(&tposed)
+            .ok_or_else(|| SynthError::Meshing("empty surface".into()))?;
+        Ok(RiggedCharacter {
+            name,
+            mesh: TriMesh {
+                positions: tposed,
+                triangles: surface.faces.clone(),
+            },
+            bind: surface.positions.clone(),
+            rig: Rig { bones },
+            weights,
+            height: hi.y - lo.y,
+        })
+    }
+
+    /// What [`Sequence::drive`](super::Sequence::drive) moves. A rigged character has no
+    /// shape parameters: its `beta` is the average body's ([`Beta::default`]) at its own
+    /// height.
+    pub fn driven(&self) -> Driven<'_> {
+        let beta = Beta {
+            height: self.height,
+            ..Beta::default()
+        };
+        Driven {
+            mesh: &self.mesh,
+            rig: &self.rig,
+            weights: &self.weights,
+            softness: None,
+            variant: "rigged",
+            height: self.height,
+            beta,
+        }
+    }
+}
+
+/// The nearest stick joint below `j` along its primary chain that the map names, with its
+/// rig joint.
+fn mapped_descendant(j: usize, stick_of: &[Option<usize>; JOINT_COUNT]) -> Option<(usize, usize)> {
+    let mut c = PRIMARY_CHILD[j];
+    while let Some(d) = c {
+        if let Some(k) = stick_of[d] {
+            return Some((d, k));
+        }
+        c = PRIMARY_CHILD[d];
+    }
+    None
+}
+
+/// Joint indices with every parent before its children; an error for a cycle.
+fn topological(skin: &ImportedSkin) -> Result<Vec<usize>, SynthError> {
+    let n = skin.joints.len();
+    let mut depth = vec![usize::MAX; n];
+    for k in 0..n {
+        let mut chain = vec![k];
+        let mut up = skin.joints[k].parent;
+        while let Some(p) = up {
+            if chain.len() > n {
+                return Err(SynthError::InvalidOption(
+                    "the skin's joints form a cycle".into(),
+                ));
+            }
+            chain.push(p);
+            up = skin.joints[p].parent;
+        }
+        depth[k] = chain.len();
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&k| depth[k]);
+    Ok(order)
+}
+
+/// Rest heads of the 22 stick joints: mapped joints at their rig joint; the others along
+/// their chain between a mapped ancestor and a mapped descendant, spaced like the stick
+/// figure's bones (or, below the last mapped joint, the stick figure's own offsets).
+fn stick_heads(
+    stick_of: &[Option<usize>; JOINT_COUNT],
+    joints: &[DVec3],
+    stick_rest: &[DVec3; JOINT_COUNT],
+) -> [DVec3; JOINT_COUNT] {
+    let mut heads = [DVec3::ZERO; JOINT_COUNT];
+    // Parents come before children in the stick figure's index order.
+    for j in 0..JOINT_COUNT {
+        if let Some(k) = stick_of[j] {
+            heads[j] = joints[k];
+            continue;
+        }
+        let p = PARENTS[j].unwrap_or(0);
+        let mut below = Some(j);
+        let mut target = None;
+        while let Some(d) = below {
+            if let Some(k) = stick_of[d] {
+                target = Some((d, joints[k]));
+                break;
+            }
+            below = PRIMARY_CHILD[d];
+        }
+        heads[j] = match target {
+            Some((d, at)) => {
+                // The chain p -> j -> ... -> d: j sits at the stick figure's share of it.
+                let first = (stick_rest[j] - stick_rest[p]).length();
+                let mut total = 0.0;
+                let mut c = d;
+                while c != p {
+                    let q = PARENTS[c].unwrap_or(0);
+                    total += (stick_rest[c] - stick_rest[q]).length();
+                    c = q;
+                }
+                let f = if total > 0.0 { first / total } else { 0.5 };
+                heads[p].lerp(at, f)
+            }
+            None => heads[p] + (stick_rest[j] - stick_rest[p]),
+        };
+    }
+    heads
+}
