@@ -133,19 +133,28 @@ impl WindowEncoder {
             .matmul(&w_j.t()?)?
             .broadcast_add(&time_part.narrow(0, 0, 1)?)?;
         let q = self.q.forward(&first)?;
-        let scale = 1.0 / (dh as f64).sqrt();
-        let mut heads = Vec::with_capacity(self.heads);
+        // Per head: g = A_k q (F, 9) and the time part of the scores c_k . q (F, W).
+        let mut g = Vec::with_capacity(self.heads);
+        let mut c = Vec::with_capacity(self.heads);
         for h in 0..self.heads {
             let q_h = q.narrow(1, h * dh, dh)?;
-            let (ak, ck) = (a_k.narrow(1, h * dh, dh)?, c_k.narrow(1, h * dh, dh)?);
+            g.push(q_h.matmul(&a_k.narrow(1, h * dh, dh)?.t()?)?);
+            c.push(q_h.matmul(&c_k.narrow(1, h * dh, dh)?.t()?)?);
+        }
+        let attended = jacobians.contiguous()?.apply_op3(
+            &Tensor::stack(&g, 0)?,
+            &Tensor::stack(&c, 0)?,
+            AttendFolded {
+                scale: 1.0 / (dh as f32).sqrt(),
+            },
+        )?;
+        let mut heads = Vec::with_capacity(self.heads);
+        for h in 0..self.heads {
+            let per_head = attended.get(h)?;
+            let attn = per_head.narrow(1, 0, w)?.contiguous()?;
+            let aj = per_head.narrow(1, w, nj)?.contiguous()?;
             let (av, cv) = (a_v.narrow(1, h * dh, dh)?, c_v.narrow(1, h * dh, dh)?);
-            // scores[f, t] = J[f, t] . (A_k q)[f] + c_k[t] . q[f]
-            let g = q_h.matmul(&ak.t()?)?;
-            let scores =
-                (jacobians.broadcast_mul(&g.unsqueeze(1)?)?.sum(2)? + q_h.matmul(&ck.t()?)?)?;
-            let attn = candle_nn::ops::softmax_last_dim(&(scores * scale)?)?;
             // out[f] = (sum_t a J)[f] A_v + (a c_v)[f]
-            let aj = jacobians.broadcast_mul(&attn.unsqueeze(2)?)?.sum(1)?;
             heads.push((aj.matmul(&av)? + attn.matmul(&cv)?)?);
         }
         let out = Tensor::cat(&heads, 1)?;
@@ -157,8 +166,86 @@ impl WindowEncoder {
     /// Output projection, residual connections, feed-forward and the two norms.
     fn finish(&self, first: &Tensor, attended: &Tensor) -> Result<Tensor> {
         let x = self.norm1.forward(&(first + self.o.forward(attended)?)?)?;
-        let y = self.ff2.forward(&self.ff1.forward(&x)?.relu()?)?;
+        let y = self.ff2.forward(&self.ff1.forward_relu(&x)?)?;
         self.norm2.forward(&(x + y)?)
+    }
+}
+
+/// The folded attention's per-face work in one pass (inference only): for every head `h`
+/// and face `f`, the scores `J[f, t] . g[h, f] + c[h, f, t]` over the window, their softmax
+/// `a` and the weighted sum `sum_t a_t J[f, t]`.
+///
+/// Inputs: Jacobians `(F, W, 9)`, `g (H, F, 9)`, `c (H, F, W)`, all contiguous f32. Output
+/// `(H, F, W + 9)`: the weights, then the weighted sum. As candle operations this was a
+/// broadcast product and two reductions over small axes (one across the window, which candle
+/// walks element by element): a third of the residual stage. Here it is one read of the
+/// Jacobians, in parallel over faces.
+#[derive(Debug, Clone, Copy)]
+struct AttendFolded {
+    scale: f32,
+}
+
+impl candle_core::CustomOp3 for AttendFolded {
+    fn name(&self) -> &'static str {
+        "attend_folded"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+        s3: &candle_core::CpuStorage,
+        l3: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        use rayon::prelude::*;
+        fn slice<'a>(s: &'a candle_core::CpuStorage, l: &candle_core::Layout) -> Result<&'a [f32]> {
+            match (s, l.contiguous_offsets()) {
+                (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(&d[a..b]),
+                _ => candle_core::bail!("attend_folded: inputs must be contiguous f32"),
+            }
+        }
+        let (j, g, c) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
+        let (f, w, nj) = l1.shape().dims3()?;
+        let (h, fg, ng) = l2.shape().dims3()?;
+        if (fg, ng) != (f, nj) || l3.shape().dims3()? != (h, f, w) {
+            candle_core::bail!(
+                "attend_folded: shapes {:?}, {:?}, {:?} do not match",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        let row = w + nj;
+        let mut out = vec![0f32; h * f * row];
+        out.par_chunks_mut(row).enumerate().for_each(|(i, o)| {
+            let (head, face) = (i / f, i % f);
+            let jf = &j[face * w * nj..(face + 1) * w * nj];
+            let gf = &g[(head * f + face) * nj..(head * f + face + 1) * nj];
+            let cf = &c[(head * f + face) * w..(head * f + face + 1) * w];
+            let (a, sum) = o.split_at_mut(w);
+            let mut max = f32::NEG_INFINITY;
+            for t in 0..w {
+                let jt = &jf[t * nj..(t + 1) * nj];
+                let dot: f32 = jt.iter().zip(gf).map(|(x, y)| x * y).sum();
+                a[t] = (dot + cf[t]) * self.scale;
+                max = max.max(a[t]);
+            }
+            let mut total = 0.0;
+            for v in a.iter_mut() {
+                *v = (*v - max).exp();
+                total += *v;
+            }
+            for (t, v) in a.iter_mut().enumerate() {
+                *v /= total;
+                let jt = &jf[t * nj..(t + 1) * nj];
+                for (s, x) in sum.iter_mut().zip(jt) {
+                    *s += *v * x;
+                }
+            }
+        });
+        Ok((candle_core::CpuStorage::F32(out), (h, f, row).into()))
     }
 }
 

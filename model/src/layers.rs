@@ -5,6 +5,18 @@
 //! of a broadcast: candle's backward of a broadcast over many rows is a strided reduction,
 //! which dominated training time on `T x F`-row inputs; the product's backward is a matrix
 //! product. At inference (nothing tracked) the plain broadcast add is a single pass.
+//!
+//! Also here, for inference only, two fused kernels that candle would run as separate passes
+//! over `T x F`-row tensors (tens of megabytes per pass on a 5k-face window): the bias and
+//! ReLU after a matrix product ([`Dense::forward_relu`]) and the ReLU of an outer sum
+//! ([`outer_sum_relu`]). While gradients are tracked both fall back to the plain operations,
+//! and so do debug builds ([`FUSED_KERNELS`]): there the kernels' loops are unoptimised while
+//! candle (a dependency) is built at full speed, so the plain operations are the faster path
+//! for the test suite. The unit tests below run the kernels themselves.
+
+/// Whether [`Dense::forward_relu`] and [`outer_sum_relu`] use the fused kernels at inference
+/// (release builds).
+pub const FUSED_KERNELS: bool = cfg!(not(debug_assertions));
 
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
@@ -73,6 +85,149 @@ impl Dense {
     }
 }
 
+impl Dense {
+    /// `relu(x W^T + b)`: at inference the bias and the ReLU are one pass over the product.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_relu_with(x, FUSED_KERNELS)
+    }
+
+    fn forward_relu_with(&self, x: &Tensor, fused: bool) -> Result<Tensor> {
+        let tracked = !fused
+            || self.weight.track_op()
+            || x.track_op()
+            || self.bias.as_ref().is_some_and(|b| b.track_op());
+        let Some(b) = self.bias.as_ref().filter(|_| !tracked) else {
+            return self.forward(x)?.relu();
+        };
+        let dims = x.dims().to_vec();
+        let input = *dims.last().unwrap_or(&0);
+        let rows = x.elem_count() / input.max(1);
+        let y = x.reshape((rows, input))?.matmul(&self.weight.t()?)?;
+        let y = y.apply_op2_no_bwd(b, &BiasRelu)?;
+        let mut out = dims;
+        if let Some(last) = out.last_mut() {
+            *last = self.weight.dim(0)?;
+        }
+        y.reshape(out)
+    }
+}
+
+/// `relu(face[f] + time[t])` for `face (F, w)` and `time (T, w)`, as `(T, F, w)`: the first
+/// layer of an MLP split into a per-face and a per-time part. One pass at inference.
+pub fn outer_sum_relu(face: &Tensor, time: &Tensor) -> Result<Tensor> {
+    outer_sum_relu_with(face, time, FUSED_KERNELS)
+}
+
+fn outer_sum_relu_with(face: &Tensor, time: &Tensor, fused: bool) -> Result<Tensor> {
+    if !fused || face.track_op() || time.track_op() {
+        return crate::outer_sum(face, time)?.relu();
+    }
+    time.contiguous()?
+        .apply_op2_no_bwd(&face.contiguous()?, &OuterSumRelu)
+}
+
+/// A vector of `len` values written in parallel, `chunk` at a time, by `fill(k, chunk_k)`,
+/// which must write every element of its chunk: the output of a fused kernel, without
+/// zeroing it first (zeroing was a sixth of the primary stage).
+pub(crate) fn par_fill(
+    len: usize,
+    chunk: usize,
+    fill: impl Fn(usize, &mut [std::mem::MaybeUninit<f32>]) + Sync,
+) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut out = Vec::with_capacity(len);
+    out.spare_capacity_mut()[..len]
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .for_each(|(k, c)| fill(k, c));
+    // SAFETY: the chunks cover `0..len` and `fill` writes every element of each.
+    unsafe { out.set_len(len) };
+    out
+}
+
+/// The f32 data of a contiguous CPU tensor.
+fn contiguous_f32<'a>(
+    op: &str,
+    s: &'a candle_core::CpuStorage,
+    l: &candle_core::Layout,
+) -> Result<&'a [f32]> {
+    match (s, l.contiguous_offsets()) {
+        (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(&d[a..b]),
+        _ => candle_core::bail!("{op}: inputs must be contiguous f32 tensors"),
+    }
+}
+
+/// `relu(y + b)` over the rows of `y (rows, n)`, `b (n)`.
+struct BiasRelu;
+
+impl candle_core::CustomOp2 for BiasRelu {
+    fn name(&self) -> &'static str {
+        "bias_relu"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (y, b) = (
+            contiguous_f32("bias_relu", s1, l1)?,
+            contiguous_f32("bias_relu", s2, l2)?,
+        );
+        let (rows, n) = l1.shape().dims2()?;
+        if b.len() != n {
+            candle_core::bail!("bias_relu: a bias of {} for rows of {n}", b.len());
+        }
+        let block = n * 256;
+        let out = par_fill(rows * n, block, |k, o| {
+            let y = &y[k * block..(k * block + o.len())];
+            for (o, y) in o.chunks_exact_mut(n).zip(y.chunks_exact(n)) {
+                for ((o, y), b) in o.iter_mut().zip(y).zip(b) {
+                    o.write((y + b).max(0.0));
+                }
+            }
+        });
+        Ok((candle_core::CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// `relu(face[f] + time[t])`: first argument `time (T, w)`, second `face (F, w)`.
+struct OuterSumRelu;
+
+impl candle_core::CustomOp2 for OuterSumRelu {
+    fn name(&self) -> &'static str {
+        "outer_sum_relu"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (time, face) = (
+            contiguous_f32("outer_sum_relu", s1, l1)?,
+            contiguous_f32("outer_sum_relu", s2, l2)?,
+        );
+        let ((t, w), (f, wf)) = (l1.shape().dims2()?, l2.shape().dims2()?);
+        if w != wf {
+            candle_core::bail!("outer_sum_relu: widths {w} and {wf} differ");
+        }
+        let out = par_fill(t * f * w, f * w, |k, o| {
+            let tk = &time[k * w..(k + 1) * w];
+            for (o, fr) in o.chunks_exact_mut(w).zip(face.chunks_exact(w)) {
+                for ((o, a), b) in o.iter_mut().zip(fr).zip(tk) {
+                    o.write((a + b).max(0.0));
+                }
+            }
+        });
+        Ok((candle_core::CpuStorage::F32(out), (t, f, w).into()))
+    }
+}
+
 impl Module for Dense {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let dims = x.dims().to_vec();
@@ -94,5 +249,61 @@ impl Module for Dense {
             *last = self.weight.dim(0)?;
         }
         y.reshape(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use std::collections::HashMap;
+
+    fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    #[test]
+    fn the_fused_kernels_equal_the_plain_operations() {
+        let d = Device::Cpu;
+        let tensors: HashMap<String, Tensor> = [
+            ("weight", Tensor::randn(0f32, 1.0, (7, 5), &d).unwrap()),
+            ("bias", Tensor::randn(0f32, 1.0, 7, &d).unwrap()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let dense = Dense::new(5, 7, VarBuilder::from_tensors(tensors, DType::F32, &d)).unwrap();
+        // More rows than one parallel block, and a leading batch dimension.
+        let x = Tensor::randn(0f32, 1.0, (3, 301, 5), &d).unwrap();
+        let fused = dense.forward_relu_with(&x, true).unwrap();
+        assert_eq!(fused.dims(), &[3, 301, 7]);
+        let plain = dense.forward(&x).unwrap().relu().unwrap();
+        assert!(max_abs_diff(&fused, &plain) < 1e-6);
+        // About half the values are clamped, so the ReLU is really applied.
+        let zeros = fused.eq(0f32).unwrap().to_dtype(DType::F32).unwrap();
+        let share = zeros.mean_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!((0.2..0.8).contains(&share), "{share}");
+
+        let face = Tensor::randn(0f32, 1.0, (11, 4), &d).unwrap();
+        let time = Tensor::randn(0f32, 1.0, (3, 4), &d).unwrap();
+        let fused = outer_sum_relu_with(&face, &time, true).unwrap();
+        let plain = face
+            .unsqueeze(0)
+            .unwrap()
+            .broadcast_add(&time.unsqueeze(1).unwrap())
+            .unwrap()
+            .relu()
+            .unwrap();
+        assert_eq!(fused.dims(), &[3, 11, 4]);
+        assert!(max_abs_diff(&fused, &plain) < 1e-6);
     }
 }

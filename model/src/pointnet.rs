@@ -34,7 +34,7 @@ impl PointNet {
     pub fn forward(&self, points: &Tensor) -> Result<(Tensor, Tensor)> {
         let mut h = points.clone();
         for l in &self.layers {
-            h = l.forward(&h)?.relu()?;
+            h = l.forward_relu(&h)?;
         }
         let local = self.out.forward(&h)?;
         let global = local.max_keepdim(0)?;

@@ -14,8 +14,7 @@
 //! instead of having to multiply its pose inputs with its `J_0` inputs itself, which a
 //! narrow ReLU MLP learns slowly.
 
-use crate::layers::Dense;
-use crate::outer_sum;
+use crate::layers::{Dense, outer_sum_relu};
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -72,9 +71,15 @@ impl PrimaryNet {
     pub fn forward(&self, face_part: &Tensor, poses: &Tensor, j0: &Tensor) -> Result<Tensor> {
         let (t, f) = (poses.dim(0)?, face_part.dim(0)?);
         let pose = self.pose_in.forward(poses)?;
-        let mut h = outer_sum(face_part, &pose)?.relu()?.reshape((t * f, ()))?;
+        let mut h = outer_sum_relu(face_part, &pose)?.reshape((t * f, ()))?;
         for l in &self.hidden {
-            h = l.forward(&h)?.relu()?;
+            h = l.forward_relu(&h)?;
+        }
+        let tracked = h.track_op() || self.out.weight().track_op();
+        if let (false, Some(bias)) = (tracked, self.out.bias()) {
+            // Inference: the last bias, `D J_0` and `+ J_0` in one pass.
+            let raw = h.matmul(&self.out.weight().t()?)?.reshape((t, f, 9))?;
+            return raw.apply_op3_no_bwd(bias, &j0.contiguous()?, &FinishOutput(self.output));
         }
         let delta = self.out.forward(&h)?.reshape((t, f, 9))?;
         let delta = match self.output {
@@ -104,12 +109,126 @@ pub fn left_multiply(d: &Tensor, j0: &Tensor) -> Result<Tensor> {
     out.expect("three terms").reshape((t, f, 9))
 }
 
+/// `J_0 + (raw + b)` or `J_0 + (raw + b) J_0` for `raw (T, F, 9)`, `b (9)`, `j0 (F, 9)`
+/// (row-major 3x3s): [`PrimaryNet::forward`]'s last step at inference, where as candle
+/// operations it was seven passes over `T x F x 9`.
+struct FinishOutput(PrimaryOutput);
+
+impl candle_core::CustomOp3 for FinishOutput {
+    fn name(&self) -> &'static str {
+        "primary_output"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+        s3: &candle_core::CpuStorage,
+        l3: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let data = |s: &'_ candle_core::CpuStorage, l: &candle_core::Layout| -> Result<Vec<f32>> {
+            match (s, l.contiguous_offsets()) {
+                (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(d[a..b].to_vec()),
+                _ => candle_core::bail!("primary_output: inputs must be contiguous f32"),
+            }
+        };
+        let raw = match (s1, l1.contiguous_offsets()) {
+            (candle_core::CpuStorage::F32(d), Some((a, b))) => &d[a..b],
+            _ => candle_core::bail!("primary_output: inputs must be contiguous f32"),
+        };
+        let (bias, j0) = (data(s2, l2)?, data(s3, l3)?);
+        let (t, f, nine) = l1.shape().dims3()?;
+        if nine != 9 || bias.len() != 9 || j0.len() != f * 9 {
+            candle_core::bail!(
+                "primary_output: shapes {:?}, {:?}, {:?} do not match",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        let mode = self.0;
+        let out = crate::layers::par_fill(t * f * 9, f * 9, |frame, o| {
+            let r = &raw[frame * f * 9..(frame + 1) * f * 9];
+            for ((o, r), j) in o
+                .chunks_exact_mut(9)
+                .zip(r.chunks_exact(9))
+                .zip(j0.chunks_exact(9))
+            {
+                let d: [f32; 9] = std::array::from_fn(|k| r[k] + bias[k]);
+                for row in 0..3 {
+                    for col in 0..3 {
+                        let v = match mode {
+                            PrimaryOutput::Additive => d[3 * row + col],
+                            PrimaryOutput::LeftMultiplied => {
+                                (0..3).map(|k| d[3 * row + k] * j[3 * k + col]).sum::<f32>()
+                            }
+                        };
+                        o[3 * row + col].write(j[3 * row + col] + v);
+                    }
+                }
+            }
+        });
+        Ok((candle_core::CpuStorage::F32(out), (t, f, 9).into()))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::poisson::{mat3_from_row_major, mat3_to_row_major};
     use candle_core::Device;
     use glam::{DMat3, DVec3};
+
+    #[test]
+    fn the_fused_output_at_inference_equals_the_training_graph() {
+        let d = Device::Cpu;
+        for output in [PrimaryOutput::Additive, PrimaryOutput::LeftMultiplied] {
+            let varmap = candle_nn::VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &d);
+            let tracked = PrimaryNet::new(12, 6, [8, 8, 4], output, vb).unwrap();
+            // The last layer starts at zero; give every variable random values.
+            let mut plain = std::collections::HashMap::new();
+            for (name, var) in varmap.data().lock().unwrap().iter() {
+                let value = Tensor::randn(0f32, 0.5, var.dims(), &d).unwrap();
+                var.set(&value).unwrap();
+                plain.insert(name.clone(), value);
+            }
+            let vb = VarBuilder::from_tensors(plain, candle_core::DType::F32, &d);
+            let untracked = PrimaryNet::new(12, 6, [8, 8, 4], output, vb).unwrap();
+            let inputs = Tensor::randn(0f32, 1.0, (5, 12), &d).unwrap();
+            let poses = Tensor::randn(0f32, 1.0, (3, 6), &d).unwrap();
+            let j0 = Tensor::randn(0f32, 1.0, (5, 9), &d).unwrap();
+            let a = tracked
+                .forward(&tracked.face_part(&inputs).unwrap(), &poses, &j0)
+                .unwrap();
+            let b = untracked
+                .forward(&untracked.face_part(&inputs).unwrap(), &poses, &j0)
+                .unwrap();
+            assert_eq!(b.dims(), &[3, 5, 9]);
+            let diff = (a - &b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(diff < 1e-5, "{output:?}: {diff}");
+            assert!(
+                b.abs()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+                    > 1.0
+            );
+        }
+    }
 
     #[test]
     fn left_multiply_is_the_matrix_product_per_frame_and_face() {

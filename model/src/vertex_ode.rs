@@ -73,7 +73,7 @@ impl VertexOde {
                 .broadcast_add(&pose.narrow(0, k, 1)?)?
                 .relu()?;
             for l in &self.hidden {
-                h = l.forward(&h)?.relu()?;
+                h = l.forward_relu(&h)?;
             }
             x = (x + (self.out.forward(&h)? * dt)?)?;
             states.push(x.clone());
