@@ -330,9 +330,13 @@ fn switching_motion_blends_without_a_jump() {
         .world()
         .resource::<Messages<MotionSwitched>>()
         .get_cursor();
-    // Steady playback first: the largest move between two ticks the clip itself makes.
+    // Moves are measured per motion frame (the mesh's move over the playhead's advance since
+    // the mesh last moved), so how fast the app happens to tick does not enter: a tick that
+    // covers two frames moves twice as far.
+    let playhead = |app: &App| app.world().get::<MotionPlayer>(player).unwrap().time * 30.0;
+    // Steady playback first: the fastest the clip itself moves the mesh.
     let mut steady = 0.0f32;
-    let mut previous: Option<Vec<[f32; 3]>> = None;
+    let mut previous: Option<(Vec<[f32; 3]>, f64)> = None;
     let mut shown = 0;
     run_until(
         &mut app,
@@ -341,11 +345,16 @@ fn switching_motion_blends_without_a_jump() {
         |app| {
             let now = positions(app, character);
             if stats(app, character).windows_computed >= 1 {
-                if let Some(p) = &previous {
-                    steady = steady.max(max_distance(&now, p));
+                match &previous {
+                    Some((p, _)) if *p == now => {}
+                    Some((p, at)) => {
+                        let frames = (playhead(app) - at).max(1e-3) as f32;
+                        steady = steady.max(max_distance(&now, p) / frames);
+                        previous = Some((now, playhead(app)));
+                        shown += 1;
+                    }
+                    None => previous = Some((now, playhead(app))),
                 }
-                previous = Some(now);
-                shown += 1;
             }
             shown > 60
         },
@@ -355,8 +364,9 @@ fn switching_motion_blends_without_a_jump() {
         .unwrap()
         .switch(jacks.clone());
     let before = positions(&app, character);
-    let mut jumps = Vec::new();
-    let mut previous = before.clone();
+    // Per move after the switch: distance per motion frame.
+    let mut speeds = Vec::new();
+    let mut previous = (before.clone(), playhead(&app));
     let mut ticks = 0;
     run_until(
         &mut app,
@@ -364,24 +374,27 @@ fn switching_motion_blends_without_a_jump() {
         "the new motion",
         |app| {
             let now = positions(app, character);
-            jumps.push(max_distance(&now, &previous));
-            previous = now;
+            if now != previous.0 {
+                let frames = (playhead(app) - previous.1).max(1e-3) as f32;
+                speeds.push(max_distance(&now, &previous.0) / frames);
+                previous = (now, playhead(app));
+            }
             let messages = app.world().resource::<Messages<MotionSwitched>>();
             switched.extend(cursor.read(messages).map(|m| m.entity));
             ticks += 1;
             stats(app, character).windows_computed >= 4 && ticks > 60
         },
     );
-    let worst = jumps.iter().copied().fold(0.0f32, f32::max);
+    let worst = speeds.iter().copied().fold(0.0f32, f32::max);
     // The new clip's own motion, well after the blend.
-    let steady = jumps[jumps.len() - 20..]
+    let steady = speeds[speeds.len() - 20..]
         .iter()
         .copied()
         .fold(steady, f32::max);
     let after = positions(&app, character);
     let change = max_distance(&after, &before);
     eprintln!(
-        "steady {steady}, switch worst {worst}, overall change {change}; {:?}",
+        "steady {steady} m/frame, switch worst {worst} m/frame, overall change {change}; {:?}",
         stats(&app, character)
     );
     assert_eq!(switched, vec![character]);
@@ -389,7 +402,7 @@ fn switching_motion_blends_without_a_jump() {
     let blend = 6.0;
     assert!(
         worst <= (2.0 * steady).max(1.6 * change / blend),
-        "a jump of {worst} m (steady {steady}, change {change})"
+        "a jump of {worst} m per frame (steady {steady}, change {change})"
     );
     assert_eq!(stats(&app, character).switches, 1);
 }
