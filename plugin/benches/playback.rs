@@ -129,6 +129,15 @@ fn main_thread_cost(characters: usize) {
     );
 }
 
+/// Stalls and skips over all characters so far.
+fn count_stalls(app: &App) -> (u64, u64) {
+    app.world()
+        .resource::<TemporalJacobianStats>()
+        .characters
+        .values()
+        .fold((0, 0), |a, s| (a.0 + s.stalls, a.1 + s.skips))
+}
+
 fn real_time(characters: usize, workers: usize) -> (bool, String) {
     // 12 * 20^2 = 4800 faces.
     let mesh = shapes::cube_sphere(20, 0.5);
@@ -139,6 +148,16 @@ fn real_time(characters: usize, workers: usize) -> (bool, String) {
     }) {
         return (false, "not ready".into());
     }
+    // Settle first: the characters got their first windows one after another, so the last
+    // ones start with little buffered; stalls while they catch up are counted apart.
+    let warm = count_stalls(&app);
+    let settle = Instant::now();
+    while settle.elapsed() < Duration::from_secs(5) {
+        let t = Instant::now();
+        app.update();
+        std::thread::sleep(Duration::from_secs_f64(1.0 / 60.0).saturating_sub(t.elapsed()));
+    }
+    let settling = count_stalls(&app).0 - warm.0;
     let before: Vec<(u64, u64)> = {
         let stats = app.world().resource::<TemporalJacobianStats>();
         stats
@@ -175,9 +194,9 @@ fn real_time(characters: usize, workers: usize) -> (bool, String) {
     (
         ok,
         format!(
-            "{characters} x {} faces, {workers} workers: {ticks} ticks in 15 s, stall rate {:.1}%, \
-             {skips} skips, {:.0} ms per 32-frame window (real time needs under {:.0} ms per \
-             window per worker share)",
+            "{characters} x {} faces, {workers} workers: {settling} stalls while settling (5 s), \
+             then {ticks} ticks in 15 s, stall rate {:.1}%, {skips} skips, {:.0} ms per 32-frame \
+             window (real time needs under {:.0} ms per window per worker share)",
             mesh.triangles.len(),
             100.0 * rate,
             compute * 1e3,
@@ -187,6 +206,8 @@ fn real_time(characters: usize, workers: usize) -> (bool, String) {
 }
 
 fn main() {
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { bevy_trj::prefer_parallel_characters() };
     let quick = std::env::args().any(|a| a == "--quick");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("machine: {cores} cores");
