@@ -50,12 +50,105 @@ impl ResidualOde {
 }
 
 /// Explicit Euler over a window: states `(T, F, 9)` before each step and the carry into the
-/// next window `(F, 9)`.
+/// next window `(F, 9)`. At inference one pass over the velocities ([`EulerSteps`]); while
+/// gradients are tracked, candle's cumulative sum.
 pub fn integrate(velocity: &Tensor, carry: &Tensor, dt: f64) -> Result<(Tensor, Tensor)> {
+    if !(velocity.track_op() || carry.track_op()) {
+        let t = velocity.dim(0)?;
+        let all = velocity
+            .contiguous()?
+            .apply_op2_no_bwd(&carry.contiguous()?, &EulerSteps { dt: dt as f32 })?;
+        return Ok((all.narrow(0, 0, t)?, all.get(t)?));
+    }
     let inclusive = (velocity.cumsum(0)? * dt)?;
     let exclusive = (&inclusive - (velocity * dt)?)?;
     let states = exclusive.broadcast_add(&carry.unsqueeze(0)?)?;
     let last = inclusive.dim(0)? - 1;
     let next = (inclusive.get(last)? + carry)?;
     Ok((states, next))
+}
+
+/// `x_0 = carry`, `x_{k+1} = x_k + dt v_k`: inputs `v (T, F, n)` and `carry (F, n)`, output
+/// `(T + 1, F, n)` (the `T` states before each step, then the carry into the next window).
+/// Candle's cumulative sum is a triangular matrix product over time plus copies, ten times
+/// slower at this shape.
+struct EulerSteps {
+    dt: f32,
+}
+
+impl candle_core::CustomOp2 for EulerSteps {
+    fn name(&self) -> &'static str {
+        "euler_steps"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let slice = |s: &'_ candle_core::CpuStorage, l: &candle_core::Layout| -> Result<Vec<f32>> {
+            match (s, l.contiguous_offsets()) {
+                (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(d[a..b].to_vec()),
+                _ => candle_core::bail!("euler_steps: inputs must be contiguous f32"),
+            }
+        };
+        let (t, f, n) = l1.shape().dims3()?;
+        if l2.shape().dims2()? != (f, n) {
+            candle_core::bail!(
+                "euler_steps: a carry of {:?} for velocities of {:?}",
+                l2.shape(),
+                l1.shape()
+            );
+        }
+        let v = match (s1, l1.contiguous_offsets()) {
+            (candle_core::CpuStorage::F32(d), Some((a, b))) => &d[a..b],
+            _ => candle_core::bail!("euler_steps: inputs must be contiguous f32"),
+        };
+        let mut out = Vec::with_capacity((t + 1) * f * n);
+        out.extend(slice(s2, l2)?);
+        for k in 0..t {
+            let (done, step) = (k * f * n, &v[k * f * n..(k + 1) * f * n]);
+            for i in 0..f * n {
+                let x = out[done + i] + self.dt * step[i];
+                out.push(x);
+            }
+        }
+        Ok((candle_core::CpuStorage::F32(out), (t + 1, f, n).into()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    #[test]
+    fn the_one_pass_euler_steps_equal_the_cumulative_sum() {
+        let d = Device::Cpu;
+        let v = Tensor::randn(0f32, 1.0, (5, 7, 9), &d).unwrap();
+        let carry = Tensor::randn(0f32, 1.0, (7, 9), &d).unwrap();
+        let (states, next) = integrate(&v, &carry, 0.25).unwrap();
+        // A tracked carry takes candle's path.
+        let tracked = Var::from_tensor(&carry).unwrap();
+        let (want_states, want_next) = integrate(&v, tracked.as_tensor(), 0.25).unwrap();
+        let diff = |a: &Tensor, b: &Tensor| {
+            (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        assert_eq!(states.dims(), &[5, 7, 9]);
+        assert!(diff(&states, &want_states) < 1e-5);
+        assert!(diff(&next, &want_next) < 1e-5);
+        // The first state is the carry: J^R restarts from it at a window boundary.
+        assert!(diff(&states.get(0).unwrap(), &carry) == 0.0);
+    }
 }
