@@ -200,12 +200,7 @@ impl candle_core::CustomOp3 for AttendFolded {
         l3: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         use rayon::prelude::*;
-        fn slice<'a>(s: &'a candle_core::CpuStorage, l: &candle_core::Layout) -> Result<&'a [f32]> {
-            match (s, l.contiguous_offsets()) {
-                (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(&d[a..b]),
-                _ => candle_core::bail!("attend_folded: inputs must be contiguous f32"),
-            }
-        }
+        let slice = |s, l| crate::layers::contiguous_f32("attend_folded", s, l);
         let (j, g, c) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
         let (f, w, nj) = l1.shape().dims3()?;
         let (h, fg, ng) = l2.shape().dims3()?;

@@ -145,8 +145,9 @@ pub(crate) fn par_fill(
     out
 }
 
-/// The f32 data of a contiguous CPU tensor.
-fn contiguous_f32<'a>(
+/// The f32 data of a contiguous CPU tensor (the inputs of a fused kernel); `op` names the
+/// kernel in the error.
+pub(crate) fn contiguous_f32<'a>(
     op: &str,
     s: &'a candle_core::CpuStorage,
     l: &candle_core::Layout,

@@ -128,16 +128,8 @@ impl candle_core::CustomOp3 for FinishOutput {
         s3: &candle_core::CpuStorage,
         l3: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        let data = |s: &'_ candle_core::CpuStorage, l: &candle_core::Layout| -> Result<Vec<f32>> {
-            match (s, l.contiguous_offsets()) {
-                (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(d[a..b].to_vec()),
-                _ => candle_core::bail!("primary_output: inputs must be contiguous f32"),
-            }
-        };
-        let raw = match (s1, l1.contiguous_offsets()) {
-            (candle_core::CpuStorage::F32(d), Some((a, b))) => &d[a..b],
-            _ => candle_core::bail!("primary_output: inputs must be contiguous f32"),
-        };
+        let data = |s, l| crate::layers::contiguous_f32("primary_output", s, l);
+        let raw = data(s1, l1)?;
         let (bias, j0) = (data(s2, l2)?, data(s3, l3)?);
         let (t, f, nine) = l1.shape().dims3()?;
         if nine != 9 || bias.len() != 9 || j0.len() != f * 9 {

@@ -88,12 +88,7 @@ impl candle_core::CustomOp2 for EulerSteps {
         s2: &candle_core::CpuStorage,
         l2: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        let slice = |s: &'_ candle_core::CpuStorage, l: &candle_core::Layout| -> Result<Vec<f32>> {
-            match (s, l.contiguous_offsets()) {
-                (candle_core::CpuStorage::F32(d), Some((a, b))) => Ok(d[a..b].to_vec()),
-                _ => candle_core::bail!("euler_steps: inputs must be contiguous f32"),
-            }
-        };
+        let slice = |s, l| crate::layers::contiguous_f32("euler_steps", s, l);
         let (t, f, n) = l1.shape().dims3()?;
         if l2.shape().dims2()? != (f, n) {
             candle_core::bail!(
@@ -102,12 +97,9 @@ impl candle_core::CustomOp2 for EulerSteps {
                 l1.shape()
             );
         }
-        let v = match (s1, l1.contiguous_offsets()) {
-            (candle_core::CpuStorage::F32(d), Some((a, b))) => &d[a..b],
-            _ => candle_core::bail!("euler_steps: inputs must be contiguous f32"),
-        };
+        let v = slice(s1, l1)?;
         let mut out = Vec::with_capacity((t + 1) * f * n);
-        out.extend(slice(s2, l2)?);
+        out.extend_from_slice(slice(s2, l2)?);
         for k in 0..t {
             let (done, step) = (k * f * n, &v[k * f * n..(k + 1) * f * n]);
             for i in 0..f * n {
