@@ -1,4 +1,5 @@
-//! `trj inspect` end to end: the report on a real mesh, and a non-zero exit with the reason.
+//! The `trj` tool end to end: `inspect` reports a mesh and exits non-zero with the reason on bad
+//! input; `proxy` measures the error a proxy adds on the shipped artist-rigged character.
 
 use std::process::Command;
 
@@ -52,4 +53,41 @@ fn inspect_fails_clearly_on_bad_input() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read"));
+}
+
+#[test]
+fn proxy_measures_the_error_it_adds_on_an_artist_rigged_character() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = trj()
+        .current_dir(&root)
+        .args([
+            "proxy",
+            "--rigged",
+            "assets/avatars/CesiumMan.glb",
+            "--budgets",
+            "2000",
+            "--frames",
+            "40",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("CesiumMan (its own skin) of 4672 faces"),
+        "{text}"
+    );
+    // | budget | proxy faces | build | transfer | added v2v (cm) | ...
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("| 2000 |"))
+        .unwrap_or_else(|| panic!("no row for the budget in\n{text}"));
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert_eq!(cells[2], "2000", "{row}");
+    let added: f64 = cells[5].parse().unwrap();
+    assert!(added > 0.0 && added < 0.3, "added v2v {added} cm: {row}");
 }

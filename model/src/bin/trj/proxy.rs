@@ -2,6 +2,8 @@
 //! error the wrap deformer adds. A generated body of `--faces` faces walks a clip; for each
 //! budget the ground truth of the proxy's vertices is carried back to the full surface and
 //! compared with the full ground truth (the error the proxy adds to a perfect prediction).
+//! With `--rigged FILE` an artist-rigged character (CesiumMan) takes the generated body's
+//! place, driven with its own skin (`synth::rigged`): a real mesh instead of a generated one.
 //! With `--model`, preparing the character and one window are timed on the proxy and, for
 //! reference, on the full surface.
 
@@ -13,12 +15,15 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 use trj::inference::Animator;
+use trj::mesh::TriMesh;
 use trj::mesh::{PrepareOptions, Surface};
 use trj::model::TrjModel;
 use trj::motion::{ImportOptions, retarget::import_bvh_file};
 use trj::proxy::{Proxy, transfer_error};
 use trj::synth::sequence::SequenceIds;
-use trj::synth::{Body, BodyOptions, Sequence, SequenceOptions, Variant, body::sample_beta};
+use trj::synth::{
+    Body, BodyOptions, RiggedCharacter, Sequence, SequenceOptions, Variant, body::sample_beta,
+};
 
 /// Arguments of `trj proxy`.
 #[derive(Debug, ClapArgs)]
@@ -38,6 +43,10 @@ pub struct Args {
     /// Body shape seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Measure on this skinned glTF character (e.g. `assets/avatars/CesiumMan.glb`) instead
+    /// of a generated body (`--faces` and `--seed` are then unused).
+    #[arg(long)]
+    pub rigged: Option<PathBuf>,
     /// Weights to time preparation and one window with (none: geometry only).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -73,32 +82,49 @@ fn time_model(
 
 /// Runs `trj proxy`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let start = Instant::now();
-    let body = Body::generate(&BodyOptions {
-        beta: sample_beta(args.seed, 0),
-        variant: Variant::Human,
-        faces: args.faces,
-    })?;
-    eprintln!(
-        "body: {} faces, {} vertices, generated in {:.1} s",
-        body.mesh.triangles.len(),
-        body.mesh.positions.len(),
-        seconds(start)
-    );
     let motion = import_bvh_file(&args.clip, &ImportOptions::default())
         .with_context(|| format!("importing {}", args.clip.display()))?
         .motion;
     let motion = motion.trim_frames(0, motion.len().min(args.frames))?;
-    let ids = SequenceIds {
-        body: format!("seed{}", args.seed),
+    let ids = |body: String| SequenceIds {
+        body,
         clip: args.clip.display().to_string(),
         category: "proxy".into(),
         split: "test".into(),
     };
     let start = Instant::now();
-    let seq = Sequence::simulate(&body, &motion, ids, &SequenceOptions::default())?;
+    let (mesh, seq, what): (TriMesh, Sequence, String) = match &args.rigged {
+        Some(file) => {
+            let character = RiggedCharacter::load(file, None)
+                .with_context(|| format!("preparing {}", file.display()))?;
+            let seq = Sequence::drive(
+                &character.driven(),
+                &motion,
+                ids(character.name.clone()),
+                &SequenceOptions::default(),
+            )?;
+            let what = format!("{} (its own skin)", character.name);
+            (character.mesh, seq, what)
+        }
+        None => {
+            let body = Body::generate(&BodyOptions {
+                beta: sample_beta(args.seed, 0),
+                variant: Variant::Human,
+                faces: args.faces,
+            })?;
+            let seq = Sequence::simulate(
+                &body,
+                &motion,
+                ids(format!("seed{}", args.seed)),
+                &SequenceOptions::default(),
+            )?;
+            (body.mesh, seq, "Body".to_string())
+        }
+    };
     eprintln!(
-        "ground truth: {} frames in {:.1} s",
+        "{what}: {} faces, {} vertices; ground truth of {} frames in {:.1} s",
+        mesh.triangles.len(),
+        mesh.positions.len(),
         seq.frames(),
         seconds(start)
     );
@@ -107,7 +133,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ..PrepareOptions::default()
     };
     let start = Instant::now();
-    let full = Surface::prepare(&body.mesh, &options)?;
+    let full = Surface::prepare(&mesh, &options)?;
     let weld = seconds(start);
     let frames: Vec<Vec<DVec3>> = (0..seq.frames())
         .step_by(4)
@@ -132,7 +158,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut table = String::new();
     writeln!(
         table,
-        "Body of {} faces ({} vertices), clip {} ({} frames measured); weld {:.3} s.\n",
+        "{what} of {} faces ({} vertices), clip {} ({} frames measured); weld {:.3} s.\n",
         full.faces.len(),
         full.positions.len(),
         args.clip.file_name().unwrap_or_default().to_string_lossy(),
