@@ -277,18 +277,8 @@ fn attend_sums(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tenso
 #[cfg(test)]
 mod attend_tests {
     use super::*;
+    use crate::max_abs_diff;
     use candle_core::Device;
-
-    fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap()
-    }
 
     #[test]
     fn both_formulations_of_attention_agree() {

@@ -44,3 +44,17 @@ pub mod vertex_ode;
 pub mod wks;
 
 pub(crate) use model::outer_sum;
+
+/// The largest absolute difference between two tensors of one shape (unit tests comparing
+/// two ways of computing the same thing).
+#[cfg(test)]
+pub(crate) fn max_abs_diff(a: &candle_core::Tensor, b: &candle_core::Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar()
+        .unwrap()
+}

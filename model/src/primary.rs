@@ -199,16 +199,7 @@ mod tests {
                 .forward(&untracked.face_part(&inputs).unwrap(), &poses, &j0)
                 .unwrap();
             assert_eq!(b.dims(), &[3, 5, 9]);
-            let diff = (a - &b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let diff = crate::max_abs_diff(&a, &b);
             assert!(diff < 1e-5, "{output:?}: {diff}");
             assert!(
                 b.abs()

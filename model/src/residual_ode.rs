@@ -125,18 +125,7 @@ mod tests {
         // A tracked carry takes candle's path.
         let tracked = Var::from_tensor(&carry).unwrap();
         let (want_states, want_next) = integrate(&v, tracked.as_tensor(), 0.25).unwrap();
-        let diff = |a: &Tensor, b: &Tensor| {
-            (a - b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        };
+        let diff = crate::max_abs_diff;
         assert_eq!(states.dims(), &[5, 7, 9]);
         assert!(diff(&states, &want_states) < 1e-5);
         assert!(diff(&next, &want_next) < 1e-5);
