@@ -99,16 +99,24 @@ impl Dense {
         let Some(b) = self.bias.as_ref().filter(|_| !tracked) else {
             return self.forward(x)?.relu();
         };
-        let dims = x.dims().to_vec();
+        self.over_rows(x, |y, _| y.apply_op2_no_bwd(b, &BiasRelu))
+    }
+
+    /// `finish(x W^T, rows)` with `x` flattened to rows of its last dimension, and the
+    /// result given `x`'s leading dimensions back.
+    fn over_rows(
+        &self,
+        x: &Tensor,
+        finish: impl FnOnce(Tensor, usize) -> Result<Tensor>,
+    ) -> Result<Tensor> {
+        let mut dims = x.dims().to_vec();
         let input = *dims.last().unwrap_or(&0);
         let rows = x.elem_count() / input.max(1);
-        let y = x.reshape((rows, input))?.matmul(&self.weight.t()?)?;
-        let y = y.apply_op2_no_bwd(b, &BiasRelu)?;
-        let mut out = dims;
-        if let Some(last) = out.last_mut() {
+        let y = finish(x.reshape((rows, input))?.matmul(&self.weight.t()?)?, rows)?;
+        if let Some(last) = dims.last_mut() {
             *last = self.weight.dim(0)?;
         }
-        y.reshape(out)
+        y.reshape(dims)
     }
 }
 
@@ -231,25 +239,16 @@ impl candle_core::CustomOp2 for OuterSumRelu {
 
 impl Module for Dense {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let input = *dims.last().unwrap_or(&0);
-        let rows = x.elem_count() / input.max(1);
-        let flat = x.reshape((rows, input))?;
-        let mut y = flat.matmul(&self.weight.t()?)?;
-        if let Some(b) = &self.bias {
-            y = if self.weight.track_op() || b.track_op() || x.track_op() {
+        self.over_rows(x, |y, rows| {
+            let Some(b) = &self.bias else { return Ok(y) };
+            if self.weight.track_op() || b.track_op() || x.track_op() {
                 // Training: a rank-1 product, whose backward is fast (see the module docs).
                 let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
-                (y + ones.matmul(&b.unsqueeze(0)?)?)?
+                y + ones.matmul(&b.unsqueeze(0)?)?
             } else {
-                y.broadcast_add(b)?
-            };
-        }
-        let mut out = dims;
-        if let Some(last) = out.last_mut() {
-            *last = self.weight.dim(0)?;
-        }
-        y.reshape(out)
+                y.broadcast_add(b)
+            }
+        })
     }
 }
 
