@@ -24,7 +24,8 @@ use faer::sparse::linalg::cholesky::{
 use faer::{Conj, MatMut, Par, Side};
 use glam::{DMat3, DVec3};
 
-/// Right-hand sides solved together (measured best on 10k-vertex meshes: 12, four frames).
+/// Right-hand sides one thread solves together (measured best on 10k-vertex meshes: 12, four
+/// frames).
 pub const SOLVE_BLOCK: usize = 12;
 
 /// A sparse symmetric positive-definite factorisation `A = L L^T` (fill-reducing ordering).
@@ -77,24 +78,51 @@ impl SparseCholesky {
         self.values.len()
     }
 
-    /// Solves `A X = B` in place for every column of `rhs`.
+    /// Solves `A X = B` in place for every column of `rhs`: with several threads, the
+    /// columns split between them, each block solved on one thread.
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>) {
-        let par = parallelism(self.dim(), rhs.ncols());
+        let threads = if self.dim() * rhs.ncols() >= 200_000 {
+            rayon::current_num_threads()
+        } else {
+            1
+        };
+        self.solve_split(rhs, threads);
+    }
+
+    fn solve_split(&self, rhs: MatMut<'_, f64>, threads: usize) {
+        let cols = rhs.ncols();
+        if threads <= 1 || cols < 2 {
+            return self.solve_sequential(rhs);
+        }
+        let half = threads / 2;
+        let (left, right) = rhs.split_at_col_mut(cols * half / threads);
+        rayon::join(
+            || self.solve_split(left, half),
+            || self.solve_split(right, threads - half),
+        );
+    }
+
+    fn solve_sequential(&self, mut rhs: MatMut<'_, f64>) {
         let mut mem = MemBuffer::new(
             self.symbolic
-                .solve_in_place_scratch::<f64>(rhs.ncols(), par),
+                .solve_in_place_scratch::<f64>(SOLVE_BLOCK.min(rhs.ncols()), Par::Seq),
         );
-        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-            Conj::No,
-            rhs,
-            par,
-            MemStack::new(&mut mem),
-        );
+        let llt = LltRef::new(&self.symbolic, &self.values);
+        let mut start = 0;
+        while start < rhs.ncols() {
+            let n = SOLVE_BLOCK.min(rhs.ncols() - start);
+            llt.solve_in_place_with_conj(
+                Conj::No,
+                rhs.as_mut().subcols_mut(start, n),
+                Par::Seq,
+                MemStack::new(&mut mem),
+            );
+            start += n;
+        }
     }
 }
 
-/// Measured on this project's meshes: the supernodal solve gains nothing from threads at
-/// these sizes (callers parallelise across characters instead).
+/// The factorisation's parallelism: threads only for large systems.
 fn parallelism(dim: usize, rhs: usize) -> Par {
     if dim * rhs >= 200_000 {
         Par::rayon(0)

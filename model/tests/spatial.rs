@@ -49,6 +49,34 @@ fn round_trip(surface: &Surface) -> (f64, f64) {
 }
 
 #[test]
+fn a_window_of_frames_at_once_equals_one_frame_at_a_time() {
+    // 2,562 vertices x 96 right-hand sides: large enough that the columns split across
+    // threads (where there are several).
+    let surface = prepared(&shapes::icosphere(4, 1.0));
+    let solver =
+        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+    let op = JacobianOperator::new(&surface.positions, &surface.faces);
+    let frames: Vec<Vec<DVec3>> = (0..32)
+        .map(|k| {
+            let s = 1.0 + 0.02 * k as f64;
+            surface.positions.iter().map(|&p| deform(p * s)).collect()
+        })
+        .collect();
+    let jacobians: Vec<DMat3> = frames.iter().flat_map(|x| op.jacobians(x)).collect();
+    let centroids: Vec<DVec3> = frames.iter().map(|x| solver.centroid(x)).collect();
+    let together = solver.solve_frames(&jacobians, &centroids);
+    let v = surface.positions.len();
+    for (k, target) in frames.iter().enumerate() {
+        let f = surface.faces.len();
+        let alone = solver.solve(&jacobians[k * f..(k + 1) * f], centroids[k]);
+        for (i, (a, b)) in alone.iter().zip(&together[k * v..(k + 1) * v]).enumerate() {
+            assert!(a.distance(*b) < 1e-12, "frame {k} vertex {i}");
+        }
+        assert!(alone[0].distance(target[0]) < 1e-6, "frame {k} round trip");
+    }
+}
+
+#[test]
 fn jacobians_of_a_smooth_deformation_integrate_back_exactly() {
     let surface = prepared(&shapes::icosphere(3, 1.0));
     let (rel, _) = round_trip(&surface);
