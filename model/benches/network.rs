@@ -42,12 +42,15 @@ fn matmul_rate(m: usize, k: usize, n: usize, runs: usize) -> f64 {
 }
 
 fn main() {
+    // SAFETY: no other thread exists yet.
+    unsafe { trj::threads::prefer_rayon_threads() };
     let quick = std::env::args().any(|a| a == "--quick");
     let runs = if quick { 1 } else { 5 };
     let device = Device::Cpu;
     println!(
-        "threads: {} (candle), {} cores",
+        "threads: {} (rayon: matrix products and face chunks), CANDLE_NUM_THREADS={}, {} cores",
         candle_core::utils::get_num_threads(),
+        std::env::var("CANDLE_NUM_THREADS").unwrap_or_default(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
     let peak = matmul_rate(2048, 2048, 2048, runs.max(3));

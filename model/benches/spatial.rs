@@ -26,6 +26,8 @@ fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
+    // SAFETY: no other thread exists yet.
+    unsafe { trj::threads::prefer_rayon_threads() };
     // `cargo bench` passes `--bench`; a name filter may follow.
     let quick = std::env::args().any(|a| a == "--quick");
     println!("threads: {}", rayon::current_num_threads());

@@ -17,7 +17,9 @@
 //!   VertexODE baseline [`vertex_ode`];
 //! - [`inference`]: the engine's API (prepare once, then window after window), with
 //!   [`proxy`] standing in for dense surfaces: a decimated copy and the wrap deformer that
-//!   carries its motion back to every vertex.
+//!   carries its motion back to every vertex;
+//! - [`threads`]: how inference shares the cores (call [`threads::prefer_rayon_threads`] at
+//!   the top of `main`).
 //!
 //! Conventions (units, axes, face frames) are those of the project's design notes: metres,
 //! Y up, characters face +Z, feet on `y = 0`.
@@ -39,6 +41,7 @@ pub mod primary;
 pub mod proxy;
 pub mod residual_ode;
 pub mod synth;
+pub mod threads;
 pub mod train;
 pub mod vertex_ode;
 pub mod wks;

@@ -25,6 +25,45 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
+/// Faces per chunk (at most) when inference runs a per-face stage chunk by chunk
+/// ([`over_face_chunks`]): a chunk's widest activation, `32 x 512 x 64` floats, is 4 MiB.
+/// 512 to 1,024 measured alike on 4,800 and 10,000 faces (BENCHMARKS.md); the whole surface
+/// at once was 1.6x slower on two cores.
+pub const FACE_CHUNK: usize = 512;
+
+/// Runs a per-face stage over `0..faces`: at inference (nothing `tracked`) over chunks of
+/// [`FACE_CHUNK`] faces in parallel, each output joined along its face axis `axes[i]`; in
+/// one piece while gradients are tracked. Every stage before the Poisson solve treats faces
+/// independently, so the result is the same; in chunks a chunk's activations stay in cache,
+/// and candle's element-wise operations, which run on one thread, run on every core.
+fn over_face_chunks<const N: usize>(
+    faces: usize,
+    tracked: bool,
+    axes: [usize; N],
+    stage: impl Fn(std::ops::Range<usize>) -> Result<[Tensor; N], ModelError> + Sync,
+) -> Result<[Tensor; N], ModelError> {
+    use rayon::prelude::*;
+    if tracked || faces <= FACE_CHUNK {
+        return stage(0..faces);
+    }
+    // Equal chunks, as many as a multiple of the threads, so none waits on a last short one.
+    let pieces = faces
+        .div_ceil(FACE_CHUNK)
+        .next_multiple_of(rayon::current_num_threads());
+    let size = faces.div_ceil(pieces);
+    let starts: Vec<usize> = (0..faces).step_by(size).collect();
+    let parts = starts
+        .par_iter()
+        .map(|&a| stage(a..(a + size).min(faces)))
+        .collect::<Result<Vec<_>, ModelError>>()?;
+    let mut joined = Vec::with_capacity(N);
+    for (i, &axis) in axes.iter().enumerate() {
+        let pieces: Vec<&Tensor> = parts.iter().map(|p| &p[i]).collect();
+        joined.push(Tensor::cat(&pieces, axis)?);
+    }
+    Ok(joined.try_into().expect("N outputs"))
+}
+
 /// Version of the weights file layout; loading refuses any other.
 pub const WEIGHTS_FORMAT_VERSION: u32 = 1;
 
@@ -491,7 +530,13 @@ impl TrjModel {
         let primary = self.primary.as_ref().ok_or_else(|| {
             ModelError::Input("the VertexODE baseline has no primary network".into())
         })?;
-        Ok(primary.forward(&character.first_layer, poses, &geometry.j0)?)
+        let tracked = character.first_layer.track_op();
+        let [jp] = over_face_chunks(geometry.face_count(), tracked, [1], |faces| {
+            let first_layer = character.first_layer.narrow(0, faces.start, faces.len())?;
+            let j0 = geometry.j0.narrow(0, faces.start, faces.len())?;
+            Ok([primary.forward(&first_layer, poses, &j0)?])
+        })?;
+        Ok(jp)
     }
 
     /// A window of the VertexODE baseline: the Euler-integrated vertices, centred like the
@@ -567,18 +612,32 @@ impl TrjModel {
         };
         let (t, f) = (primary.dim(0)?, geometry.face_count());
         let times = self.window_times(t)?;
-        let e_p = enc_p.forward(&primary.transpose(0, 1)?.contiguous()?, &times)?;
         let previous = match &state.previous {
             Some(prev) => prev.clone(),
             None => Tensor::zeros((f, self.config.window, 9), DType::F32, &self.device)?,
         };
-        let e_r = enc_r.forward(&previous, &self.window_times(previous.dim(1)?)?)?;
-        let beta = character.beta.broadcast_as((f, self.config.beta_dim))?;
-        let face_inputs = Tensor::cat(&[&geometry.j0, &e_p, &e_r, &beta], D::Minus1)?;
-        let velocity = ode.velocity(&face_inputs, &times)?;
-        let (states, carry) = integrate(&velocity, &state.carry, 1.0 / self.config.window as f64)?;
-        let previous = Some(states.transpose(0, 1)?.contiguous()?);
-        Ok((states, WindowState { carry, previous }))
+        let previous_times = self.window_times(previous.dim(1)?)?;
+        let tracked = primary.track_op() || character.beta.track_op();
+        let [states, carry, previous] = over_face_chunks(f, tracked, [1, 0, 0], |faces| {
+            let (a, n) = (faces.start, faces.len());
+            let e_p = enc_p.forward(&primary.narrow(1, a, n)?.transpose(0, 1)?.contiguous()?, &times)?;
+            let e_r = enc_r.forward(&previous.narrow(0, a, n)?, &previous_times)?;
+            let beta = character.beta.broadcast_as((n, self.config.beta_dim))?;
+            let j0 = geometry.j0.narrow(0, a, n)?;
+            let face_inputs = Tensor::cat(&[&j0, &e_p, &e_r, &beta], D::Minus1)?;
+            let velocity = ode.velocity(&face_inputs, &times)?;
+            let carry = state.carry.narrow(0, a, n)?;
+            let (states, carry) = integrate(&velocity, &carry, 1.0 / self.config.window as f64)?;
+            let previous = states.transpose(0, 1)?.contiguous()?;
+            Ok([states, carry, previous])
+        })?;
+        Ok((
+            states,
+            WindowState {
+                carry,
+                previous: Some(previous),
+            },
+        ))
     }
 
     /// Stage 3, the Poisson solve (paper eq. 2): positions `(T, V, 3)` from Jacobians.

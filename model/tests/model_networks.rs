@@ -221,6 +221,54 @@ fn window_equals_the_frame_by_frame_reference_for(config: ModelConfig) {
 }
 
 #[test]
+fn inference_in_face_chunks_equals_the_whole_surface() {
+    // More faces than a chunk, so inference (weights without gradients) splits them.
+    let config = tiny_config(ModelKind::Trj);
+    let (trained, varmap) = live(config.clone(), 11);
+    let surface = Surface::prepare(&shapes::icosphere(3, 0.5), &PrepareOptions::default()).unwrap();
+    let geo = CharacterGeometry::new(surface, &config, &Device::Cpu).unwrap();
+    assert!(geo.face_count() > trj::model::FACE_CHUNK);
+    let weights: std::collections::HashMap<String, Tensor> = varmap
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+        .collect();
+    let inference = TrjModel::new(
+        config,
+        VarBuilder::from_tensors(weights, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    let (whole_ch, chunked_ch) = (
+        trained.character(&geo).unwrap(),
+        inference.character(&geo).unwrap(),
+    );
+    assert!(whole_ch.first_layer.track_op() && !chunked_ch.first_layer.track_op());
+    let mut whole = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+    let mut chunked = whole.clone();
+    // Two windows: the second one's encoder reads the first one's residuals.
+    for offset in [0.0, 1.0] {
+        let p = poses(8, offset);
+        let (a, next_a) = trained.forward_window(&geo, &whole_ch, &p, &whole).unwrap();
+        let (b, next_b) = inference
+            .forward_window(&geo, &chunked_ch, &p, &chunked)
+            .unwrap();
+        assert!(abs_sum(&a.residual.get(7).unwrap()) > 1e-3, "the residual moves");
+        for (name, x, y) in [
+            ("J^P", &a.primary, &b.primary),
+            ("J^R", &a.residual, &b.residual),
+            ("positions", &a.positions, &b.positions),
+            ("carry", &next_a.carry, &next_b.carry),
+        ] {
+            assert_eq!(x.dims(), y.dims(), "{name}");
+            assert!(max_diff(x, y) < 1e-4, "{name}: {}", max_diff(x, y));
+        }
+        (whole, chunked) = (next_a, next_b);
+    }
+}
+
+#[test]
 fn njf_baseline_has_no_residual() {
     let (model, _vm) = live_model(ModelKind::Njf, 3);
     let geo = geometry(&model.config);

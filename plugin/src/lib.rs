@@ -45,24 +45,22 @@ pub use gather::mesh_from_trimesh;
 pub use player::{MotionPlayer, RootMotion, stick_figure_pose, timeline_frame};
 pub use worker::FrameData;
 
-/// Lets the plugin's workers compute characters side by side: makes candle run each
-/// network operation on the calling thread alone (`CANDLE_NUM_THREADS=1`) unless the variable
-/// is already set. Without it, candle's one shared thread pool takes one operation at a
-/// time, so a worker waits while another's operation runs and the pool's threads compete
-/// with the workers for the cores. Measured with 8 characters on 2 cores: 206 ms per window
-/// against 234 ms, and a third of the stalls while they start (BENCHMARKS.md).
+/// Lets the plugin's workers compute characters side by side: candle leaves the
+/// parallelism to rayon ([`trj::threads::prefer_rayon_threads`]: `CANDLE_NUM_THREADS=1`, and
+/// `RAYON_NUM_THREADS` set to the cores, unless already set). Without it, candle's one shared
+/// thread pool takes one operation at a time, so a worker waits while another's operation
+/// runs. Measured with 8 characters on 2 cores: 206 ms per window against 234 ms, and a third
+/// of the stalls while they start (BENCHMARKS.md).
 ///
 /// Call it first thing in `main`, before candle or any thread has started.
 ///
 /// # Safety
 ///
-/// It sets an environment variable, which is only sound while no other thread reads or
+/// It sets environment variables, which is only sound while no other thread reads or
 /// writes the environment: true at the top of `main`.
 pub unsafe fn prefer_parallel_characters() {
-    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-        // SAFETY: the caller guarantees no other thread touches the environment now.
-        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
-    }
+    // SAFETY: the caller's guarantee, passed on.
+    unsafe { trj::threads::prefer_rayon_threads() };
 }
 
 /// Everything a game needs, for `use bevy_trj::prelude::*`.

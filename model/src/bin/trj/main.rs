@@ -53,6 +53,8 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // SAFETY: no other thread exists yet.
+    unsafe { trj::threads::prefer_rayon_threads() };
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Inspect(args) => inspect::run(args),
