@@ -125,7 +125,9 @@ def main():
     args = ap.parse_args()
 
     window_file = ROOT / "target/peer_window.safetensors"
-    env = {"CANDLE_NUM_THREADS": str(args.threads), "RAYON_NUM_THREADS": str(args.threads)}
+    # The Rust side as `trj::threads::prefer_rayon_threads` sets it: every thread in rayon's
+    # pool, candle's own pool off.
+    env = {"CANDLE_NUM_THREADS": "1", "RAYON_NUM_THREADS": str(args.threads)}
     rust = subprocess.run(
         [args.trj, "peer", "--weights", args.weights, "--blob", str(args.blob),
          "--runs", str(args.runs), "--out", str(window_file)],
@@ -154,7 +156,7 @@ def main():
 
     rust_ms = report["networks_ms"]
     print(f"machine: {torch.get_num_threads()} threads (torch {torch.__version__}), "
-          f"{report['threads']} threads (candle)")
+          f"{report['threads']} threads (rayon, for candle)")
     print(f"window: {report['frames']} frames x {report['faces']} faces, networks only "
           f"(f_P, A^P, A^R, f_R)")
     print(f"agreement: max |J^P diff| {err_p:.2e}, max |J^R diff| {err_r:.2e}")

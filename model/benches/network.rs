@@ -45,7 +45,7 @@ fn main() {
     // SAFETY: no other thread exists yet.
     unsafe { trj::threads::prefer_rayon_threads() };
     let quick = std::env::args().any(|a| a == "--quick");
-    let runs = if quick { 1 } else { 5 };
+    let runs = if quick { 1 } else { 11 };
     let device = Device::Cpu;
     println!(
         "threads: {} (rayon: matrix products and face chunks), CANDLE_NUM_THREADS={}, {} cores",

@@ -74,10 +74,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut md = String::new();
     writeln!(
         md,
-        "# Scaling\n\nProduced by `{}` ({} cores, candle threads {}).\n",
+        "# Scaling\n\nProduced by `{}` ({} cores, {} rayon threads, CANDLE_NUM_THREADS={}).\n",
         std::env::args().collect::<Vec<_>>().join(" "),
         std::thread::available_parallelism().map_or(1, |n| n.get()),
-        candle_core::utils::get_num_threads()
+        candle_core::utils::get_num_threads(),
+        std::env::var("CANDLE_NUM_THREADS").unwrap_or_default()
     )?;
 
     // One window against faces, split into the three stages.
