@@ -620,7 +620,10 @@ impl TrjModel {
         let tracked = primary.track_op() || character.beta.track_op();
         let [states, carry, previous] = over_face_chunks(f, tracked, [1, 0, 0], |faces| {
             let (a, n) = (faces.start, faces.len());
-            let e_p = enc_p.forward(&primary.narrow(1, a, n)?.transpose(0, 1)?.contiguous()?, &times)?;
+            let e_p = enc_p.forward(
+                &primary.narrow(1, a, n)?.transpose(0, 1)?.contiguous()?,
+                &times,
+            )?;
             let e_r = enc_r.forward(&previous.narrow(0, a, n)?, &previous_times)?;
             let beta = character.beta.broadcast_as((n, self.config.beta_dim))?;
             let j0 = geometry.j0.narrow(0, a, n)?;

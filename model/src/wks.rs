@@ -4,20 +4,15 @@
 //! lumped mass) on the mesh scaled to unit area:
 //! `WKS(x, e) = sum_k phi_k(x)^2 exp(-(e - log lambda_k)^2 / 2 sigma^2) / sum_k exp(...)`
 //! over energies `e` spread evenly on `[log lambda_1, log lambda_k]`, `sigma` a multiple of
-//! the energy step. The eigenpairs come from shift-invert Lanczos: faer's partial
-//! self-adjoint eigensolver applied to `M^{1/2} (L + s M)^{-1} M^{1/2}`, whose largest
-//! eigenvalues `1 / (lambda + s)` are the smallest of the pencil.
+//! the energy step. The eigenpairs come from shift-invert subspace iteration on
+//! `M^{1/2} (L + s M)^{-1} M^{1/2}`, whose largest eigenvalues `1 / (lambda + s)` are the
+//! smallest of the pencil; small meshes are solved densely.
 
 use crate::geometry::{self, SparseMatrix};
 use crate::mesh::MeshError;
 use crate::poisson::SparseCholesky;
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::matrix_free::LinOp;
-use faer::matrix_free::eigen::{
-    PartialEigenParams, partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch,
-};
 use faer::sparse::Triplet;
-use faer::{Col, Mat, MatMut, MatRef, Par};
+use faer::{Mat, MatMut, MatRef};
 use glam::DVec3;
 
 /// Parameters of the signature.
@@ -44,9 +39,7 @@ impl Default for WksOptions {
 /// Smallest eigenpairs of `L phi = lambda M phi`.
 #[derive(Debug, Clone)]
 pub struct Eigenpairs {
-    /// Eigenvalues, ascending, zero modes (one per connected component) removed. Fewer than
-    /// asked when the solver could not converge on all within its restart budget (meshes with
-    /// exactly repeated eigenvalues).
+    /// Eigenvalues, ascending, zero modes (one per connected component) removed.
     pub values: Vec<f64>,
     /// `M`-orthonormal eigenvectors, one column per eigenvalue.
     pub vectors: Mat<f64>,
@@ -59,23 +52,9 @@ struct ShiftInvert {
     sqrt_mass: Vec<f64>,
 }
 
-impl LinOp<f64> for ShiftInvert {
-    fn apply_scratch(&self, _rhs_ncols: usize, _par: Par) -> StackReq {
-        StackReq::EMPTY
-    }
-    fn nrows(&self) -> usize {
-        self.sqrt_mass.len()
-    }
-    fn ncols(&self) -> usize {
-        self.sqrt_mass.len()
-    }
-    fn apply(
-        &self,
-        mut out: MatMut<'_, f64>,
-        rhs: MatRef<'_, f64>,
-        _par: Par,
-        _stack: &mut MemStack,
-    ) {
+impl ShiftInvert {
+    /// `out = M^{1/2} (L + s M)^{-1} M^{1/2} rhs`, every column.
+    fn apply(&self, mut out: MatMut<'_, f64>, rhs: MatRef<'_, f64>) {
         for j in 0..rhs.ncols() {
             for i in 0..rhs.nrows() {
                 out[(i, j)] = rhs[(i, j)] * self.sqrt_mass[i];
@@ -88,16 +67,103 @@ impl LinOp<f64> for ShiftInvert {
             }
         }
     }
-    fn conj_apply(
-        &self,
-        out: MatMut<'_, f64>,
-        rhs: MatRef<'_, f64>,
-        par: Par,
-        stack: &mut MemStack,
-    ) {
-        self.apply(out, rhs, par, stack)
+
+    /// The `wanted` largest eigenpairs (values descending, orthonormal vectors) by subspace
+    /// iteration with Rayleigh-Ritz on a block of about twice as many columns: `Y = A X`,
+    /// the Ritz pairs `(mu, W)` of `X^T Y`, then `X` = the orthonormalised `Y W` (the
+    /// operator applied to the Ritz vectors). Stops when the wanted Ritz values change by
+    /// under [`RITZ_TOLERANCE`] relatively (the vectors' error goes as its square root).
+    /// Unlike Lanczos it has no re-orthogonalisation loop to stall, and a block handles
+    /// repeated eigenvalues.
+    fn largest_eigenpairs(&self, wanted: usize) -> Result<(Vec<f64>, Mat<f64>), MeshError> {
+        let n = self.sqrt_mass.len();
+        let p = (2 * wanted).max(wanted + 16).min(n);
+        // A deterministic start of full rank.
+        let start = Mat::<f64>::from_fn(n, p, |i, j| {
+            (i as f64 * 0.618_033_988_75 + j as f64 * 0.414_213_562_37 + (i * j) as f64 * 1e-3)
+                .fract()
+                - 0.5
+        });
+        let mut x = orthonormal_columns(start, 2)?;
+        let mut y = Mat::<f64>::zeros(n, p);
+        let mut previous: Option<Vec<f64>> = None;
+        for _ in 0..SUBSPACE_ITERATIONS {
+            self.apply(y.as_mut(), x.as_ref());
+            let h = product(x.transpose(), y.as_ref());
+            let h = Mat::<f64>::from_fn(p, p, |i, j| 0.5 * (h[(i, j)] + h[(j, i)]));
+            let evd = h.self_adjoint_eigen(faer::Side::Lower).map_err(|e| {
+                MeshError::InvalidOption(format!("the Rayleigh-Ritz step failed: {e:?}"))
+            })?;
+            let (values, w) = (evd.S(), evd.U());
+            let mut order: Vec<usize> = (0..p).collect();
+            order.sort_by(|&a, &b| values[b].total_cmp(&values[a]));
+            let mu: Vec<f64> = order.iter().map(|&k| values[k]).collect();
+            let w = Mat::<f64>::from_fn(p, p, |i, j| w[(i, order[j])]);
+            let converged = previous.as_ref().is_some_and(|old: &Vec<f64>| {
+                (0..wanted).all(|k| (mu[k] - old[k]).abs() <= RITZ_TOLERANCE * mu[k].abs())
+            });
+            if converged {
+                let ritz = product(x.as_ref(), w.as_ref());
+                let vectors = Mat::from_fn(n, wanted, |i, j| ritz[(i, j)]);
+                return Ok((mu[..wanted].to_vec(), vectors));
+            }
+            previous = Some(mu);
+            // The Ritz vectors' images, scaled back to about unit length, are nearly
+            // orthogonal, which is what Cholesky QR needs.
+            let mut z = product(y.as_ref(), w.as_ref());
+            for (j, &m) in previous.as_ref().expect("just set").iter().enumerate() {
+                if m.abs() > f64::MIN_POSITIVE {
+                    z.col_mut(j).iter_mut().for_each(|v| *v /= m);
+                }
+            }
+            x = orthonormal_columns(z, 1)?;
+        }
+        Err(MeshError::InvalidOption(format!(
+            "the eigensolver did not converge on {wanted} eigenpairs in {SUBSPACE_ITERATIONS} iterations"
+        )))
     }
 }
+
+/// `a b` on every core (the eigensolver's dense products, `n x p x p`).
+fn product(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let mut out = Mat::<f64>::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(
+        out.as_mut(),
+        faer::Accum::Replace,
+        a,
+        b,
+        1.0,
+        faer::Par::rayon(0),
+    );
+    out
+}
+
+/// `Z R^{-1}` for `Z = Q R` by `passes` of Cholesky QR (`G = Z^T Z = L L^T`, then
+/// `Z L^{-T}`): one pass is orthonormal to rounding when `Z`'s columns are nearly orthogonal
+/// already, two when they are merely independent. A fraction of a Householder QR's time.
+fn orthonormal_columns(mut z: Mat<f64>, passes: usize) -> Result<Mat<f64>, MeshError> {
+    let p = z.ncols();
+    for _ in 0..passes {
+        let g = product(z.transpose(), z.as_ref());
+        let llt = g.llt(faer::Side::Lower).map_err(|e| {
+            MeshError::InvalidOption(format!("the eigensolver's basis lost rank: {e:?}"))
+        })?;
+        let mut inverse = Mat::<f64>::identity(p, p);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+            llt.L(),
+            inverse.as_mut(),
+            faer::Par::Seq,
+        );
+        z = product(z.as_ref(), inverse.transpose());
+    }
+    Ok(z)
+}
+
+/// Iterations of the subspace eigensolver before it gives up (the bench's meshes take 16).
+const SUBSPACE_ITERATIONS: usize = 400;
+
+/// Relative change of every wanted Ritz value at which the eigensolver stops.
+const RITZ_TOLERANCE: f64 = 1e-9;
 
 /// Scales positions to unit total area about their centroid (WKS is then scale-invariant).
 fn unit_area(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
@@ -125,9 +191,8 @@ pub fn eigenpairs(
     let p = unit_area(positions, faces);
     let l = geometry::cotan_laplacian(&p, faces);
     let mass = geometry::lumped_mass(&p, faces);
-    // Lanczos needs a Krylov space smaller than the matrix (faer panics otherwise); small
-    // meshes are solved densely, which is also exact.
-    if n <= DENSE_LIMIT.max(KRYLOV_FACTOR * wanted + 33) {
+    // Small meshes are solved densely, which is also exact.
+    if n <= DENSE_LIMIT.max(2 * wanted + 16) {
         return dense_eigenpairs(&l, &mass, count, components);
     }
     // A shift well below lambda_1 (about 25 for a unit-area sphere) keeps L + sM definite
@@ -138,33 +203,7 @@ pub fn eigenpairs(
         cholesky: SparseCholesky::new(&shifted)?,
         sqrt_mass: mass.iter().map(|m| m.sqrt()).collect(),
     };
-    let params = PartialEigenParams {
-        max_dim: (KRYLOV_FACTOR * wanted).max(wanted + 32).min(n),
-        ..Default::default()
-    };
-    let par = Par::Seq;
-    let mut mem = MemBuffer::try_new(partial_self_adjoint_eigen_scratch(&op, wanted, par, params))
-        .map_err(|_| MeshError::InvalidOption("out of memory for the eigensolver".into()))?;
-    let mut vectors = Mat::<f64>::zeros(n, wanted);
-    let mut mu = vec![0.0; wanted];
-    // A deterministic, non-degenerate start vector.
-    let v0 = Col::<f64>::from_fn(n, |i| 1.0 + 0.5 * ((i as f64) * 0.618_033_988_75).fract());
-    let info = partial_self_adjoint_eigen(
-        vectors.as_mut(),
-        &mut mu,
-        &op,
-        v0.as_ref(),
-        1e-10,
-        par,
-        MemStack::new(&mut mem),
-        params,
-    );
-    if info.n_converged_eigen < wanted {
-        return Err(MeshError::InvalidOption(format!(
-            "the eigensolver converged on {} of {wanted} eigenpairs",
-            info.n_converged_eigen
-        )));
-    }
+    let (mu, vectors) = op.largest_eigenpairs(wanted)?;
     let mut pairs: Vec<(f64, usize)> = mu
         .iter()
         .enumerate()
@@ -180,16 +219,7 @@ pub fn eigenpairs(
     Ok(Eigenpairs { values, vectors })
 }
 
-/// Krylov space size of the Lanczos solver, in multiples of the eigenpairs wanted. With
-/// twice (the usual choice) faer's re-orthogonalisation loop never ended for 33 eigenpairs
-/// (the model's 32 plus the constant mode) on every bumpy ellipsoid tried from 2,400 to
-/// 10,000 vertices, whatever the shift; three times converged on all of them, in 30 to
-/// 300 ms.
-const KRYLOV_FACTOR: usize = 3;
-
-/// Meshes up to this many vertices take the dense eigensolver. Besides being exact, it avoids
-/// a case seen on one generated 750-vertex body where faer's Lanczos re-orthogonalisation
-/// loop never terminated.
+/// Meshes up to this many vertices take the dense eigensolver (exact, and faster there).
 const DENSE_LIMIT: usize = 1500;
 
 fn dense_eigenpairs(
@@ -245,7 +275,9 @@ pub fn wks_vertices(pairs: &Eigenpairs, options: &WksOptions) -> Mat<f64> {
         1.0
     };
     let sigma = (options.sigma_steps * step).max(1e-6);
-    let mut out = Mat::<f64>::zeros(n, e_count);
+    // WKS = Phi^2 C^T: squared eigenvectors (V x k) times each energy's normalised weights.
+    let k = logs.len();
+    let mut weights = Mat::<f64>::zeros(k, e_count);
     for e in 0..e_count {
         let energy = lo + step * e as f64;
         let w: Vec<f64> = logs
@@ -253,15 +285,12 @@ pub fn wks_vertices(pairs: &Eigenpairs, options: &WksOptions) -> Mat<f64> {
             .map(|l| (-(energy - l).powi(2) / (2.0 * sigma * sigma)).exp())
             .collect();
         let total: f64 = w.iter().sum();
-        for (k, wk) in w.iter().enumerate() {
-            let c = wk / total;
-            for i in 0..n {
-                let phi = pairs.vectors[(i, k)];
-                out[(i, e)] += c * phi * phi;
-            }
+        for (j, wj) in w.iter().enumerate() {
+            weights[(j, e)] = wj / total;
         }
     }
-    out
+    let squares = Mat::<f64>::from_fn(n, k, |i, j| pairs.vectors[(i, j)].powi(2));
+    product(squares.as_ref(), weights.as_ref())
 }
 
 /// Per-face WKS (`F x energies`): the mean of the face's three vertices.

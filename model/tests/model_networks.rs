@@ -254,7 +254,10 @@ fn inference_in_face_chunks_equals_the_whole_surface() {
         let (b, next_b) = inference
             .forward_window(&geo, &chunked_ch, &p, &chunked)
             .unwrap();
-        assert!(abs_sum(&a.residual.get(7).unwrap()) > 1e-3, "the residual moves");
+        assert!(
+            abs_sum(&a.residual.get(7).unwrap()) > 1e-3,
+            "the residual moves"
+        );
         for (name, x, y) in [
             ("J^P", &a.primary, &b.primary),
             ("J^R", &a.residual, &b.residual),

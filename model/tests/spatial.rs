@@ -501,11 +501,65 @@ fn welding_merges_seams_and_keeps_the_map_back() {
     );
 }
 
-/// The Lanczos path (over 1,500 vertices) for the model's 32 eigenpairs: with a Krylov space
-/// of twice the pairs it never returned on these meshes. Run on a thread so that a hang is a
-/// failure, not a stuck test run.
+/// The iterative path (over 1,500 vertices) against a dense solve of the same pencil: the
+/// eigenvalues, and the vectors' M-orthonormality and residuals.
 #[test]
-fn lanczos_returns_for_the_models_eigenpair_count() {
+fn the_iterative_eigensolver_matches_a_dense_one() {
+    let surface = prepared(&shapes::blob(20));
+    let (pos, faces) = (&surface.positions, &surface.faces);
+    let n = pos.len();
+    assert!(n > 1500, "{n} vertices take the dense path");
+    let k = 32;
+    let pairs = wks::eigenpairs(pos, faces, k, 1).unwrap();
+    let area: f64 = geometry::face_areas(pos, faces).iter().sum();
+    let centre = pos.iter().copied().sum::<DVec3>() / n as f64;
+    let scaled: Vec<DVec3> = pos.iter().map(|&p| (p - centre) / area.sqrt()).collect();
+    let l = geometry::cotan_laplacian(&scaled, faces);
+    let mass = geometry::lumped_mass(&scaled, faces);
+    let mut a = Mat::<f64>::zeros(n, n);
+    for j in 0..n {
+        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
+            a[(i, j)] += v;
+        }
+    }
+    let dense = Mat::<f64>::from_fn(n, n, |i, j| a[(i, j)] / (mass[i] * mass[j]).sqrt());
+    let mut reference: Vec<f64> = dense
+        .self_adjoint_eigenvalues(faer::Side::Lower)
+        .unwrap()
+        .to_vec();
+    reference.sort_by(f64::total_cmp);
+    for i in 0..k {
+        let (s, d) = (pairs.values[i], reference[i + 1]);
+        assert!(
+            (s - d).abs() < 1e-7 * d,
+            "eigenvalue {i}: iterative {s} dense {d}"
+        );
+        // L phi = lambda M phi, and phi^T M phi = 1.
+        let phi: Vec<f64> = (0..n).map(|r| pairs.vectors[(r, i)]).collect();
+        let (mut residual, mut norm, mut mass_norm) = (0.0, 0.0, 0.0);
+        for r in 0..n {
+            let lphi: f64 = (0..n).map(|c| a[(r, c)] * phi[c]).sum();
+            residual += (lphi - s * mass[r] * phi[r]).powi(2) / mass[r];
+            norm += (s * mass[r] * phi[r]).powi(2) / mass[r];
+            mass_norm += mass[r] * phi[r] * phi[r];
+        }
+        assert!(
+            (mass_norm - 1.0).abs() < 1e-8,
+            "vector {i}: M-norm {mass_norm}"
+        );
+        assert!(
+            (residual / norm).sqrt() < 1e-3,
+            "vector {i}: relative residual {}",
+            (residual / norm).sqrt()
+        );
+    }
+}
+
+/// The iterative path for the model's 32 eigenpairs on two larger meshes (faer's Lanczos,
+/// used before, never returned on these with a Krylov space of twice the pairs). Run on a
+/// thread so that a hang is a failure, not a stuck test run.
+#[test]
+fn the_eigensolver_returns_for_the_models_eigenpair_count() {
     for n in [20u32, 29] {
         let surface = prepared(&shapes::blob(n));
         let vertices = surface.positions.len();
