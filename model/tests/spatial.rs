@@ -505,7 +505,8 @@ fn welding_merges_seams_and_keeps_the_map_back() {
 /// eigenvalues, and the vectors' M-orthonormality and residuals.
 #[test]
 fn the_iterative_eigensolver_matches_a_dense_one() {
-    let surface = prepared(&shapes::blob(20));
+    // Just over the dense limit: the dense reference is slow in debug builds.
+    let surface = prepared(&shapes::blob(16));
     let (pos, faces) = (&surface.positions, &surface.faces);
     let n = pos.len();
     assert!(n > 1500, "{n} vertices take the dense path");
@@ -516,13 +517,12 @@ fn the_iterative_eigensolver_matches_a_dense_one() {
     let scaled: Vec<DVec3> = pos.iter().map(|&p| (p - centre) / area.sqrt()).collect();
     let l = geometry::cotan_laplacian(&scaled, faces);
     let mass = geometry::lumped_mass(&scaled, faces);
-    let mut a = Mat::<f64>::zeros(n, n);
+    let mut dense = Mat::<f64>::zeros(n, n);
     for j in 0..n {
         for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
-            a[(i, j)] += v;
+            dense[(i, j)] += v / (mass[i] * mass[j]).sqrt();
         }
     }
-    let dense = Mat::<f64>::from_fn(n, n, |i, j| a[(i, j)] / (mass[i] * mass[j]).sqrt());
     let mut reference: Vec<f64> = dense
         .self_adjoint_eigenvalues(faer::Side::Lower)
         .unwrap()
@@ -536,10 +536,15 @@ fn the_iterative_eigensolver_matches_a_dense_one() {
         );
         // L phi = lambda M phi, and phi^T M phi = 1.
         let phi: Vec<f64> = (0..n).map(|r| pairs.vectors[(r, i)]).collect();
+        let mut lphi = vec![0.0; n];
+        for j in 0..n {
+            for (r, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
+                lphi[r] += v * phi[j];
+            }
+        }
         let (mut residual, mut norm, mut mass_norm) = (0.0, 0.0, 0.0);
         for r in 0..n {
-            let lphi: f64 = (0..n).map(|c| a[(r, c)] * phi[c]).sum();
-            residual += (lphi - s * mass[r] * phi[r]).powi(2) / mass[r];
+            residual += (lphi[r] - s * mass[r] * phi[r]).powi(2) / mass[r];
             norm += (s * mass[r] * phi[r]).powi(2) / mass[r];
             mass_norm += mass[r] * phi[r] * phi[r];
         }
