@@ -24,6 +24,9 @@ use faer::sparse::linalg::cholesky::{
 use faer::{Conj, MatMut, Par, Side};
 use glam::{DMat3, DVec3};
 
+/// Unknowns x right-hand sides from which the factorisation and the solve use threads.
+const PARALLEL_WORK: usize = 200_000;
+
 /// Right-hand sides one thread solves together (measured best on 10k-vertex meshes: 12, four
 /// frames).
 pub const SOLVE_BLOCK: usize = 12;
@@ -46,7 +49,11 @@ impl SparseCholesky {
         )
         .map_err(|e| MeshError::Factorisation(format!("{e:?}")))?;
         let mut values = vec![0.0; symbolic.len_val()];
-        let par = parallelism(matrix.nrows(), 1);
+        let par = if matrix.nrows() >= PARALLEL_WORK {
+            Par::rayon(0)
+        } else {
+            Par::Seq
+        };
         let mut mem = MemBuffer::try_new(
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
         )
@@ -81,7 +88,7 @@ impl SparseCholesky {
     /// Solves `A X = B` in place for every column of `rhs`: with several threads, the
     /// columns split between them, each block solved on one thread.
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>) {
-        let threads = if self.dim() * rhs.ncols() >= 200_000 {
+        let threads = if self.dim() * rhs.ncols() >= PARALLEL_WORK {
             rayon::current_num_threads()
         } else {
             1
@@ -119,15 +126,6 @@ impl SparseCholesky {
             );
             start += n;
         }
-    }
-}
-
-/// The factorisation's parallelism: threads only for large systems.
-fn parallelism(dim: usize, rhs: usize) -> Par {
-    if dim * rhs >= 200_000 {
-        Par::rayon(0)
-    } else {
-        Par::Seq
     }
 }
 

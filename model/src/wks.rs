@@ -107,16 +107,16 @@ impl ShiftInvert {
                 let vectors = Mat::from_fn(n, wanted, |i, j| ritz[(i, j)]);
                 return Ok((mu[..wanted].to_vec(), vectors));
             }
-            previous = Some(mu);
             // The Ritz vectors' images, scaled back to about unit length, are nearly
             // orthogonal, which is what Cholesky QR needs.
             let mut z = product(y.as_ref(), w.as_ref());
-            for (j, &m) in previous.as_ref().expect("just set").iter().enumerate() {
+            for (j, &m) in mu.iter().enumerate() {
                 if m.abs() > f64::MIN_POSITIVE {
                     z.col_mut(j).iter_mut().for_each(|v| *v /= m);
                 }
             }
             x = orthonormal_columns(z, 1)?;
+            previous = Some(mu);
         }
         Err(MeshError::InvalidOption(format!(
             "the eigensolver did not converge on {wanted} eigenpairs in {SUBSPACE_ITERATIONS} iterations"

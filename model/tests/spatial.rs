@@ -3,7 +3,7 @@
 
 use faer::Mat;
 use glam::{DMat3, DVec3};
-use trj::geometry;
+use trj::geometry::{self, SparseMatrix};
 use trj::jacobians::JacobianOperator;
 use trj::mesh::{self, MeshError, PrepareOptions, Surface, TriMesh, shapes};
 use trj::poisson::PoissonSolver;
@@ -46,34 +46,6 @@ fn round_trip(surface: &Surface) -> (f64, f64) {
         }
     }
     ((err / norm).sqrt(), other)
-}
-
-#[test]
-fn a_window_of_frames_at_once_equals_one_frame_at_a_time() {
-    // 2,562 vertices x 96 right-hand sides: large enough that the columns split across
-    // threads (where there are several).
-    let surface = prepared(&shapes::icosphere(4, 1.0));
-    let solver =
-        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
-    let op = JacobianOperator::new(&surface.positions, &surface.faces);
-    let frames: Vec<Vec<DVec3>> = (0..32)
-        .map(|k| {
-            let s = 1.0 + 0.02 * k as f64;
-            surface.positions.iter().map(|&p| deform(p * s)).collect()
-        })
-        .collect();
-    let jacobians: Vec<DMat3> = frames.iter().flat_map(|x| op.jacobians(x)).collect();
-    let centroids: Vec<DVec3> = frames.iter().map(|x| solver.centroid(x)).collect();
-    let together = solver.solve_frames(&jacobians, &centroids);
-    let v = surface.positions.len();
-    for (k, target) in frames.iter().enumerate() {
-        let f = surface.faces.len();
-        let alone = solver.solve(&jacobians[k * f..(k + 1) * f], centroids[k]);
-        for (i, (a, b)) in alone.iter().zip(&together[k * v..(k + 1) * v]).enumerate() {
-            assert!(a.distance(*b) < 1e-12, "frame {k} vertex {i}");
-        }
-        assert!(alone[0].distance(target[0]) < 1e-6, "frame {k} round trip");
-    }
 }
 
 #[test]
@@ -264,34 +236,60 @@ fn dot(a: &DMat3, b: &DMat3) -> f64 {
 
 #[test]
 fn batched_frames_equal_single_solves() {
-    let surface = prepared(&shapes::icosphere(2, 1.0));
-    let solver =
-        PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
-    let op = JacobianOperator::new(&surface.positions, &surface.faces);
-    let frames: Vec<Vec<DVec3>> = (0..4)
-        .map(|t| {
-            surface
-                .positions
-                .iter()
-                .map(|&p| deform(p * (1.0 + 0.1 * t as f64)))
-                .collect()
-        })
-        .collect();
-    let js: Vec<DMat3> = frames.iter().flat_map(|x| op.jacobians(x)).collect();
-    let cs: Vec<DVec3> = frames.iter().map(|x| solver.centroid(x)).collect();
-    let batch = solver.solve_frames(&js, &cs);
-    for (t, x) in frames.iter().enumerate() {
-        let single = solver.solve(&op.jacobians(x), cs[t]);
-        let n = solver.vertex_count();
-        for (a, b) in batch[t * n..(t + 1) * n].iter().zip(&single) {
-            assert!(a.distance(*b) < 1e-12);
+    // 4 frames of a small mesh; a whole window (32 frames) of 2,562 vertices, 96 right-hand
+    // sides: large enough that the columns split across threads (where there are several).
+    for (subdivisions, count, step) in [(2, 4, 0.1), (4, 32, 0.02)] {
+        let surface = prepared(&shapes::icosphere(subdivisions, 1.0));
+        let solver =
+            PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+        let op = JacobianOperator::new(&surface.positions, &surface.faces);
+        let frames: Vec<Vec<DVec3>> = (0..count)
+            .map(|t| {
+                surface
+                    .positions
+                    .iter()
+                    .map(|&p| deform(p * (1.0 + step * t as f64)))
+                    .collect()
+            })
+            .collect();
+        let js: Vec<DMat3> = frames.iter().flat_map(|x| op.jacobians(x)).collect();
+        let cs: Vec<DVec3> = frames.iter().map(|x| solver.centroid(x)).collect();
+        let batch = solver.solve_frames(&js, &cs);
+        for (t, x) in frames.iter().enumerate() {
+            let single = solver.solve(&op.jacobians(x), cs[t]);
+            let n = solver.vertex_count();
+            for (i, (a, b)) in batch[t * n..(t + 1) * n].iter().zip(&single).enumerate() {
+                assert!(a.distance(*b) < 1e-12, "frame {t} vertex {i}");
+            }
+            assert!(single[0].distance(x[0]) < 1e-6, "frame {t} round trip");
         }
     }
 }
 
+/// The pencil `wks::eigenpairs` solves, on the mesh scaled to unit area: `L`, the lumped
+/// mass and the dense `M^{-1/2} L M^{-1/2}`, with the latter's eigenvalues ascending.
+fn dense_pencil(pos: &[DVec3], faces: &[[u32; 3]]) -> (SparseMatrix, Vec<f64>, Vec<f64>) {
+    let area: f64 = geometry::face_areas(pos, faces).iter().sum();
+    let scaled: Vec<DVec3> = pos.iter().map(|&p| p / area.sqrt()).collect();
+    let l = geometry::cotan_laplacian(&scaled, faces);
+    let mass = geometry::lumped_mass(&scaled, faces);
+    let n = pos.len();
+    let mut a = Mat::<f64>::zeros(n, n);
+    for j in 0..n {
+        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
+            a[(i, j)] += v / (mass[i] * mass[j]).sqrt();
+        }
+    }
+    let mut values = a
+        .self_adjoint_eigenvalues(faer::Side::Lower)
+        .unwrap()
+        .to_vec();
+    values.sort_by(f64::total_cmp);
+    (l, mass, values)
+}
+
 /// An irregular blob: a sphere with a smooth random radial bump, so no eigenvalue is exactly
-/// repeated (Lanczos from one start vector cannot see exact multiplicities).
-/// Large enough (642 vertices) for the sparse Lanczos path rather than the dense fallback.
+/// repeated. 642 vertices: the eigensolver's dense path.
 fn blob() -> TriMesh {
     let mut m = shapes::icosphere(3, 1.0);
     for p in &mut m.positions {
@@ -308,20 +306,8 @@ fn wks_eigenvalues_match_a_dense_solver() {
     let k = 20;
     let sparse = wks::eigenpairs(pos, faces, k, 1).unwrap();
     // Dense reference on the same unit-area scaling: M^{-1/2} L M^{-1/2}.
-    let area: f64 = geometry::face_areas(pos, faces).iter().sum();
-    let scaled: Vec<DVec3> = pos.iter().map(|&p| p / area.sqrt()).collect();
-    let l = geometry::cotan_laplacian(&scaled, faces);
-    let mass = geometry::lumped_mass(&scaled, faces);
+    let (_, mass, dense) = dense_pencil(pos, faces);
     let n = pos.len();
-    let mut a = Mat::<f64>::zeros(n, n);
-    for j in 0..n {
-        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
-            a[(i, j)] += v / (mass[i] * mass[j]).sqrt();
-        }
-    }
-    let dense = a.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
-    let mut dense: Vec<f64> = dense.to_vec();
-    dense.sort_by(f64::total_cmp);
     assert!(dense[0].abs() < 1e-9);
     for i in 0..k {
         let (s, d) = (sparse.values[i], dense[i + 1]);
@@ -512,22 +498,7 @@ fn the_iterative_eigensolver_matches_a_dense_one() {
     assert!(n > 1500, "{n} vertices take the dense path");
     let k = 32;
     let pairs = wks::eigenpairs(pos, faces, k, 1).unwrap();
-    let area: f64 = geometry::face_areas(pos, faces).iter().sum();
-    let centre = pos.iter().copied().sum::<DVec3>() / n as f64;
-    let scaled: Vec<DVec3> = pos.iter().map(|&p| (p - centre) / area.sqrt()).collect();
-    let l = geometry::cotan_laplacian(&scaled, faces);
-    let mass = geometry::lumped_mass(&scaled, faces);
-    let mut dense = Mat::<f64>::zeros(n, n);
-    for j in 0..n {
-        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
-            dense[(i, j)] += v / (mass[i] * mass[j]).sqrt();
-        }
-    }
-    let mut reference: Vec<f64> = dense
-        .self_adjoint_eigenvalues(faer::Side::Lower)
-        .unwrap()
-        .to_vec();
-    reference.sort_by(f64::total_cmp);
+    let (l, mass, reference) = dense_pencil(pos, faces);
     for i in 0..k {
         let (s, d) = (pairs.values[i], reference[i + 1]);
         assert!(
