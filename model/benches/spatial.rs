@@ -13,6 +13,11 @@ use trj::mesh::{PrepareOptions, Surface, shapes};
 use trj::poisson::PoissonSolver;
 use trj::wks::{self, WksOptions};
 
+// As in the `trj` tool and the demo: glibc hands large blocks back to the system and faults
+// them in again on every call (the 32-frame batch took twice as long under it).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
     let mut t: Vec<f64> = (0..runs)
         .map(|_| {

@@ -4,8 +4,9 @@
 //! With `G_i` the two gradient rows of face `i` and `J_i[:, 0..2]` the first two Jacobian
 //! columns, the solve minimises `sum_i A_i |G_i X - J_i[:, 0..2]^T|^2`, i.e. `L X = G^T A J`
 //! with `L = G^T A G`. `L` is singular (one constant per connected component), so one vertex
-//! per component is pinned and the reduced system is factorised once (sparse Cholesky with an
-//! approximate-minimum-degree ordering). The translation is then fixed per component: the
+//! per component is pinned and the reduced system is factorised once per mesh (sparse Cholesky
+//! with an approximate-minimum-degree ordering); on large meshes it is kept in two forms,
+//! simplicial for one frame and supernodal for windows of many. The translation is then fixed per component: the
 //! main component's area-weighted centroid goes where the caller says (the source root);
 //! every other component keeps its rest offset from the nearest point of the main component,
 //! carried by that point's local deformation, so eyes and buttons stay attached.
@@ -17,8 +18,9 @@ use crate::geometry::{self, SparseMatrix};
 use crate::mesh::{Components, MeshError};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
 use faer::{Conj, MatMut, Par, Side};
@@ -27,9 +29,9 @@ use glam::{DMat3, DVec3};
 /// Unknowns x right-hand sides from which the factorisation and the solve use threads.
 const PARALLEL_WORK: usize = 200_000;
 
-/// Right-hand sides one thread solves together (measured best on 10k-vertex meshes: 12, four
-/// frames).
-pub const SOLVE_BLOCK: usize = 12;
+/// Right-hand sides one thread solves together: half a 32-frame window on two threads
+/// (measured on 10k unknowns: 8.3 ms for the window against 10.8 ms in blocks of 12).
+pub const SOLVE_BLOCK: usize = 48;
 
 /// A sparse symmetric positive-definite factorisation `A = L L^T` (fill-reducing ordering).
 #[derive(Debug, Clone)]
@@ -39,13 +41,32 @@ pub struct SparseCholesky {
 }
 
 impl SparseCholesky {
-    /// Factorises a symmetric positive-definite matrix (both triangles stored).
+    /// Factorises a symmetric positive-definite matrix (both triangles stored), supernodal
+    /// where faer's flop estimate prefers it: the fast form for many right-hand sides.
     pub fn new(matrix: &SparseMatrix) -> Result<Self, MeshError> {
+        Self::with_threshold(matrix, SupernodalThreshold::AUTO)
+    }
+
+    /// The same factorisation kept simplicial (one sparse column per unknown). It stores
+    /// fewer entries and has no dense-block overhead, so it solves one to four right-hand
+    /// sides faster than the supernodal form (0.8 against 1.2 ms for three on 10k
+    /// unknowns), and many more slowly.
+    pub fn simplicial(matrix: &SparseMatrix) -> Result<Self, MeshError> {
+        Self::with_threshold(matrix, SupernodalThreshold::FORCE_SIMPLICIAL)
+    }
+
+    fn with_threshold(
+        matrix: &SparseMatrix,
+        threshold: SupernodalThreshold,
+    ) -> Result<Self, MeshError> {
         let symbolic = factorize_symbolic_cholesky(
             matrix.symbolic(),
             Side::Upper,
             SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: threshold,
+                ..Default::default()
+            },
         )
         .map_err(|e| MeshError::Factorisation(format!("{e:?}")))?;
         let mut values = vec![0.0; symbolic.len_val()];
@@ -73,6 +94,11 @@ impl SparseCholesky {
             symbolic: std::sync::Arc::new(symbolic),
             values,
         })
+    }
+
+    /// Whether the factor is stored in dense supernodal blocks (else simplicial).
+    pub fn is_supernodal(&self) -> bool {
+        matches!(self.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_))
     }
 
     /// Dimension of the system.
@@ -149,17 +175,27 @@ struct ComponentFix {
     attachment: Option<Attachment>,
 }
 
-/// Integrates Jacobians into positions on one mesh: factorised once, then one sparse solve
-/// per batch of frames.
+/// Integrates Jacobians into positions on one mesh: factorised once (on large meshes in two
+/// forms, one for a single frame and one for many), then one sparse solve per batch of
+/// frames.
 #[derive(Debug, Clone)]
 pub struct PoissonSolver {
     vertex_count: usize,
     faces: Vec<[u32; 3]>,
     coeffs: Vec<[[f64; 3]; 2]>,
     areas: Vec<f64>,
+    /// `G^T A` by rows of the reduced system: row `r`'s face corners are
+    /// `corner_start[r]..corner_start[r + 1]`, each a face and the weights of its Jacobian's
+    /// first two columns, so a right-hand side is gathered row by row.
+    corner_start: Vec<u32>,
+    corners: Vec<(u32, [f64; 2])>,
     /// Row of each vertex in the reduced system; `None` for pinned vertices.
     reduced: Vec<Option<u32>>,
+    /// `L` factorised for many frames at once (supernodal on large meshes).
     cholesky: SparseCholesky,
+    /// The same `L` kept simplicial for one frame (faster for three right-hand sides), where
+    /// `cholesky` is supernodal.
+    single_frame: Option<SparseCholesky>,
     components: Vec<ComponentFix>,
 }
 
@@ -204,6 +240,11 @@ impl PoissonSolver {
         }
         let laplacian = geometry::reduced_laplacian(rest, faces, &reduced, rows as usize);
         let cholesky = SparseCholesky::new(&laplacian)?;
+        let single_frame = if cholesky.is_supernodal() {
+            Some(SparseCholesky::simplicial(&laplacian)?)
+        } else {
+            None
+        };
 
         // Attach every secondary component to the nearest main vertex (to its centroid).
         let frames = geometry::face_frames(rest, faces);
@@ -243,13 +284,32 @@ impl PoissonSolver {
                 });
             }
         }
+        let coeffs = geometry::gradient_coefficients(rest, faces);
+        let areas = geometry::face_areas(rest, faces);
+        let mut by_row: Vec<(u32, u32, [f64; 2])> = Vec::with_capacity(3 * faces.len());
+        for (i, f) in faces.iter().enumerate() {
+            for (k, &v) in f.iter().enumerate() {
+                if let Some(r) = reduced[v as usize] {
+                    let w = [coeffs[i][0][k] * areas[i], coeffs[i][1][k] * areas[i]];
+                    by_row.push((r, i as u32, w));
+                }
+            }
+        }
+        by_row.sort_by_key(|c| c.0);
+        let corner_start = (0..=rows)
+            .map(|r| by_row.partition_point(|c| c.0 < r) as u32)
+            .collect();
+        let corners = by_row.into_iter().map(|(_, i, w)| (i, w)).collect();
         Ok(Self {
             vertex_count: n,
             faces: faces.to_vec(),
-            coeffs: geometry::gradient_coefficients(rest, faces),
-            areas: geometry::face_areas(rest, faces),
+            coeffs,
+            areas,
+            corner_start,
+            corners,
             reduced,
             cholesky,
+            single_frame,
             components: fixes,
         })
     }
@@ -264,9 +324,17 @@ impl PoissonSolver {
         self.faces.len()
     }
 
-    /// Non-zeros of the Cholesky factor (a measure of solve cost).
+    /// Non-zeros of the many-frame Cholesky factor (a measure of solve cost).
     pub fn factor_nonzeros(&self) -> usize {
         self.cholesky.factor_nonzeros()
+    }
+
+    /// Non-zeros of the separate single-frame factor, where there is one: on meshes large
+    /// enough that the many-frame factor is supernodal.
+    pub fn single_frame_nonzeros(&self) -> Option<usize> {
+        self.single_frame
+            .as_ref()
+            .map(SparseCholesky::factor_nonzeros)
     }
 
     /// Area-weighted centroid of the main component of `positions`.
@@ -304,59 +372,83 @@ impl PoissonSolver {
             f * t,
             "expected {t} frames of {f} Jacobians"
         );
-        let n = self.cholesky.dim();
-        // Column-major right-hand sides, three columns (x, y, z) per frame, written through
-        // plain slices: this loop touches every face corner of every frame.
+        self.solve_frames_with(centroids, |frame, face| jacobians[frame * f + face])
+    }
+
+    /// [`solve_frames`](Self::solve_frames) reading Jacobian `face` of frame `frame` through
+    /// `jacobian`, so a caller holding another layout (the network's row-major `f32`) needs
+    /// no copy. Frames are assembled and placed in parallel.
+    pub fn solve_frames_with(
+        &self,
+        centroids: &[DVec3],
+        jacobian: impl Fn(usize, usize) -> DMat3 + Sync,
+    ) -> Vec<DVec3> {
+        use rayon::prelude::*;
+        let (t, n) = (centroids.len(), self.cholesky.dim());
+        // Column-major right-hand sides, three columns (x, y, z) per frame.
         let mut rhs = vec![0.0f64; n * 3 * t];
-        for (frame, cols) in rhs.chunks_exact_mut(3 * n).enumerate() {
-            let (cx, rest) = cols.split_at_mut(n);
-            let (cy, cz) = rest.split_at_mut(n);
-            let js = &jacobians[frame * f..(frame + 1) * f];
-            for (((face, c), &area), j) in
-                self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(js)
-            {
-                for k in 0..3 {
-                    if let Some(r) = self.reduced[face[k] as usize] {
-                        let g = (j.x_axis * c[0][k] + j.y_axis * c[1][k]) * area;
-                        let r = r as usize;
-                        cx[r] += g.x;
-                        cy[r] += g.y;
-                        cz[r] += g.z;
-                    }
-                }
-            }
-        }
-        self.cholesky
+        rhs.par_chunks_exact_mut(3 * n)
+            .enumerate()
+            .for_each(|(frame, cols)| {
+                let (cx, rest) = cols.split_at_mut(n);
+                let (cy, cz) = rest.split_at_mut(n);
+                self.gather_rows([cx, cy, cz], |face| jacobian(frame, face));
+            });
+        self.factor_for(t)
             .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, n, 3 * t));
         let mut out = vec![DVec3::ZERO; t * self.vertex_count];
-        for frame in 0..t {
-            let x = &mut out[frame * self.vertex_count..(frame + 1) * self.vertex_count];
-            let cols = &rhs[frame * 3 * n..(frame + 1) * 3 * n];
-            for (v, r) in self.reduced.iter().enumerate() {
-                if let Some(r) = r {
-                    let r = *r as usize;
-                    x[v] = DVec3::new(cols[r], cols[n + r], cols[2 * n + r]);
+        out.par_chunks_exact_mut(self.vertex_count)
+            .enumerate()
+            .for_each(|(frame, x)| {
+                let cols = &rhs[frame * 3 * n..(frame + 1) * 3 * n];
+                for (v, r) in self.reduced.iter().enumerate() {
+                    if let Some(r) = r {
+                        let r = *r as usize;
+                        x[v] = DVec3::new(cols[r], cols[n + r], cols[2 * n + r]);
+                    }
                 }
-            }
-            let js = &jacobians[frame * f..(frame + 1) * f];
-            for fix in &self.components {
-                let mean: DVec3 = fix
-                    .vertices
-                    .iter()
-                    .zip(&fix.weights)
-                    .map(|(&v, &w)| x[v as usize] * w)
-                    .sum();
-                let target = match fix.attachment {
-                    None => centroids[frame],
-                    Some(a) => x[a.anchor as usize] + js[a.face as usize] * a.local_offset,
-                };
-                // Components come main first, so anchors are final before they are read.
-                for &v in &fix.vertices {
-                    x[v as usize] += target - mean;
+                for fix in &self.components {
+                    let mean: DVec3 = fix
+                        .vertices
+                        .iter()
+                        .zip(&fix.weights)
+                        .map(|(&v, &w)| x[v as usize] * w)
+                        .sum();
+                    let target = match fix.attachment {
+                        None => centroids[frame],
+                        Some(a) => {
+                            x[a.anchor as usize] + jacobian(frame, a.face as usize) * a.local_offset
+                        }
+                    };
+                    // Components come main first, so anchors are final before they are read.
+                    for &v in &fix.vertices {
+                        x[v as usize] += target - mean;
+                    }
                 }
-            }
-        }
+            });
         out
+    }
+
+    /// One frame's right-hand side `G^T A J` into its columns `x`, `y`, `z`. (Splitting one
+    /// frame between threads was slower on 10k unknowns: waking a thread costs about as much.)
+    fn gather_rows(&self, [x, y, z]: [&mut [f64]; 3], jacobian: impl Fn(usize) -> DMat3) {
+        for (row, ((x, y), z)) in x.iter_mut().zip(y).zip(z).enumerate() {
+            let range = self.corner_start[row] as usize..self.corner_start[row + 1] as usize;
+            let mut g = DVec3::ZERO;
+            for &(face, [w0, w1]) in &self.corners[range] {
+                let j = jacobian(face as usize);
+                g += j.x_axis * w0 + j.y_axis * w1;
+            }
+            (*x, *y, *z) = (g.x, g.y, g.z);
+        }
+    }
+
+    /// The factorisation that solves `frames` frames (three right-hand sides each) fastest.
+    fn factor_for(&self, frames: usize) -> &SparseCholesky {
+        match &self.single_frame {
+            Some(single) if frames == 1 => single,
+            _ => &self.cholesky,
+        }
     }
 
     /// The adjoint (transpose) of [`solve`](Self::solve) with respect to the Jacobians: given
@@ -402,7 +494,7 @@ impl PoissonSolver {
                 }
             }
         }
-        self.cholesky
+        self.factor_for(frames)
             .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, m, 3 * frames));
         for frame in 0..frames {
             let gj = &mut grad_j[frame * f..(frame + 1) * f];
@@ -484,8 +576,12 @@ impl candle_core::CustomOp1 for PoissonOp {
             Some((a, b)) => &data[a..b],
             None => candle_core::bail!("poisson: Jacobians must be contiguous"),
         };
-        let jacobians: Vec<DMat3> = data.chunks_exact(9).map(mat3_from_row_major).collect();
-        let x = self.solver.solve_frames(&jacobians, &vec![DVec3::ZERO; t]);
+        let f = self.solver.face_count();
+        let x = self
+            .solver
+            .solve_frames_with(&vec![DVec3::ZERO; t], |frame, face| {
+                mat3_from_row_major(&data[(frame * f + face) * 9..][..9])
+            });
         let out: Vec<f32> = x
             .iter()
             .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])

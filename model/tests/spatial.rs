@@ -237,11 +237,18 @@ fn dot(a: &DMat3, b: &DMat3) -> f64 {
 #[test]
 fn batched_frames_equal_single_solves() {
     // 4 frames of a small mesh; a whole window (32 frames) of 2,562 vertices, 96 right-hand
-    // sides: large enough that the columns split across threads (where there are several).
-    for (subdivisions, count, step) in [(2, 4, 0.1), (4, 32, 0.02)] {
+    // sides: large enough that the columns split across threads (where there are several);
+    // 10,242 vertices, whose frames are solved with a supernodal factor and single frames
+    // with a second, simplicial one.
+    for (subdivisions, count, step) in [(2, 4, 0.1), (4, 32, 0.02), (5, 3, 0.1)] {
         let surface = prepared(&shapes::icosphere(subdivisions, 1.0));
         let solver =
             PoissonSolver::new(&surface.positions, &surface.faces, &surface.components).unwrap();
+        assert_eq!(
+            solver.single_frame_nonzeros().is_some(),
+            subdivisions == 5,
+            "a separate single-frame factor on the large mesh only"
+        );
         let op = JacobianOperator::new(&surface.positions, &surface.faces);
         let frames: Vec<Vec<DVec3>> = (0..count)
             .map(|t| {

@@ -142,9 +142,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         .zip(&surface.positions)
         .map(|(a, b)| a.distance(*b))
         .fold(0.0, f64::max);
+    let nonzeros = match solver.single_frame_nonzeros() {
+        Some(single) => format!(
+            "{} factor non-zeros, {single} in the single-frame factor",
+            solver.factor_nonzeros()
+        ),
+        None => format!("{} factor non-zeros", solver.factor_nonzeros()),
+    };
     println!(
-        "poisson        factorisation {factor_ms:.1} ms ({} factor non-zeros), one solve {solve_ms:.2} ms, {frames} frames {batch_ms:.1} ms",
-        solver.factor_nonzeros()
+        "poisson        factorisation {factor_ms:.1} ms ({nonzeros}), one solve {solve_ms:.2} ms, {frames} frames {batch_ms:.1} ms"
     );
     println!(
         "rest rebuild   max error {:.3e} m ({:.3e} of the diagonal)",
