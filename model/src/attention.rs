@@ -72,22 +72,27 @@ impl WindowEncoder {
         })
     }
 
-    /// `jacobians (F, W, 9)`, `times (W, te)` -> encodings `(F, dim)`.
+    /// `jacobians (F, W, 9)` (any strides: a window stored time-major is read through a
+    /// transposed view), `times (W, te)` -> encodings `(F, dim)`.
     pub fn forward(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
-        let tracked = [self.input.weight(), self.q.weight(), self.k.weight()]
-            .iter()
-            .any(|t| t.track_op())
-            || jacobians.track_op();
-        if tracked {
+        if self.is_trained() || jacobians.track_op() {
             self.forward_plain(jacobians, times)
         } else {
-            self.forward_folded(jacobians, times)
+            self.forward_folded(jacobians, &self.fold(times)?)
         }
+    }
+
+    /// Whether the weights track gradients (training), which the folded form would lose.
+    pub fn is_trained(&self) -> bool {
+        [self.input.weight(), self.q.weight(), self.k.weight()]
+            .iter()
+            .any(|t| t.track_op())
     }
 
     /// The layer as written: input layer, keys and values on every frame.
     fn forward_plain(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
         let (f, w, _) = jacobians.dims3()?;
+        let jacobians = &jacobians.contiguous()?;
         let times = times.unsqueeze(0)?.broadcast_as((f, w, times.dim(1)?))?;
         let h = self
             .input
@@ -106,11 +111,13 @@ impl WindowEncoder {
         self.finish(&first.squeeze(1)?, &out)
     }
 
-    /// The same layer with the keys and values folded into the Jacobians (module docs).
-    fn forward_folded(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
-        let (f, w, nj) = jacobians.dims3()?;
+    /// What the folded layer (module docs) needs besides the Jacobians, for one window of
+    /// `times (W, te)`: it depends on the times and the weights only, so it is computed once
+    /// per window and serves every chunk of faces.
+    pub fn fold(&self, times: &Tensor) -> Result<FoldedWindow> {
         let input = self.input.weight();
-        let dim = input.dim(0)?;
+        let (dim, w) = (input.dim(0)?, times.dim(0)?);
+        let nj = input.dim(1)? - times.dim(1)?;
         let dh = dim / self.heads;
         let w_j = input.narrow(1, 0, nj)?;
         let mut time_part = times.matmul(&input.narrow(1, nj, times.dim(1)?)?.t()?)?;
@@ -127,39 +134,54 @@ impl WindowEncoder {
             Ok((a, c))
         };
         let ((a_k, c_k), (a_v, c_v)) = (fold(&self.k)?, fold(&self.v)?);
+        let head = |m: &Tensor, h: usize| m.narrow(1, h * dh, dh);
+        let per_head = |m: &Tensor| -> Result<Vec<Tensor>> {
+            (0..self.heads).map(|h| head(m, h)?.t()).collect()
+        };
+        let values: Vec<Tensor> = (0..self.heads)
+            .map(|h| Tensor::cat(&[head(&c_v, h)?, head(&a_v, h)?], 0))
+            .collect::<Result<_>>()?;
+        Ok(FoldedWindow {
+            first_input: w_j.t()?.contiguous()?,
+            first_offset: time_part.narrow(0, 0, 1)?,
+            scores_by_jacobian: block_diagonal(&per_head(&a_k)?)?,
+            scores_by_time: block_diagonal(&per_head(&c_k)?)?,
+            values: block_diagonal(&values)?,
+            window: w,
+        })
+    }
+
+    /// The layer with the keys and values folded into the Jacobians (module docs), for a
+    /// window prepared by [`fold`](Self::fold): `jacobians (F, W, 9)` (any strides) ->
+    /// `(F, dim)`. Inference only: the attention kernel has no backward.
+    pub fn forward_folded(&self, jacobians: &Tensor, window: &FoldedWindow) -> Result<Tensor> {
+        let (f, w, nj) = jacobians.dims3()?;
+        if w != window.window {
+            candle_core::bail!("a window of {w} frames folded for {}", window.window);
+        }
+        let dh = window.first_input.dim(1)? / self.heads;
         let first = jacobians
             .narrow(1, 0, 1)?
             .squeeze(1)?
-            .matmul(&w_j.t()?)?
-            .broadcast_add(&time_part.narrow(0, 0, 1)?)?;
+            .contiguous()?
+            .matmul(&window.first_input)?
+            .broadcast_add(&window.first_offset)?;
         let q = self.q.forward(&first)?;
-        // Per head: g = A_k q (F, 9) and the time part of the scores c_k . q (F, W).
-        let mut g = Vec::with_capacity(self.heads);
-        let mut c = Vec::with_capacity(self.heads);
-        for h in 0..self.heads {
-            let q_h = q.narrow(1, h * dh, dh)?;
-            g.push(q_h.matmul(&a_k.narrow(1, h * dh, dh)?.t()?)?);
-            c.push(q_h.matmul(&c_k.narrow(1, h * dh, dh)?.t()?)?);
-        }
-        let attended = jacobians.contiguous()?.apply_op3(
-            &Tensor::stack(&g, 0)?,
-            &Tensor::stack(&c, 0)?,
+        // Per head: g = A_k q (F, H, 9) and the time part of the scores c_k . q (F, H, W),
+        // each one product with a block-diagonal matrix of the heads' maps.
+        let g = q.matmul(&window.scores_by_jacobian)?;
+        let c = q.matmul(&window.scores_by_time)?;
+        let attended = jacobians.apply_op3(
+            &g.reshape((f, self.heads, nj))?,
+            &c.reshape((f, self.heads, w))?,
             AttendFolded {
                 scale: 1.0 / (dh as f32).sqrt(),
             },
         )?;
-        let mut heads = Vec::with_capacity(self.heads);
-        for h in 0..self.heads {
-            let per_head = attended.get(h)?;
-            let attn = per_head.narrow(1, 0, w)?.contiguous()?;
-            let aj = per_head.narrow(1, w, nj)?.contiguous()?;
-            let (av, cv) = (a_v.narrow(1, h * dh, dh)?, c_v.narrow(1, h * dh, dh)?);
-            // out[f] = (sum_t a J)[f] A_v + (a c_v)[f]
-            heads.push((aj.matmul(&av)? + attn.matmul(&cv)?)?);
-        }
-        let out = Tensor::cat(&heads, 1)?;
-        debug_assert_eq!(out.dims(), &[f, dim]);
-        debug_assert_eq!(time_part.dim(0)?, w);
+        // out[f] per head = a c_v + (sum_t a J) A_v: one product with the heads' [c_v; A_v].
+        let out = attended
+            .reshape((f, self.heads * (w + nj)))?
+            .matmul(&window.values)?;
         self.finish(&first, &out)
     }
 
@@ -171,18 +193,65 @@ impl WindowEncoder {
     }
 }
 
-/// The folded attention's per-face work in one pass (inference only): for every head `h`
-/// and face `f`, the scores `J[f, t] . g[h, f] + c[h, f, t]` over the window, their softmax
-/// `a` and the weighted sum `sum_t a_t J[f, t]`.
+/// An encoder's folded maps for one window's times ([`WindowEncoder::fold`]).
+#[derive(Debug, Clone)]
+pub struct FoldedWindow {
+    /// The input layer's Jacobian columns, transposed `(9, dim)`.
+    first_input: Tensor,
+    /// The input layer's time part and bias at the first frame `(1, dim)`.
+    first_offset: Tensor,
+    /// Per head `A_k`, block-diagonal `(dim, H x 9)`.
+    scores_by_jacobian: Tensor,
+    /// Per head `c_k^T`, block-diagonal `(dim, H x W)`.
+    scores_by_time: Tensor,
+    /// Per head `[c_v; A_v]`, block-diagonal `(H x (W + 9), dim)`.
+    values: Tensor,
+    window: usize,
+}
+
+/// The matrices `blocks` on the diagonal of one, zeros elsewhere.
+fn block_diagonal(blocks: &[Tensor]) -> Result<Tensor> {
+    let cols: usize = blocks.iter().map(|b| b.dim(1)).sum::<Result<_>>()?;
+    let mut left = 0;
+    let mut rows = Vec::with_capacity(blocks.len());
+    for b in blocks {
+        let width = b.dim(1)?;
+        rows.push(b.pad_with_zeros(1, left, cols - left - width)?);
+        left += width;
+    }
+    Tensor::cat(&rows, 0)
+}
+
+/// The folded attention's per-face work in one pass (inference only): for every face `f` and
+/// head `h`, the scores `J[f, t] . g[f, h] + c[f, h, t]` over the window, their softmax `a`
+/// and the weighted sum `sum_t a_t J[f, t]`.
 ///
-/// Inputs: Jacobians `(F, W, 9)`, `g (H, F, 9)`, `c (H, F, W)`, all contiguous f32. Output
-/// `(H, F, W + 9)`: the weights, then the weighted sum. As candle operations this was a
-/// broadcast product and two reductions over small axes (one across the window, which candle
-/// walks element by element): a third of the residual stage. Here it is one read of the
-/// Jacobians, in parallel over faces.
+/// Inputs: the Jacobians `(F, W, 9)` with any strides (a time-major window is read through a
+/// transposed view, with no copy), `g (F, H, 9)` and `c (F, H, W)` contiguous, all f32.
+/// Output `(F, H, W + 9)`: the weights, then the weighted sum. Each face's Jacobians are
+/// gathered once into nine rows over the window, which serve every head; every loop then
+/// runs along the window, contiguous, so it vectorises. In parallel over faces.
 #[derive(Debug, Clone, Copy)]
 struct AttendFolded {
     scale: f32,
+}
+
+/// `a . b` in eight independent sums, which the compiler keeps in one vector register.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0f32; 8];
+    let (a8, b8) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = a8
+        .remainder()
+        .iter()
+        .zip(b8.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in a8.zip(b8) {
+        for l in 0..8 {
+            lanes[l] += x[l] * y[l];
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
 }
 
 impl candle_core::CustomOp3 for AttendFolded {
@@ -201,10 +270,17 @@ impl candle_core::CustomOp3 for AttendFolded {
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         use rayon::prelude::*;
         let slice = |s, l| crate::layers::contiguous_f32("attend_folded", s, l);
-        let (j, g, c) = (slice(s1, l1)?, slice(s2, l2)?, slice(s3, l3)?);
+        let (g, c) = (slice(s2, l2)?, slice(s3, l3)?);
+        let candle_core::CpuStorage::F32(j) = s1 else {
+            candle_core::bail!("attend_folded: Jacobians must be f32");
+        };
         let (f, w, nj) = l1.shape().dims3()?;
-        let (h, fg, ng) = l2.shape().dims3()?;
-        if (fg, ng) != (f, nj) || l3.shape().dims3()? != (h, f, w) {
+        let (offset, [sf, st, sk]) = match l1.stride() {
+            &[a, b, c] => (l1.start_offset(), [a, b, c]),
+            _ => candle_core::bail!("attend_folded: Jacobians must be 3-d"),
+        };
+        let (fg, h, ng) = l2.shape().dims3()?;
+        if (fg, ng) != (f, nj) || l3.shape().dims3()? != (f, h, w) {
             candle_core::bail!(
                 "attend_folded: shapes {:?}, {:?}, {:?} do not match",
                 l1.shape(),
@@ -213,34 +289,43 @@ impl candle_core::CustomOp3 for AttendFolded {
             );
         }
         let row = w + nj;
-        let mut out = vec![0f32; h * f * row];
-        out.par_chunks_mut(row).enumerate().for_each(|(i, o)| {
-            let (head, face) = (i / f, i % f);
-            let jf = &j[face * w * nj..(face + 1) * w * nj];
-            let gf = &g[(head * f + face) * nj..(head * f + face + 1) * nj];
-            let cf = &c[(head * f + face) * w..(head * f + face + 1) * w];
-            let (a, sum) = o.split_at_mut(w);
-            let mut max = f32::NEG_INFINITY;
-            for t in 0..w {
-                let jt = &jf[t * nj..(t + 1) * nj];
-                let dot: f32 = jt.iter().zip(gf).map(|(x, y)| x * y).sum();
-                a[t] = (dot + cf[t]) * self.scale;
-                max = max.max(a[t]);
-            }
-            let mut total = 0.0;
-            for v in a.iter_mut() {
-                *v = (*v - max).exp();
-                total += *v;
-            }
-            for (t, v) in a.iter_mut().enumerate() {
-                *v /= total;
-                let jt = &jf[t * nj..(t + 1) * nj];
-                for (s, x) in sum.iter_mut().zip(jt) {
-                    *s += *v * x;
+        let mut out = vec![0f32; f * h * row];
+        out.par_chunks_mut(h * row).enumerate().for_each_init(
+            || vec![0f32; nj * w],
+            |jf, (face, o)| {
+                // Frame by frame: each frame's nine values lie together in the input.
+                for t in 0..w {
+                    let at = offset + face * sf + t * st;
+                    for k in 0..nj {
+                        jf[k * w + t] = j[at + k * sk];
+                    }
                 }
-            }
-        });
-        Ok((candle_core::CpuStorage::F32(out), (h, f, row).into()))
+                for (head, o) in o.chunks_exact_mut(row).enumerate() {
+                    let gf = &g[(face * h + head) * nj..(face * h + head + 1) * nj];
+                    let (a, sum) = o.split_at_mut(w);
+                    a.copy_from_slice(&c[(face * h + head) * w..(face * h + head + 1) * w]);
+                    for (&gk, jk) in gf.iter().zip(jf.chunks_exact(w)) {
+                        for (x, &y) in a.iter_mut().zip(jk) {
+                            *x += gk * y;
+                        }
+                    }
+                    let max = a.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+                    let mut total = 0.0;
+                    for x in a.iter_mut() {
+                        *x = ((*x - max) * self.scale).exp();
+                        total += *x;
+                    }
+                    let inv = 1.0 / total;
+                    for x in a.iter_mut() {
+                        *x *= inv;
+                    }
+                    for (s, jk) in sum.iter_mut().zip(jf.chunks_exact(w)) {
+                        *s = dot(a, jk);
+                    }
+                }
+            },
+        );
+        Ok((candle_core::CpuStorage::F32(out), (f, h, row).into()))
     }
 }
 
@@ -305,9 +390,20 @@ mod attend_tests {
             let t: Vec<f32> = (0..w).map(|k| k as f32 / 8.0).collect();
             let times = time_encoding(&t, 8, &d).unwrap();
             let a = enc.forward_plain(&jac, &times).unwrap();
-            let b = enc.forward_folded(&jac, &times).unwrap();
+            let b = enc
+                .forward_folded(&jac, &enc.fold(&times).unwrap())
+                .unwrap();
             assert_eq!(b.dims(), &[f, 16]);
             let diff = max_abs_diff(&a, &b);
+            assert!(diff < 1e-4, "{diff}");
+            // The same window stored time-major `(W, F, 9)` and read through a view.
+            let time_major = jac.transpose(0, 1).unwrap().contiguous().unwrap();
+            let view = time_major.transpose(0, 1).unwrap();
+            assert!(!view.is_contiguous() || w == 1 || f == 1);
+            let c = enc
+                .forward_folded(&view, &enc.fold(&times).unwrap())
+                .unwrap();
+            let diff = max_abs_diff(&a, &c);
             assert!(diff < 1e-4, "{diff}");
         }
         // Variables track gradients, so `forward` takes the plain form while training.

@@ -134,6 +134,169 @@ fn outer_sum_relu_with(face: &Tensor, time: &Tensor, fused: bool) -> Result<Tens
         .apply_op2_no_bwd(&face.contiguous()?, &OuterSumRelu)
 }
 
+/// Rows of a tile of [`outer_sum_mlp`]: with layers up to 64 wide, a tile's activations
+/// (two buffers of 128 KB) stay in the core's cache from the first layer to the last
+/// (measured against 64, 128 and 256 rows: 512 was as fast or faster).
+const TILE_ROWS: usize = 512;
+
+/// `layers[last](... relu(layers[0](relu(face[f] + time[t]))) ...)` for every frame `t` and
+/// face `f`, as `(T, F, out)`: an MLP whose first layer is split into a per-face part
+/// `face (F, w)` and a per-time part `time (T, w)` (both already through their halves of
+/// that layer). Every layer but the last is followed by a ReLU.
+///
+/// At inference (release builds, nothing tracked) the rows go through all the layers a tile
+/// at a time ([`TILE_ROWS`]), each product straight into a buffer the next layer reads while
+/// it is still in cache, with bias and ReLU applied in place: layer by layer, every layer's
+/// output was a fresh, zeroed `T x F`-row tensor (megabytes) written and read back from
+/// memory, and its bias and ReLU a further pass.
+pub fn outer_sum_mlp(face: &Tensor, time: &Tensor, layers: &[&Dense]) -> Result<Tensor> {
+    outer_sum_mlp_with(face, time, layers, FUSED_KERNELS)
+}
+
+fn outer_sum_mlp_with(
+    face: &Tensor,
+    time: &Tensor,
+    layers: &[&Dense],
+    fused: bool,
+) -> Result<Tensor> {
+    let (Some((last, hidden)), (t, f)) = (layers.split_last(), (time.dim(0)?, face.dim(0)?)) else {
+        candle_core::bail!("outer_sum_mlp: no layers");
+    };
+    let tracked = !fused
+        || face.track_op()
+        || time.track_op()
+        || layers
+            .iter()
+            .any(|l| l.weight.track_op() || l.bias.as_ref().is_some_and(|b| b.track_op()));
+    if tracked {
+        let mut h = outer_sum_relu_with(face, time, fused)?.reshape((t * f, ()))?;
+        for l in hidden {
+            h = l.forward_relu_with(&h, fused)?;
+        }
+        return last.forward(&h)?.reshape((t, f, ()));
+    }
+    let w = face.dim(1)?;
+    if time.dim(1)? != w {
+        candle_core::bail!("outer_sum_mlp: widths {w} and {} differ", time.dim(1)?);
+    }
+    // Every input contiguous, then read in place under its storage's read lock.
+    let mut inputs = vec![face.contiguous()?, time.contiguous()?];
+    let mut shapes = Vec::with_capacity(layers.len());
+    let mut width = w;
+    for l in layers {
+        let (out, input) = l.weight.dims2()?;
+        if input != width {
+            candle_core::bail!("outer_sum_mlp: a layer of {input} inputs after {width}");
+        }
+        inputs.push(l.weight.contiguous()?);
+        if let Some(b) = &l.bias {
+            inputs.push(b.contiguous()?);
+        }
+        shapes.push((out, input, l.bias.is_some()));
+        width = out;
+    }
+    let guards: Vec<_> = inputs.iter().map(Tensor::storage_and_layout).collect();
+    let mut data = guards
+        .iter()
+        .map(|(storage, layout)| match &**storage {
+            candle_core::Storage::Cpu(cpu) => contiguous_f32("outer_sum_mlp", cpu, layout),
+            _ => candle_core::bail!("outer_sum_mlp: fused kernels run on the CPU"),
+        })
+        .collect::<Result<Vec<&[f32]>>>()?
+        .into_iter();
+    let (face, time) = (
+        data.next().unwrap_or_default(),
+        data.next().unwrap_or_default(),
+    );
+    let views: Vec<LayerData> = shapes
+        .iter()
+        .map(|&(out, input, has_bias)| LayerData {
+            weight: data.next().unwrap_or_default(),
+            bias: if has_bias { data.next() } else { None },
+            out,
+            input,
+        })
+        .collect();
+    let widest = views.iter().map(|v| v.out).chain([w]).max().unwrap_or(w);
+    let out_w = width;
+    let mut out = vec![0f32; t * f * out_w];
+    use rayon::prelude::*;
+    out.par_chunks_mut(TILE_ROWS * out_w)
+        .enumerate()
+        .for_each_init(
+            || {
+                (
+                    vec![0f32; TILE_ROWS * widest],
+                    vec![0f32; TILE_ROWS * widest],
+                )
+            },
+            |(a, b), (tile, o)| {
+                let (first, rows) = (tile * TILE_ROWS, o.len() / out_w);
+                for (i, x) in a.chunks_exact_mut(w).take(rows).enumerate() {
+                    let (tk, fk) = ((first + i) / f, (first + i) % f);
+                    let (fr, tr) = (&face[fk * w..(fk + 1) * w], &time[tk * w..(tk + 1) * w]);
+                    for ((x, p), q) in x.iter_mut().zip(fr).zip(tr) {
+                        *x = (p + q).max(0.0);
+                    }
+                }
+                for (l, layer) in views.iter().enumerate() {
+                    let (n, k, weight, bias) = (layer.out, layer.input, layer.weight, layer.bias);
+                    let is_last = l + 1 == views.len();
+                    let dst: &mut [f32] = if is_last { &mut *o } else { &mut b[..rows * n] };
+                    // SAFETY: `a` holds `rows x k` values, `weight` is `n x k` and `dst`
+                    // `rows x n`, all row-major; `dst` does not overlap either input.
+                    unsafe {
+                        gemm::gemm(
+                            rows,
+                            n,
+                            k,
+                            dst.as_mut_ptr(),
+                            1,
+                            n as isize,
+                            false,
+                            a.as_ptr(),
+                            1,
+                            k as isize,
+                            weight.as_ptr(),
+                            k as isize,
+                            1,
+                            0.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
+                        );
+                    }
+                    for y in dst.chunks_exact_mut(n) {
+                        match (bias, is_last) {
+                            (Some(bias), false) => y
+                                .iter_mut()
+                                .zip(bias)
+                                .for_each(|(y, b)| *y = (*y + b).max(0.0)),
+                            (Some(bias), true) => y.iter_mut().zip(bias).for_each(|(y, b)| *y += b),
+                            (None, false) => y.iter_mut().for_each(|y| *y = y.max(0.0)),
+                            (None, true) => {}
+                        }
+                    }
+                    if !is_last {
+                        std::mem::swap(a, b);
+                    }
+                }
+            },
+        );
+    Tensor::from_vec(out, (t, f, out_w), last.weight.device())
+}
+
+/// A dense layer's parameters as slices, for [`outer_sum_mlp`]'s tiles.
+struct LayerData<'a> {
+    /// `(out, input)`, row-major.
+    weight: &'a [f32],
+    bias: Option<&'a [f32]>,
+    out: usize,
+    input: usize,
+}
+
 /// A vector of `len` values written in parallel, `chunk` at a time, by `fill(k, chunk_k)`,
 /// which must write every element of its chunk: the output of a fused kernel, without
 /// zeroing it first (zeroing was a sixth of the primary stage).
@@ -293,5 +456,62 @@ mod tests {
             .unwrap();
         assert_eq!(fused.dims(), &[3, 11, 4]);
         assert!(max_abs_diff(&fused, &plain) < 1e-6);
+    }
+
+    #[test]
+    fn the_tiled_mlp_equals_the_layers_one_by_one() {
+        let d = Device::Cpu;
+        let varmap = candle_nn::VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+        let layers = [
+            Dense::new(6, 10, vb.pp("a")).unwrap(),
+            Dense::no_bias(10, 7, vb.pp("b")).unwrap(),
+            Dense::new(7, 9, vb.pp("c")).unwrap(),
+        ];
+        // The last layer's bias starts non-zero, so adding it is checked too.
+        let layers: Vec<Dense> = layers
+            .into_iter()
+            .map(|l| Dense {
+                weight: l.weight.detach(),
+                bias: l.bias.map(|b| (b.detach() + 0.5).unwrap()),
+            })
+            .collect();
+        let refs: Vec<&Dense> = layers.iter().collect();
+        // 3 x 301 rows: one full tile and a part of a second.
+        let face = Tensor::randn(0f32, 1.0, (301, 6), &d).unwrap();
+        let time = Tensor::randn(0f32, 1.0, (3, 6), &d).unwrap();
+        let tiled = outer_sum_mlp_with(&face, &time, &refs, true).unwrap();
+        let plain = outer_sum_mlp_with(&face, &time, &refs, false).unwrap();
+        assert_eq!(tiled.dims(), &[3, 301, 9]);
+        assert_eq!(plain.dims(), &[3, 301, 9]);
+        let scale = plain
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(scale > 0.1, "{scale}");
+        assert!(max_abs_diff(&tiled, &plain) < 1e-5 * scale);
+        // A row by hand: frame 2, face 300.
+        let x = (face.get(300).unwrap() + time.get(2).unwrap())
+            .unwrap()
+            .relu()
+            .unwrap();
+        let mut h = x.unsqueeze(0).unwrap();
+        for (i, l) in layers.iter().enumerate() {
+            h = l.forward(&h).unwrap();
+            if i < 2 {
+                h = h.relu().unwrap();
+            }
+        }
+        let row = tiled
+            .get(2)
+            .unwrap()
+            .get(300)
+            .unwrap()
+            .unsqueeze(0)
+            .unwrap();
+        assert!(max_abs_diff(&row, &h) < 1e-5 * scale);
     }
 }

@@ -330,7 +330,7 @@ pub struct CharacterTensors {
 pub struct WindowState {
     /// `J^R` at the start of the next window, `(F, 9)`.
     pub carry: Tensor,
-    /// The previous window's residuals `(F, W, 9)`, `None` at a sequence start.
+    /// The previous window's residuals `(W, F, 9)`, `None` at a sequence start.
     pub previous: Option<Tensor>,
 }
 
@@ -614,31 +614,29 @@ impl TrjModel {
         let times = self.window_times(t)?;
         let previous = match &state.previous {
             Some(prev) => prev.clone(),
-            None => Tensor::zeros((f, self.config.window, 9), DType::F32, &self.device)?,
+            None => Tensor::zeros((self.config.window, f, 9), DType::F32, &self.device)?,
         };
-        let previous_times = self.window_times(previous.dim(1)?)?;
+        let previous_times = self.window_times(previous.dim(0)?)?;
         let tracked = primary.track_op() || character.beta.track_op();
-        let [states, carry, previous] = over_face_chunks(f, tracked, [1, 0, 0], |faces| {
+        // Both windows are time-major `(T, F, 9)`; the encoders read them through transposed
+        // views and copy each chunk once, into the layout they need.
+        let [states, carry] = over_face_chunks(f, tracked, [1, 0], |faces| {
             let (a, n) = (faces.start, faces.len());
-            let e_p = enc_p.forward(
-                &primary.narrow(1, a, n)?.transpose(0, 1)?.contiguous()?,
-                &times,
-            )?;
-            let e_r = enc_r.forward(&previous.narrow(0, a, n)?, &previous_times)?;
+            let e_p = enc_p.forward(&primary.narrow(1, a, n)?.transpose(0, 1)?, &times)?;
+            let e_r =
+                enc_r.forward(&previous.narrow(1, a, n)?.transpose(0, 1)?, &previous_times)?;
             let beta = character.beta.broadcast_as((n, self.config.beta_dim))?;
             let j0 = geometry.j0.narrow(0, a, n)?;
             let face_inputs = Tensor::cat(&[&j0, &e_p, &e_r, &beta], D::Minus1)?;
             let velocity = ode.velocity(&face_inputs, &times)?;
             let carry = state.carry.narrow(0, a, n)?;
-            let (states, carry) = integrate(&velocity, &carry, 1.0 / self.config.window as f64)?;
-            let previous = states.transpose(0, 1)?.contiguous()?;
-            Ok([states, carry, previous])
+            Ok(integrate(&velocity, &carry, 1.0 / self.config.window as f64)?.into())
         })?;
         Ok((
-            states,
+            states.clone(),
             WindowState {
                 carry,
-                previous: Some(previous),
+                previous: Some(states),
             },
         ))
     }

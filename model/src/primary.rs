@@ -14,7 +14,7 @@
 //! instead of having to multiply its pose inputs with its `J_0` inputs itself, which a
 //! narrow ReLU MLP learns slowly.
 
-use crate::layers::{Dense, outer_sum_relu};
+use crate::layers::{Dense, outer_sum_mlp};
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -71,17 +71,13 @@ impl PrimaryNet {
     pub fn forward(&self, face_part: &Tensor, poses: &Tensor, j0: &Tensor) -> Result<Tensor> {
         let (t, f) = (poses.dim(0)?, face_part.dim(0)?);
         let pose = self.pose_in.forward(poses)?;
-        let mut h = outer_sum_relu(face_part, &pose)?.reshape((t * f, ()))?;
-        for l in &self.hidden {
-            h = l.forward_relu(&h)?;
+        let [h1, h2] = &self.hidden;
+        let delta = outer_sum_mlp(face_part, &pose, &[h1, h2, &self.out])?;
+        debug_assert_eq!(delta.dims(), &[t, f, 9]);
+        if !delta.track_op() {
+            // Inference: `D J_0` and `+ J_0` in one pass.
+            return delta.apply_op2_no_bwd(&j0.contiguous()?, &FinishOutput(self.output));
         }
-        let tracked = h.track_op() || self.out.weight().track_op();
-        if let (false, Some(bias)) = (tracked, self.out.bias()) {
-            // Inference: the last bias, `D J_0` and `+ J_0` in one pass.
-            let raw = h.matmul(&self.out.weight().t()?)?.reshape((t, f, 9))?;
-            return raw.apply_op3_no_bwd(bias, &j0.contiguous()?, &FinishOutput(self.output));
-        }
-        let delta = self.out.forward(&h)?.reshape((t, f, 9))?;
         let delta = match self.output {
             PrimaryOutput::Additive => delta,
             PrimaryOutput::LeftMultiplied => left_multiply(&delta, j0)?,
@@ -109,12 +105,12 @@ pub fn left_multiply(d: &Tensor, j0: &Tensor) -> Result<Tensor> {
     out.expect("three terms").reshape((t, f, 9))
 }
 
-/// `J_0 + (raw + b)` or `J_0 + (raw + b) J_0` for `raw (T, F, 9)`, `b (9)`, `j0 (F, 9)`
-/// (row-major 3x3s): [`PrimaryNet::forward`]'s last step at inference, where as candle
-/// operations it was seven passes over `T x F x 9`.
+/// `J_0 + D` or `J_0 + D J_0` for `D (T, F, 9)` and `j0 (F, 9)` (row-major 3x3s):
+/// [`PrimaryNet::forward`]'s last step at inference, where as candle operations it was six
+/// passes over `T x F x 9`.
 struct FinishOutput(PrimaryOutput);
 
-impl candle_core::CustomOp3 for FinishOutput {
+impl candle_core::CustomOp2 for FinishOutput {
     fn name(&self) -> &'static str {
         "primary_output"
     }
@@ -125,30 +121,25 @@ impl candle_core::CustomOp3 for FinishOutput {
         l1: &candle_core::Layout,
         s2: &candle_core::CpuStorage,
         l2: &candle_core::Layout,
-        s3: &candle_core::CpuStorage,
-        l3: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         let data = |s, l| crate::layers::contiguous_f32("primary_output", s, l);
-        let raw = data(s1, l1)?;
-        let (bias, j0) = (data(s2, l2)?, data(s3, l3)?);
+        let (delta, j0) = (data(s1, l1)?, data(s2, l2)?);
         let (t, f, nine) = l1.shape().dims3()?;
-        if nine != 9 || bias.len() != 9 || j0.len() != f * 9 {
+        if nine != 9 || j0.len() != f * 9 {
             candle_core::bail!(
-                "primary_output: shapes {:?}, {:?}, {:?} do not match",
+                "primary_output: shapes {:?}, {:?} do not match",
                 l1.shape(),
-                l2.shape(),
-                l3.shape()
+                l2.shape()
             );
         }
         let mode = self.0;
         let out = crate::layers::par_fill(t * f * 9, f * 9, |frame, o| {
-            let r = &raw[frame * f * 9..(frame + 1) * f * 9];
-            for ((o, r), j) in o
+            let r = &delta[frame * f * 9..(frame + 1) * f * 9];
+            for ((o, d), j) in o
                 .chunks_exact_mut(9)
                 .zip(r.chunks_exact(9))
                 .zip(j0.chunks_exact(9))
             {
-                let d: [f32; 9] = std::array::from_fn(|k| r[k] + bias[k]);
                 for row in 0..3 {
                     for col in 0..3 {
                         let v = match mode {

@@ -8,7 +8,7 @@
 //! boundaries: `J^R_k = carry + dt * sum_{i<k} f_R(t_i)` and the next window starts from
 //! `carry + dt * sum_i f_R(t_i)`.
 
-use crate::layers::{Dense, outer_sum_relu};
+use crate::layers::{Dense, outer_sum_mlp};
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -43,9 +43,9 @@ impl ResidualOde {
         let (t, f) = (times.dim(0)?, face_inputs.dim(0)?);
         let face = self.face_in.forward(face_inputs)?;
         let time = self.time_in.forward(times)?;
-        let h = outer_sum_relu(&face, &time)?.reshape((t * f, ()))?;
-        let h = self.hidden.forward_relu(&h)?;
-        self.out.forward(&h)?.reshape((t, f, 9))
+        let v = outer_sum_mlp(&face, &time, &[&self.hidden, &self.out])?;
+        debug_assert_eq!(v.dims(), &[t, f, 9]);
+        Ok(v)
     }
 }
 
