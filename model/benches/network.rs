@@ -1,7 +1,8 @@
 //! Speed of the networks against the machine they run on: one 32-frame window of the shipped
 //! TRJ weights on characters of about 1k, 5k and 10k faces, split by stage, with the dense
 //! layers' arithmetic rate beside the same machine's large-matmul rate measured in the same
-//! run (target: at least 50 %).
+//! run (target: at least 50 %). Each row's baseline ("peak", GFLOP/s) is measured between
+//! that row's stage timings, run by run, so a slow spell of the shared machine slows both.
 //!
 //! Run with `cargo bench -p trj --bench network` (`-- --quick` for one run of each).
 
@@ -16,6 +17,17 @@ use trj::model::{CharacterGeometry, TrjModel, WindowState};
 // BENCHMARKS.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn time_s(f: impl FnOnce()) -> f64 {
+    let s = Instant::now();
+    f();
+    s.elapsed().as_secs_f64()
+}
+
+fn median(t: &mut [f64]) -> f64 {
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
 
 fn median_s(runs: usize, mut f: impl FnMut()) -> f64 {
     let mut t: Vec<f64> = (0..runs)
@@ -61,11 +73,13 @@ fn main() {
         100.0 * shaped / peak
     );
 
+    let base_a = Tensor::randn(0f32, 1.0, (2048, 2048), &device).unwrap();
+    let base_b = Tensor::randn(0f32, 1.0, (2048, 2048), &device).unwrap();
     let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/trj.safetensors");
     let (model, _) = TrjModel::load(&weights, &device).expect("the shipped weights load");
     let frames = model.config.window;
     println!(
-        "\n{:>6} | {:>9} | {:>9} | {:>8} {:>9} {:>8} | {:>7} {:>9} {:>8}",
+        "\n{:>6} | {:>9} | {:>9} | {:>8} {:>9} {:>8} | {:>7} {:>9} {:>8} {:>8}",
         "faces",
         "prepare s",
         "window ms",
@@ -74,7 +88,8 @@ fn main() {
         "Poisson",
         "GFLOP",
         "GFLOP/s",
-        "of peak"
+        "of peak",
+        "peak"
     );
     for n in [10u32, 20, 29] {
         let surface = Surface::prepare(&shapes::blob(n), &PrepareOptions::default())
@@ -90,43 +105,53 @@ fn main() {
         let (_, state) = model
             .forward_window(&geometry, &character, &poses, &start_state)
             .unwrap();
-        let window = median_s(runs, || {
-            std::hint::black_box(
-                model
-                    .forward_window(&geometry, &character, &poses, &state)
-                    .unwrap(),
-            );
-        });
         let primary = model
             .primary_jacobians(&geometry, &character, &poses)
             .unwrap();
-        let primary_s = median_s(runs, || {
-            std::hint::black_box(
-                model
-                    .primary_jacobians(&geometry, &character, &poses)
-                    .unwrap(),
-            );
-        });
-        let residual_s = median_s(runs, || {
-            std::hint::black_box(
-                model
-                    .residual_jacobians(&geometry, &character, &primary, &state)
-                    .unwrap(),
-            );
-        });
-        let poisson_s = median_s(runs, || {
-            std::hint::black_box(model.poisson_positions(&geometry, &primary).unwrap());
-        });
+        // The stages and the baseline product interleaved, run by run, so that the shared
+        // machine's slow spells fall on both sides of the ratio alike.
+        let mut samples: [Vec<f64>; 5] = Default::default();
+        for _ in 0..runs {
+            let times = [
+                time_s(|| {
+                    model
+                        .forward_window(&geometry, &character, &poses, &state)
+                        .unwrap();
+                }),
+                time_s(|| {
+                    model
+                        .primary_jacobians(&geometry, &character, &poses)
+                        .unwrap();
+                }),
+                time_s(|| {
+                    model
+                        .residual_jacobians(&geometry, &character, &primary, &state)
+                        .unwrap();
+                }),
+                time_s(|| {
+                    model.poisson_positions(&geometry, &primary).unwrap();
+                }),
+                time_s(|| {
+                    base_a.matmul(&base_b).unwrap();
+                }),
+            ];
+            for (s, t) in samples.iter_mut().zip(times) {
+                s.push(t);
+            }
+        }
+        let [window, primary_s, residual_s, poisson_s, base_s] =
+            std::array::from_fn(|i| median(&mut samples[i]));
+        let base = 2.0 * 2048f64.powi(3) / base_s / 1e9;
         let flops = model.window_flops(f, frames) as f64;
         let rate = flops / (primary_s + residual_s) / 1e9;
         println!(
-            "{f:>6} | {prepare:>9.2} | {:>9.1} | {:>8.1} {:>9.1} {:>8.1} | {:>7.2} {rate:>9.1} {:>7.0} %",
+            "{f:>6} | {prepare:>9.2} | {:>9.1} | {:>8.1} {:>9.1} {:>8.1} | {:>7.2} {rate:>9.1} {:>7.0} % {base:>8.1}",
             1e3 * window,
             1e3 * primary_s,
             1e3 * residual_s,
             1e3 * poisson_s,
             flops / 1e9,
-            100.0 * rate / peak
+            100.0 * rate / base
         );
     }
 }
