@@ -6,10 +6,11 @@
 //! which dominated training time on `T x F`-row inputs; the product's backward is a matrix
 //! product. At inference (nothing tracked) the plain broadcast add is a single pass.
 //!
-//! Also here, for inference only, two fused kernels that candle would run as separate passes
+//! Also here, for inference only, fused kernels for what candle would run as separate passes
 //! over `T x F`-row tensors (tens of megabytes per pass on a 5k-face window): the bias and
-//! ReLU after a matrix product ([`Dense::forward_relu`]) and the ReLU of an outer sum
-//! ([`outer_sum_relu`]). While gradients are tracked both fall back to the plain operations,
+//! ReLU after a matrix product ([`Dense::forward_relu`]), the ReLU of an outer sum
+//! ([`outer_sum_relu`]), and a whole MLP after such an outer sum, a tile of rows at a time
+//! ([`outer_sum_mlp`]). While gradients are tracked they fall back to the plain operations,
 //! and so do debug builds ([`FUSED_KERNELS`]): there the kernels' loops are unoptimised while
 //! candle (a dependency) is built at full speed, so the plain operations are the faster path
 //! for the test suite. The unit tests below run the kernels themselves.
@@ -137,7 +138,7 @@ fn outer_sum_relu_with(face: &Tensor, time: &Tensor, fused: bool) -> Result<Tens
 /// Rows of a tile of [`outer_sum_mlp`]: with layers up to 64 wide, a tile's activations
 /// (two buffers of 128 KB) stay in the core's cache from the first layer to the last
 /// (measured against 64, 128 and 256 rows: 512 was as fast or faster).
-const TILE_ROWS: usize = 512;
+pub const TILE_ROWS: usize = 512;
 
 /// `layers[last](... relu(layers[0](relu(face[f] + time[t]))) ...)` for every frame `t` and
 /// face `f`, as `(T, F, out)`: an MLP whose first layer is split into a per-face part
