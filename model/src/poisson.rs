@@ -175,6 +175,17 @@ struct ComponentFix {
     attachment: Option<Attachment>,
 }
 
+impl ComponentFix {
+    /// The component's mass-weighted mean of `positions`.
+    fn mean(&self, positions: &[DVec3]) -> DVec3 {
+        self.vertices
+            .iter()
+            .zip(&self.weights)
+            .map(|(&v, &w)| positions[v as usize] * w)
+            .sum()
+    }
+}
+
 /// Integrates Jacobians into positions on one mesh: factorised once (on large meshes in two
 /// forms, one for a single frame and one for many), then one sparse solve per batch of
 /// frames.
@@ -258,12 +269,7 @@ impl PoissonSolver {
         }
         if let Some((main, rest_fixes)) = fixes.split_first_mut() {
             for fix in rest_fixes {
-                let centroid: DVec3 = fix
-                    .vertices
-                    .iter()
-                    .zip(&fix.weights)
-                    .map(|(&v, &w)| rest[v as usize] * w)
-                    .sum();
+                let centroid = fix.mean(rest);
                 let anchor = main
                     .vertices
                     .iter()
@@ -339,12 +345,7 @@ impl PoissonSolver {
 
     /// Area-weighted centroid of the main component of `positions`.
     pub fn centroid(&self, positions: &[DVec3]) -> DVec3 {
-        let main = &self.components[0];
-        main.vertices
-            .iter()
-            .zip(&main.weights)
-            .map(|(&v, &w)| positions[v as usize] * w)
-            .sum()
+        self.components[0].mean(positions)
     }
 
     /// The weights of [`centroid`](Self::centroid): `(vertex, weight)` of the main component.
@@ -408,12 +409,7 @@ impl PoissonSolver {
                     }
                 }
                 for fix in &self.components {
-                    let mean: DVec3 = fix
-                        .vertices
-                        .iter()
-                        .zip(&fix.weights)
-                        .map(|(&v, &w)| x[v as usize] * w)
-                        .sum();
+                    let mean = fix.mean(x);
                     let target = match fix.attachment {
                         None => centroids[frame],
                         Some(a) => {
