@@ -83,7 +83,7 @@ impl WindowEncoder {
     }
 
     /// Whether the weights track gradients (training), which the folded form would lose.
-    pub fn is_trained(&self) -> bool {
+    fn is_trained(&self) -> bool {
         [self.input.weight(), self.q.weight(), self.k.weight()]
             .iter()
             .any(|t| t.track_op())
@@ -112,8 +112,7 @@ impl WindowEncoder {
     }
 
     /// What the folded layer (module docs) needs besides the Jacobians, for one window of
-    /// `times (W, te)`: it depends on the times and the weights only, so it is computed once
-    /// per window and serves every chunk of faces.
+    /// `times (W, te)`: it depends on the times and the weights only.
     pub fn fold(&self, times: &Tensor) -> Result<FoldedWindow> {
         let input = self.input.weight();
         let (dim, w) = (input.dim(0)?, times.dim(0)?);

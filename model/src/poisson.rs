@@ -192,12 +192,11 @@ impl ComponentFix {
 #[derive(Debug, Clone)]
 pub struct PoissonSolver {
     vertex_count: usize,
-    faces: Vec<[u32; 3]>,
-    coeffs: Vec<[[f64; 3]; 2]>,
-    areas: Vec<f64>,
+    face_count: usize,
     /// `G^T A` by rows of the reduced system: row `r`'s face corners are
     /// `corner_start[r]..corner_start[r + 1]`, each a face and the weights of its Jacobian's
-    /// first two columns, so a right-hand side is gathered row by row.
+    /// first two columns, so a right-hand side is gathered row by row (and the adjoint
+    /// scatters back the same way).
     corner_start: Vec<u32>,
     corners: Vec<(u32, [f64; 2])>,
     /// Row of each vertex in the reduced system; `None` for pinned vertices.
@@ -308,9 +307,7 @@ impl PoissonSolver {
         let corners = by_row.into_iter().map(|(_, i, w)| (i, w)).collect();
         Ok(Self {
             vertex_count: n,
-            faces: faces.to_vec(),
-            coeffs,
-            areas,
+            face_count: faces.len(),
             corner_start,
             corners,
             reduced,
@@ -327,7 +324,7 @@ impl PoissonSolver {
 
     /// Number of faces.
     pub fn face_count(&self) -> usize {
-        self.faces.len()
+        self.face_count
     }
 
     /// Non-zeros of the many-frame Cholesky factor (a measure of solve cost).
@@ -367,7 +364,7 @@ impl PoissonSolver {
     /// sides). `jacobians` holds the frames one after another (`T * F` matrices); the result
     /// holds `T * V` positions, frame-major.
     pub fn solve_frames(&self, jacobians: &[DMat3], centroids: &[DVec3]) -> Vec<DVec3> {
-        let (f, t) = (self.faces.len(), centroids.len());
+        let (f, t) = (self.face_count, centroids.len());
         assert_eq!(
             jacobians.len(),
             f * t,
@@ -429,14 +426,19 @@ impl PoissonSolver {
     /// frame between threads was slower on 10k unknowns: waking a thread costs about as much.)
     fn gather_rows(&self, [x, y, z]: [&mut [f64]; 3], jacobian: impl Fn(usize) -> DMat3) {
         for (row, ((x, y), z)) in x.iter_mut().zip(y).zip(z).enumerate() {
-            let range = self.corner_start[row] as usize..self.corner_start[row + 1] as usize;
             let mut g = DVec3::ZERO;
-            for &(face, [w0, w1]) in &self.corners[range] {
+            for &(face, [w0, w1]) in self.row_corners(row) {
                 let j = jacobian(face as usize);
                 g += j.x_axis * w0 + j.y_axis * w1;
             }
             (*x, *y, *z) = (g.x, g.y, g.z);
         }
+    }
+
+    /// Row `row`'s face corners in `G^T A`: `(face, weights of its Jacobian's first two
+    /// columns)`.
+    fn row_corners(&self, row: usize) -> &[(u32, [f64; 2])] {
+        &self.corners[self.corner_start[row] as usize..self.corner_start[row + 1] as usize]
     }
 
     /// The factorisation that solves `frames` frames (three right-hand sides each) fastest.
@@ -457,7 +459,7 @@ impl PoissonSolver {
 
     /// [`adjoint`](Self::adjoint) for `frames` frames at once (frame-major in and out).
     pub fn adjoint_frames(&self, grad_positions: &[DVec3], frames: usize) -> Vec<DMat3> {
-        let (n, f) = (self.vertex_count, self.faces.len());
+        let (n, f) = (self.vertex_count, self.face_count);
         assert_eq!(
             grad_positions.len(),
             n * frames,
@@ -492,22 +494,16 @@ impl PoissonSolver {
         }
         self.factor_for(frames)
             .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, m, 3 * frames));
-        for frame in 0..frames {
-            let gj = &mut grad_j[frame * f..(frame + 1) * f];
-            for (((face, c), &area), out) in
-                self.faces.iter().zip(&self.coeffs).zip(&self.areas).zip(gj)
-            {
-                let (mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO);
-                for k in 0..3 {
-                    if let Some(r) = self.reduced[face[k] as usize] {
-                        let (r, cols) = (r as usize, &rhs[frame * 3 * m..(frame + 1) * 3 * m]);
-                        let b = DVec3::new(cols[r], cols[m + r], cols[2 * m + r]);
-                        d1 += b * c[0][k];
-                        d2 += b * c[1][k];
-                    }
+        // `(G^T A)^T`: each row's solution goes back to the faces at its corners.
+        for (frame, gj) in grad_j.chunks_exact_mut(f).enumerate() {
+            let cols = &rhs[frame * 3 * m..(frame + 1) * 3 * m];
+            for row in 0..m {
+                let b = DVec3::new(cols[row], cols[m + row], cols[2 * m + row]);
+                for &(face, [w0, w1]) in self.row_corners(row) {
+                    let out = &mut gj[face as usize];
+                    out.x_axis += b * w0;
+                    out.y_axis += b * w1;
                 }
-                out.x_axis += d1 * area;
-                out.y_axis += d2 * area;
             }
         }
         grad_j
