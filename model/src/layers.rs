@@ -6,18 +6,30 @@
 //! which dominated training time on `T x F`-row inputs; the product's backward is a matrix
 //! product. At inference (nothing tracked) the plain broadcast add is a single pass.
 //!
-//! Also here, for inference only, fused kernels for what candle would run as separate passes
-//! over `T x F`-row tensors (tens of megabytes per pass on a 5k-face window): the bias and
-//! ReLU after a matrix product ([`Dense::forward_relu`]), the ReLU of an outer sum
-//! ([`outer_sum_relu`]), and a whole MLP after such an outer sum, a tile of rows at a time
-//! ([`outer_sum_mlp`]). While gradients are tracked they fall back to the plain operations,
-//! and so do debug builds ([`FUSED_KERNELS`]): there the kernels' loops are unoptimised while
+//! Also here, fused kernels for what candle would run as separate passes over `T x F`-row
+//! tensors (tens of megabytes per pass on a 5k-face window): for inference, the bias and
+//! ReLU after a matrix product ([`Dense::forward_relu`]) and the ReLU of an outer sum
+//! ([`outer_sum_relu`]); for inference and training, a whole MLP after such an outer sum, a
+//! tile of rows at a time, forward and backward ([`outer_sum_mlp`]). Debug builds use the
+//! plain operations ([`fused_kernels`]): there the kernels' loops are unoptimised while
 //! candle (a dependency) is built at full speed, so the plain operations are the faster path
-//! for the test suite. The unit tests below run the kernels themselves.
+//! for the test suite. The unit tests below run the kernels themselves, and check the tiled
+//! MLP's gradients against candle's autograd on the plain operations.
 
-/// Whether [`Dense::forward_relu`] and [`outer_sum_relu`] use the fused kernels at inference
-/// (release builds).
-pub const FUSED_KERNELS: bool = cfg!(not(debug_assertions));
+static FUSED_KERNELS: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(cfg!(not(debug_assertions)));
+
+/// Whether [`Dense::forward_relu`], [`outer_sum_relu`], [`outer_sum_mlp`] and `f_P`'s output
+/// use the fused kernels: by default in release builds.
+pub fn fused_kernels() -> bool {
+    FUSED_KERNELS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Turns the fused kernels on or off for the whole process: a benchmark's baseline, or a way
+/// to rule them out when debugging. Both paths give the same results to float rounding.
+pub fn set_fused_kernels(on: bool) {
+    FUSED_KERNELS.store(on, std::sync::atomic::Ordering::Relaxed);
+}
 
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
@@ -89,7 +101,7 @@ impl Dense {
 impl Dense {
     /// `relu(x W^T + b)`: at inference the bias and the ReLU are one pass over the product.
     pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
-        self.forward_relu_with(x, FUSED_KERNELS)
+        self.forward_relu_with(x, fused_kernels())
     }
 
     fn forward_relu_with(&self, x: &Tensor, fused: bool) -> Result<Tensor> {
@@ -124,7 +136,7 @@ impl Dense {
 /// `relu(face[f] + time[t])` for `face (F, w)` and `time (T, w)`, as `(T, F, w)`: the first
 /// layer of an MLP split into a per-face and a per-time part. One pass at inference.
 pub fn outer_sum_relu(face: &Tensor, time: &Tensor) -> Result<Tensor> {
-    outer_sum_relu_with(face, time, FUSED_KERNELS)
+    outer_sum_relu_with(face, time, fused_kernels())
 }
 
 fn outer_sum_relu_with(face: &Tensor, time: &Tensor, fused: bool) -> Result<Tensor> {
@@ -145,13 +157,16 @@ pub const TILE_ROWS: usize = 512;
 /// `face (F, w)` and a per-time part `time (T, w)` (both already through their halves of
 /// that layer). Every layer but the last is followed by a ReLU.
 ///
-/// At inference (release builds, nothing tracked) the rows go through all the layers a tile
-/// at a time ([`TILE_ROWS`]), each product straight into a buffer the next layer reads while
-/// it is still in cache, with bias and ReLU applied in place: layer by layer, every layer's
-/// output was a fresh, zeroed `T x F`-row tensor (megabytes) written and read back from
-/// memory, and its bias and ReLU a further pass.
+/// In release builds the rows go through all the layers a tile at a time ([`TILE_ROWS`]),
+/// each product straight into a buffer the next layer reads while it is still in cache, with
+/// bias and ReLU applied in place: layer by layer, every layer's output was a fresh, zeroed
+/// `T x F`-row tensor (megabytes) written and read back from memory, and its bias and ReLU a
+/// further pass. While gradients are tracked the tiles run as one candle operation whose
+/// backward recomputes each tile's activations and takes them back through the layers while
+/// they are in cache; as candle operations, every activation, ReLU mask and gradient (zeroed,
+/// then added to) of the backward pass was such a tensor too.
 pub fn outer_sum_mlp(face: &Tensor, time: &Tensor, layers: &[&Dense]) -> Result<Tensor> {
-    outer_sum_mlp_with(face, time, layers, FUSED_KERNELS)
+    outer_sum_mlp_with(face, time, layers, fused_kernels())
 }
 
 fn outer_sum_mlp_with(
@@ -160,133 +175,389 @@ fn outer_sum_mlp_with(
     layers: &[&Dense],
     fused: bool,
 ) -> Result<Tensor> {
-    let (Some((last, hidden)), (t, f)) = (layers.split_last(), (time.dim(0)?, face.dim(0)?)) else {
+    let (Some(last), (t, f)) = (layers.last(), (time.dim(0)?, face.dim(0)?)) else {
         candle_core::bail!("outer_sum_mlp: no layers");
     };
-    let tracked = !fused
-        || face.track_op()
+    let tracked = face.track_op()
         || time.track_op()
         || layers
             .iter()
             .any(|l| l.weight.track_op() || l.bias.as_ref().is_some_and(|b| b.track_op()));
-    if tracked {
+    if !fused {
         let mut h = outer_sum_relu_with(face, time, fused)?.reshape((t * f, ()))?;
-        for l in hidden {
+        for l in &layers[..layers.len() - 1] {
             h = l.forward_relu_with(&h, fused)?;
         }
         return last.forward(&h)?.reshape((t, f, ()));
     }
-    let w = face.dim(1)?;
-    if time.dim(1)? != w {
-        candle_core::bail!("outer_sum_mlp: widths {w} and {} differ", time.dim(1)?);
-    }
-    // Every input contiguous, then read in place under its storage's read lock.
-    let mut inputs = vec![face.contiguous()?, time.contiguous()?];
-    let mut shapes = Vec::with_capacity(layers.len());
-    let mut width = w;
+    let op = TiledMlp::new(face.dim(1)?, time.dim(1)?, layers)?;
+    // The parameters as one vector: a custom operation has at most three inputs, and the
+    // concatenation's backward hands each layer its part of the gradient.
+    let mut parts = Vec::with_capacity(2 * layers.len());
     for l in layers {
-        let (out, input) = l.weight.dims2()?;
-        if input != width {
-            candle_core::bail!("outer_sum_mlp: a layer of {input} inputs after {width}");
-        }
-        inputs.push(l.weight.contiguous()?);
-        if let Some(b) = &l.bias {
-            inputs.push(b.contiguous()?);
-        }
-        shapes.push((out, input, l.bias.is_some()));
-        width = out;
+        parts.push(l.weight.flatten_all()?);
+        parts.extend(l.bias.clone());
     }
-    let guards: Vec<_> = inputs.iter().map(Tensor::storage_and_layout).collect();
-    let mut data = guards
-        .iter()
-        .map(|(storage, layout)| match &**storage {
-            candle_core::Storage::Cpu(cpu) => contiguous_f32("outer_sum_mlp", cpu, layout),
-            _ => candle_core::bail!("outer_sum_mlp: fused kernels run on the CPU"),
-        })
-        .collect::<Result<Vec<&[f32]>>>()?
-        .into_iter();
-    let (face, time) = (
-        data.next().unwrap_or_default(),
-        data.next().unwrap_or_default(),
-    );
-    let views: Vec<LayerData> = shapes
-        .iter()
-        .map(|&(out, input, has_bias)| LayerData {
-            weight: data.next().unwrap_or_default(),
-            bias: if has_bias { data.next() } else { None },
-            out,
-            input,
-        })
-        .collect();
-    let widest = views.iter().map(|v| v.out).chain([w]).max().unwrap_or(w);
-    let out_w = width;
-    let mut out = vec![0f32; t * f * out_w];
-    use rayon::prelude::*;
-    out.par_chunks_mut(TILE_ROWS * out_w)
-        .enumerate()
-        .for_each_init(
-            || {
-                (
-                    vec![0f32; TILE_ROWS * widest],
-                    vec![0f32; TILE_ROWS * widest],
-                )
-            },
-            |(a, b), (tile, o)| {
-                let (first, rows) = (tile * TILE_ROWS, o.len() / out_w);
-                for (i, x) in a.chunks_exact_mut(w).take(rows).enumerate() {
-                    let (tk, fk) = ((first + i) / f, (first + i) % f);
-                    let (fr, tr) = (&face[fk * w..(fk + 1) * w], &time[tk * w..(tk + 1) * w]);
-                    for ((x, p), q) in x.iter_mut().zip(fr).zip(tr) {
-                        *x = (p + q).max(0.0);
-                    }
-                }
-                for (l, layer) in views.iter().enumerate() {
-                    let (n, k, weight, bias) = (layer.out, layer.input, layer.weight, layer.bias);
-                    let is_last = l + 1 == views.len();
-                    let dst: &mut [f32] = if is_last { &mut *o } else { &mut b[..rows * n] };
-                    // SAFETY: `a` holds `rows x k` values, `weight` is `n x k` and `dst`
-                    // `rows x n`, all row-major; `dst` does not overlap either input.
-                    unsafe {
-                        gemm::gemm(
-                            rows,
-                            n,
-                            k,
-                            dst.as_mut_ptr(),
-                            1,
-                            n as isize,
-                            false,
-                            a.as_ptr(),
-                            1,
-                            k as isize,
-                            weight.as_ptr(),
-                            k as isize,
-                            1,
-                            0.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        );
-                    }
-                    for y in dst.chunks_exact_mut(n) {
-                        match (bias, is_last) {
-                            (Some(bias), false) => y
-                                .iter_mut()
-                                .zip(bias)
-                                .for_each(|(y, b)| *y = (*y + b).max(0.0)),
-                            (Some(bias), true) => y.iter_mut().zip(bias).for_each(|(y, b)| *y += b),
-                            (None, false) => y.iter_mut().for_each(|y| *y = y.max(0.0)),
-                            (None, true) => {}
+    let params = Tensor::cat(&parts, 0)?;
+    let (face, time) = (face.contiguous()?, time.contiguous()?);
+    if tracked {
+        face.apply_op3(&time, &params, op)
+    } else {
+        face.apply_op3_no_bwd(&time, &params, &op)
+    }
+}
+
+/// [`outer_sum_mlp`]'s tiles as a candle operation on `face (F, w)`, `time (T, w)` and the
+/// layers' parameters as one vector (each layer's row-major weight, then its bias).
+#[derive(Debug, Clone)]
+struct TiledMlp {
+    /// `(out, input, has_bias)` per layer.
+    layers: Vec<(usize, usize, bool)>,
+}
+
+impl TiledMlp {
+    fn new(face_w: usize, time_w: usize, layers: &[&Dense]) -> Result<Self> {
+        if face_w != time_w {
+            candle_core::bail!("outer_sum_mlp: widths {face_w} and {time_w} differ");
+        }
+        let mut width = face_w;
+        let mut shapes = Vec::with_capacity(layers.len());
+        for l in layers {
+            let (out, input) = l.weight.dims2()?;
+            if input != width {
+                candle_core::bail!("outer_sum_mlp: a layer of {input} inputs after {width}");
+            }
+            shapes.push((out, input, l.bias.is_some()));
+            width = out;
+        }
+        Ok(Self { layers: shapes })
+    }
+
+    /// The layers' slices of `params`, checking its length.
+    fn views<'a>(&self, params: &'a [f32]) -> Result<Vec<LayerData<'a>>> {
+        let mut rest = params;
+        let mut views = Vec::with_capacity(self.layers.len());
+        for &(out, input, has_bias) in &self.layers {
+            let len = out * input + if has_bias { out } else { 0 };
+            if rest.len() < len {
+                candle_core::bail!("outer_sum_mlp: {} parameters is too few", params.len());
+            }
+            let (weight, tail) = rest.split_at(out * input);
+            let (bias, tail) = tail.split_at(len - out * input);
+            views.push(LayerData {
+                weight,
+                bias: has_bias.then_some(bias),
+                out,
+                input,
+            });
+            rest = tail;
+        }
+        if !rest.is_empty() {
+            candle_core::bail!("outer_sum_mlp: {} parameters is too many", params.len());
+        }
+        Ok(views)
+    }
+
+    fn out_width(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.0)
+    }
+
+    fn widest(&self, w: usize) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.0)
+            .chain([w])
+            .max()
+            .unwrap_or(w)
+    }
+}
+
+/// The f32 slice of a tensor the caller made contiguous (the backward pass's inputs).
+fn tensor_f32<R>(t: &Tensor, read: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        candle_core::Storage::Cpu(cpu) => read(contiguous_f32("outer_sum_mlp", cpu, layout)?),
+        _ => candle_core::bail!("outer_sum_mlp: fused kernels run on the CPU"),
+    }
+}
+
+impl candle_core::CustomOp3 for TiledMlp {
+    fn name(&self) -> &'static str {
+        "outer_sum_mlp"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+        s3: &candle_core::CpuStorage,
+        l3: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let face = contiguous_f32("outer_sum_mlp", s1, l1)?;
+        let time = contiguous_f32("outer_sum_mlp", s2, l2)?;
+        let views = self.views(contiguous_f32("outer_sum_mlp", s3, l3)?)?;
+        let ((f, w), (t, _)) = (l1.shape().dims2()?, l2.shape().dims2()?);
+        let out_w = self.out_width();
+        let mut out = vec![0f32; t * f * out_w];
+        use rayon::prelude::*;
+        let widest = self.widest(w);
+        out.par_chunks_mut(TILE_ROWS * out_w)
+            .enumerate()
+            .for_each_init(
+                || {
+                    (
+                        vec![0f32; TILE_ROWS * widest],
+                        vec![0f32; TILE_ROWS * widest],
+                    )
+                },
+                |(a, b), (tile, o)| {
+                    let rows = o.len() / out_w;
+                    outer_sum_tile(face, time, f, w, tile * TILE_ROWS, rows, a);
+                    for (l, layer) in views.iter().enumerate() {
+                        let is_last = l + 1 == views.len();
+                        let dst: &mut [f32] = if is_last { &mut *o } else { &mut *b };
+                        dense_tile(layer, a, rows, dst, !is_last);
+                        if !is_last {
+                            std::mem::swap(a, b);
                         }
                     }
-                    if !is_last {
-                        std::mem::swap(a, b);
+                },
+            );
+        Ok((candle_core::CpuStorage::F32(out), (t, f, out_w).into()))
+    }
+
+    fn bwd(
+        &self,
+        face: &Tensor,
+        time: &Tensor,
+        params: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let ((f, w), (t, _)) = (face.dims2()?, time.dims2()?);
+        let (d_face, d_time, d_params) = tensor_f32(face, |fs| {
+            tensor_f32(time, |ts| {
+                tensor_f32(params, |ps| {
+                    tensor_f32(&grad, |gs| {
+                        self.backward(fs, ts, &self.views(ps)?, (t, f, w), gs)
+                    })
+                })
+            })
+        })?;
+        let device = face.device();
+        Ok((
+            Some(Tensor::from_vec(d_face, (f, w), device)?),
+            Some(Tensor::from_vec(d_time, (t, w), device)?),
+            Some(Tensor::from_vec(d_params, params.elem_count(), device)?),
+        ))
+    }
+}
+
+/// Fixed groups of tiles whose gradients are summed apart and then in order, so the result
+/// does not depend on the number of threads or on which thread ran what.
+const GRADIENT_GROUPS: usize = 8;
+
+impl TiledMlp {
+    /// Gradients of `face`, `time` and the parameters from the output's gradient `grad`.
+    fn backward(
+        &self,
+        face: &[f32],
+        time: &[f32],
+        views: &[LayerData],
+        (t, f, w): (usize, usize, usize),
+        grad: &[f32],
+    ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+        use rayon::prelude::*;
+        let out_w = self.out_width();
+        if grad.len() != t * f * out_w {
+            candle_core::bail!("outer_sum_mlp: a gradient of {} values", grad.len());
+        }
+        let n_params: usize = views
+            .iter()
+            .map(|v| v.weight.len() + v.bias.map_or(0, <[f32]>::len))
+            .sum();
+        let tiles = (t * f).div_ceil(TILE_ROWS);
+        let widest = self.widest(w);
+        let groups: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..GRADIENT_GROUPS)
+            .into_par_iter()
+            .map(|g| {
+                let (mut d_face, mut d_time) = (vec![0f32; f * w], vec![0f32; t * w]);
+                let mut d_params = vec![0f32; n_params];
+                // Activations of every layer's input (the first: relu(face + time)).
+                let mut acts: Vec<Vec<f32>> = std::iter::once(w)
+                    .chain(views.iter().map(|v| v.out))
+                    .take(views.len())
+                    .map(|width| vec![0f32; TILE_ROWS * width])
+                    .collect();
+                let (mut g_cur, mut g_prev) = (
+                    vec![0f32; TILE_ROWS * widest],
+                    vec![0f32; TILE_ROWS * widest],
+                );
+                for tile in (g * tiles / GRADIENT_GROUPS)..((g + 1) * tiles / GRADIENT_GROUPS) {
+                    let first = tile * TILE_ROWS;
+                    let rows = TILE_ROWS.min(t * f - first);
+                    outer_sum_tile(face, time, f, w, first, rows, &mut acts[0]);
+                    for l in 0..views.len() - 1 {
+                        let (src, dst) = acts.split_at_mut(l + 1);
+                        dense_tile(&views[l], &src[l], rows, &mut dst[0], true);
+                    }
+                    g_cur[..rows * out_w]
+                        .copy_from_slice(&grad[first * out_w..(first + rows) * out_w]);
+                    let mut offset = n_params;
+                    for (l, layer) in views.iter().enumerate().rev() {
+                        let (n, k) = (layer.out, layer.input);
+                        offset -= layer.weight.len() + layer.bias.map_or(0, <[f32]>::len);
+                        let (d_w, d_b) = d_params[offset..].split_at_mut(n * k);
+                        let (g, a) = (&g_cur[..rows * n], &acts[l][..rows * k]);
+                        // SAFETY (both products): `g` is `rows x n`, `a` `rows x k`, the
+                        // weight `n x k`, `d_w` `n x k` and `g_prev` at least `rows x k`, all
+                        // row-major; the destinations overlap no input.
+                        unsafe {
+                            // dW += g^T a
+                            gemm::gemm(
+                                n,
+                                k,
+                                rows,
+                                d_w.as_mut_ptr(),
+                                1,
+                                k as isize,
+                                true,
+                                g.as_ptr(),
+                                n as isize,
+                                1,
+                                a.as_ptr(),
+                                1,
+                                k as isize,
+                                1.0,
+                                1.0,
+                                false,
+                                false,
+                                false,
+                                gemm::Parallelism::None,
+                            );
+                            // the layer's input gradient g W
+                            gemm::gemm(
+                                rows,
+                                k,
+                                n,
+                                g_prev.as_mut_ptr(),
+                                1,
+                                k as isize,
+                                false,
+                                g.as_ptr(),
+                                1,
+                                n as isize,
+                                layer.weight.as_ptr(),
+                                1,
+                                k as isize,
+                                0.0,
+                                1.0,
+                                false,
+                                false,
+                                false,
+                                gemm::Parallelism::None,
+                            );
+                        }
+                        if layer.bias.is_some() {
+                            for row in g.chunks_exact(n) {
+                                d_b[..n].iter_mut().zip(row).for_each(|(d, g)| *d += g);
+                            }
+                        }
+                        // Every layer's input is a ReLU's output: no gradient where it is 0.
+                        for (d, a) in g_prev[..rows * k].iter_mut().zip(a) {
+                            if *a <= 0.0 {
+                                *d = 0.0;
+                            }
+                        }
+                        std::mem::swap(&mut g_cur, &mut g_prev);
+                    }
+                    for (i, g0) in g_cur[..rows * w].chunks_exact(w).enumerate() {
+                        let (tk, fk) = ((first + i) / f, (first + i) % f);
+                        let df = &mut d_face[fk * w..(fk + 1) * w];
+                        df.iter_mut().zip(g0).for_each(|(d, g)| *d += g);
+                        let dt = &mut d_time[tk * w..(tk + 1) * w];
+                        dt.iter_mut().zip(g0).for_each(|(d, g)| *d += g);
                     }
                 }
-            },
+                (d_face, d_time, d_params)
+            })
+            .collect();
+        let mut sums = groups.into_iter();
+        let mut total = sums.next().unwrap_or_default();
+        for (a, b, c) in sums {
+            let add =
+                |x: &mut Vec<f32>, y: Vec<f32>| x.iter_mut().zip(y).for_each(|(x, y)| *x += y);
+            add(&mut total.0, a);
+            add(&mut total.1, b);
+            add(&mut total.2, c);
+        }
+        Ok(total)
+    }
+}
+
+/// Rows `first..first + rows` of `relu(face[f] + time[t])` (rows ordered frame-major) into
+/// `dst`.
+fn outer_sum_tile(
+    face: &[f32],
+    time: &[f32],
+    f: usize,
+    w: usize,
+    first: usize,
+    rows: usize,
+    dst: &mut [f32],
+) {
+    for (i, x) in dst.chunks_exact_mut(w).take(rows).enumerate() {
+        let (tk, fk) = ((first + i) / f, (first + i) % f);
+        let (fr, tr) = (&face[fk * w..(fk + 1) * w], &time[tk * w..(tk + 1) * w]);
+        for ((x, p), q) in x.iter_mut().zip(fr).zip(tr) {
+            *x = (p + q).max(0.0);
+        }
+    }
+}
+
+/// `dst = src W^T + b` for `rows` rows, followed by the ReLU if `relu`.
+fn dense_tile(layer: &LayerData, src: &[f32], rows: usize, dst: &mut [f32], relu: bool) {
+    let (n, k) = (layer.out, layer.input);
+    assert!(src.len() >= rows * k && dst.len() >= rows * n && layer.weight.len() == n * k);
+    // SAFETY: `src` holds `rows x k` values, the weight is `n x k` and `dst` at least
+    // `rows x n`, all row-major (checked above); `dst` overlaps neither input.
+    unsafe {
+        gemm::gemm(
+            rows,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            src.as_ptr(),
+            1,
+            k as isize,
+            layer.weight.as_ptr(),
+            k as isize,
+            1,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
         );
-    Tensor::from_vec(out, (t, f, out_w), last.weight.device())
+    }
+    for y in dst[..rows * n].chunks_exact_mut(n) {
+        match (layer.bias, relu) {
+            (Some(bias), true) => y
+                .iter_mut()
+                .zip(bias)
+                .for_each(|(y, b)| *y = (*y + b).max(0.0)),
+            (Some(bias), false) => y.iter_mut().zip(bias).for_each(|(y, b)| *y += b),
+            (None, true) => y.iter_mut().for_each(|y| *y = y.max(0.0)),
+            (None, false) => {}
+        }
+    }
 }
 
 /// A dense layer's parameters as slices, for [`outer_sum_mlp`]'s tiles.
@@ -457,6 +728,43 @@ mod tests {
             .unwrap();
         assert_eq!(fused.dims(), &[3, 11, 4]);
         assert!(max_abs_diff(&fused, &plain) < 1e-6);
+    }
+
+    #[test]
+    fn the_tiled_mlps_gradients_equal_autograds() {
+        let d = Device::Cpu;
+        let varmap = candle_nn::VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+        let layers = [
+            Dense::new(6, 10, vb.pp("a")).unwrap(),
+            Dense::no_bias(10, 7, vb.pp("b")).unwrap(),
+            Dense::new(7, 9, vb.pp("c")).unwrap(),
+        ];
+        let refs: Vec<&Dense> = layers.iter().collect();
+        // 3 x 301 rows: a tile and a part, in two of the gradient groups, and frames that
+        // start inside a tile.
+        let face = candle_core::Var::randn(0f32, 1.0, (301, 6), &d).unwrap();
+        let time = candle_core::Var::randn(0f32, 1.0, (3, 6), &d).unwrap();
+        let weights = Tensor::randn(0f32, 1.0, (3, 301, 9), &d).unwrap();
+        let grads = |fused: bool| {
+            let out = outer_sum_mlp_with(face.as_tensor(), time.as_tensor(), &refs, fused).unwrap();
+            let loss = (&out * &weights).unwrap().sum_all().unwrap();
+            (out, loss.backward().unwrap())
+        };
+        let ((tiled, g_tiled), (plain, g_plain)) = (grads(true), grads(false));
+        assert!(max_abs_diff(&tiled, &plain) < 1e-5);
+        let mut checked = vec![face.as_tensor().clone(), time.as_tensor().clone()];
+        for l in &layers {
+            checked.push(l.weight.clone());
+            checked.extend(l.bias.clone());
+        }
+        assert_eq!(checked.len(), 7);
+        for x in &checked {
+            let (a, b) = (g_tiled.get(x).unwrap(), g_plain.get(x).unwrap());
+            let scale = crate::max_abs(b);
+            assert!(scale > 1e-3, "a parameter without gradient");
+            assert!(max_abs_diff(a, b) < 1e-4 * scale.max(1.0), "{:?}", x.dims());
+        }
     }
 
     #[test]

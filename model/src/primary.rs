@@ -74,9 +74,9 @@ impl PrimaryNet {
         let [h1, h2] = &self.hidden;
         let delta = outer_sum_mlp(face_part, &pose, &[h1, h2, &self.out])?;
         debug_assert_eq!(delta.dims(), &[t, f, 9]);
-        if !delta.track_op() {
-            // Inference: `D J_0` and `+ J_0` in one pass.
-            return delta.apply_op2_no_bwd(&j0.contiguous()?, &FinishOutput(self.output));
+        if crate::layers::fused_kernels() || !delta.track_op() {
+            // `D J_0` and `+ J_0` in one pass.
+            return finish_output(&delta, j0, self.output);
         }
         let delta = match self.output {
             PrimaryOutput::Additive => delta,
@@ -105,9 +105,19 @@ pub fn left_multiply(d: &Tensor, j0: &Tensor) -> Result<Tensor> {
     out.expect("three terms").reshape((t, f, 9))
 }
 
-/// `J_0 + D` or `J_0 + D J_0` for `D (T, F, 9)` and `j0 (F, 9)` (row-major 3x3s):
-/// [`PrimaryNet::forward`]'s last step at inference, where as candle operations it was six
-/// passes over `T x F x 9`.
+/// `J_0 + D` or `J_0 + D J_0` for `D (T, F, 9)` and `j0 (F, 9)` (row-major 3x3s) in one
+/// pass: [`PrimaryNet::forward`]'s last step, which as candle operations was six passes over
+/// `T x F x 9` forward, and broadcast products and strided sums backward (a tenth of an NJF
+/// training step). The gradient reaches `D` only: `J_0` is the rest pose's, not learned.
+fn finish_output(delta: &Tensor, j0: &Tensor, mode: PrimaryOutput) -> Result<Tensor> {
+    let (delta, j0) = (delta.contiguous()?, j0.contiguous()?);
+    if delta.track_op() {
+        delta.apply_op2(&j0, FinishOutput(mode))
+    } else {
+        delta.apply_op2_no_bwd(&j0, &FinishOutput(mode))
+    }
+}
+
 struct FinishOutput(PrimaryOutput);
 
 impl candle_core::CustomOp2 for FinishOutput {
@@ -155,6 +165,41 @@ impl candle_core::CustomOp2 for FinishOutput {
         });
         Ok((candle_core::CpuStorage::F32(out), (t, f, 9).into()))
     }
+
+    fn bwd(
+        &self,
+        _delta: &Tensor,
+        j0: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let d_delta = match self.0 {
+            PrimaryOutput::Additive => grad.clone(),
+            // d(D J_0) / dD applied to G: G J_0^T per frame and face.
+            PrimaryOutput::LeftMultiplied => {
+                let (t, f, _) = grad.dims3()?;
+                let (g, j) = (grad.contiguous()?.flatten_all()?, j0.flatten_all()?);
+                let (g, j) = (g.to_vec1::<f32>()?, j.to_vec1::<f32>()?);
+                let out = crate::layers::par_fill(t * f * 9, f * 9, |frame, o| {
+                    let g = &g[frame * f * 9..(frame + 1) * f * 9];
+                    for ((o, g), j) in o
+                        .chunks_exact_mut(9)
+                        .zip(g.chunks_exact(9))
+                        .zip(j.chunks_exact(9))
+                    {
+                        for row in 0..3 {
+                            for k in 0..3 {
+                                let v = (0..3).map(|c| g[3 * row + c] * j[3 * k + c]).sum::<f32>();
+                                o[3 * row + k].write(v);
+                            }
+                        }
+                    }
+                });
+                Tensor::from_vec(out, (t, f, 9), grad.device())?
+            }
+        };
+        Ok((Some(d_delta), None))
+    }
 }
 
 #[cfg(test)]
@@ -201,6 +246,31 @@ mod tests {
                     .unwrap()
                     > 1.0
             );
+        }
+    }
+
+    #[test]
+    fn the_fused_outputs_gradient_equals_autograds() {
+        let d = Device::Cpu;
+        let delta = candle_core::Var::randn(0f32, 1.0, (3, 5, 9), &d).unwrap();
+        let j0 = Tensor::randn(0f32, 1.0, (5, 9), &d).unwrap();
+        let weights = Tensor::randn(0f32, 1.0, (3, 5, 9), &d).unwrap();
+        for mode in [PrimaryOutput::Additive, PrimaryOutput::LeftMultiplied] {
+            let plain = match mode {
+                PrimaryOutput::Additive => delta.as_tensor().clone(),
+                PrimaryOutput::LeftMultiplied => left_multiply(&delta, &j0).unwrap(),
+            }
+            .broadcast_add(&j0.unsqueeze(0).unwrap())
+            .unwrap();
+            let fused = finish_output(&delta, &j0, mode).unwrap();
+            assert!(crate::max_abs_diff(&fused, &plain) < 1e-5);
+            let grad = |y: &Tensor| {
+                let loss = (y * &weights).unwrap().sum_all().unwrap();
+                loss.backward().unwrap().get(&delta).unwrap().clone()
+            };
+            let (a, b) = (grad(&fused), grad(&plain));
+            assert!(crate::max_abs_diff(&a, &b) < 1e-5, "{mode:?}");
+            assert!(crate::max_abs(&b) > 0.1);
         }
     }
 
