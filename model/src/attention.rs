@@ -7,12 +7,13 @@
 //! is used, so only its query is computed: the same value as the full layer's first row, at
 //! a fraction of the cost.
 //!
-//! At inference the keys and values are never formed. Both are affine in the 9-d Jacobians
+//! The keys and values are never formed (in release builds, training included). Both are affine in the 9-d Jacobians
 //! (`K = J A_k + c_k(t)`, `A_k = W_in,J^T W_k^T`, `c_k` from the time encoding alone), so
 //! the scores are `J . (A_k q) + c_k(t) . q` and the output `(sum_t a_t J_t) A_v + sum_t a_t
 //! c_v(t)`: a few passes over the `F x W x 9` Jacobians instead of two `F W x 32 x 32`
-//! products and their `F x W x 32` results. Training keeps the plain form, whose backward is
-//! the simpler graph.
+//! products and their `F x W x 32` results. The one-pass kernel of that (`AttendFolded`) has
+//! its own backward; debug builds train the plain form, whose candle operations are built
+//! optimised there.
 
 use crate::layers::Dense;
 use candle_core::Module;
@@ -75,14 +76,16 @@ impl WindowEncoder {
     /// `jacobians (F, W, 9)` (any strides: a window stored time-major is read through a
     /// transposed view), `times (W, te)` -> encodings `(F, dim)`.
     pub fn forward(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
-        if self.is_trained() || jacobians.track_op() {
+        if (self.is_trained() || jacobians.track_op()) && !crate::layers::fused_kernels() {
             self.forward_plain(jacobians, times)
         } else {
             self.forward_folded(jacobians, &self.fold(times)?)
         }
     }
 
-    /// Whether the weights track gradients (training), which the folded form would lose.
+    /// Whether the weights track gradients (training): debug builds then take the plain
+    /// form, whose candle operations are built optimised there while the folded kernel's
+    /// loops are not.
     fn is_trained(&self) -> bool {
         [self.input.weight(), self.q.weight(), self.k.weight()]
             .iter()
@@ -152,7 +155,8 @@ impl WindowEncoder {
 
     /// The layer with the keys and values folded into the Jacobians (module docs), for a
     /// window prepared by [`fold`](Self::fold): `jacobians (F, W, 9)` (any strides) ->
-    /// `(F, dim)`. Inference only: the attention kernel has no backward.
+    /// `(F, dim)`. Differentiable: the attention kernel has its own backward, and the rest
+    /// are candle operations on `F`-row tensors and the weights.
     pub fn forward_folded(&self, jacobians: &Tensor, window: &FoldedWindow) -> Result<Tensor> {
         let (f, w, nj) = jacobians.dims3()?;
         if w != window.window {
@@ -170,13 +174,18 @@ impl WindowEncoder {
         // each one product with a block-diagonal matrix of the heads' maps.
         let g = q.matmul(&window.scores_by_jacobian)?;
         let c = q.matmul(&window.scores_by_time)?;
-        let attended = jacobians.apply_op3(
-            &g.reshape((f, self.heads, nj))?,
-            &c.reshape((f, self.heads, w))?,
-            AttendFolded {
-                scale: 1.0 / (dh as f32).sqrt(),
-            },
-        )?;
+        let (g, c) = (
+            g.reshape((f, self.heads, nj))?.contiguous()?,
+            c.reshape((f, self.heads, w))?.contiguous()?,
+        );
+        let op = AttendFolded {
+            scale: 1.0 / (dh as f32).sqrt(),
+        };
+        let attended = if jacobians.track_op() || g.track_op() || c.track_op() {
+            jacobians.apply_op3(&g, &c, op)?
+        } else {
+            jacobians.apply_op3_no_bwd(&g, &c, &op)?
+        };
         // out[f] per head = a c_v + (sum_t a J) A_v: one product with the heads' [c_v; A_v].
         let out = attended
             .reshape((f, self.heads * (w + nj)))?
@@ -186,9 +195,31 @@ impl WindowEncoder {
 
     /// Output projection, residual connections, feed-forward and the two norms.
     fn finish(&self, first: &Tensor, attended: &Tensor) -> Result<Tensor> {
-        let x = self.norm1.forward(&(first + self.o.forward(attended)?)?)?;
+        let x = norm(&self.norm1, &(first + self.o.forward(attended)?)?)?;
         let y = self.ff2.forward(&self.ff1.forward_relu(&x)?)?;
-        self.norm2.forward(&(x + y)?)
+        norm(&self.norm2, &(x + y)?)
+    }
+}
+
+/// A layer norm that gradients pass through: candle's fused kernel, which it takes for any
+/// contiguous input, has no backward and would cut the graph in training (it did, before
+/// this, for every encoder weight and for the primary Jacobians' path into the residual).
+fn norm(ln: &LayerNorm, x: &Tensor) -> Result<Tensor> {
+    match ln.bias() {
+        Some(bias) if x.track_op() || ln.weight().track_op() => {
+            candle_nn::ops::layer_norm_slow(x, ln.weight(), bias, ln.eps() as f32)
+        }
+        _ => ln.forward(x),
+    }
+}
+
+/// The softmax over the last dimension; differentiable while tracked (candle's one-pass
+/// kernel has no backward).
+fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    if x.track_op() {
+        candle_nn::ops::softmax(x, candle_core::D::Minus1)
+    } else {
+        candle_nn::ops::softmax_last_dim(x)
     }
 }
 
@@ -221,9 +252,10 @@ fn block_diagonal(blocks: &[Tensor]) -> Result<Tensor> {
     Tensor::cat(&rows, 0)
 }
 
-/// The folded attention's per-face work in one pass (inference only): for every face `f` and
-/// head `h`, the scores `J[f, t] . g[f, h] + c[f, h, t]` over the window, their softmax `a`
-/// and the weighted sum `sum_t a_t J[f, t]`.
+/// The folded attention's per-face work in one pass: for every face `f` and head `h`, the
+/// scores `J[f, t] . g[f, h] + c[f, h, t]` over the window, their softmax `a` and the
+/// weighted sum `sum_t a_t J[f, t]`. Its backward is one pass too: as candle operations in
+/// training, the plain layer's keys, values and their gradients were `F x W x dim` tensors.
 ///
 /// Inputs: the Jacobians `(F, W, 9)` with any strides (a time-major window is read through a
 /// transposed view, with no copy), `g (F, H, 9)` and `c (F, H, W)` contiguous, all f32.
@@ -326,6 +358,80 @@ impl candle_core::CustomOp3 for AttendFolded {
         );
         Ok((candle_core::CpuStorage::F32(out), (f, h, row).into()))
     }
+
+    /// With `z_t = scale (J_t . g + c_t)`, `a = softmax(z)`, `s = sum_t a_t J_t` and the
+    /// output's gradients `da`, `ds`: the weights' total gradient `e_t = da_t + ds . J_t`,
+    /// `dz_t = a_t (e_t - sum_u a_u e_u)`, then `dc = scale dz`, `dg = scale sum_t dz_t J_t`
+    /// and `dJ_t = sum over heads of scale dz_t g + a_t ds`.
+    fn bwd(
+        &self,
+        jacobians: &Tensor,
+        g: &Tensor,
+        _c: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        use rayon::prelude::*;
+        let (f, w, nj) = jacobians.dims3()?;
+        let h = g.dim(1)?;
+        let row = w + nj;
+        // The Jacobians face-major and contiguous (a time-major window is copied once here).
+        let j = jacobians.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        let g = g.flatten_all()?.to_vec1::<f32>()?;
+        let out = res.flatten_all()?.to_vec1::<f32>()?;
+        let grad = grad.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        let (mut dj, mut dg, mut dc) = (
+            vec![0f32; f * w * nj],
+            vec![0f32; f * h * nj],
+            vec![0f32; f * h * w],
+        );
+        let scale = self.scale;
+        dj.par_chunks_mut(w * nj)
+            .zip(dg.par_chunks_mut(h * nj))
+            .zip(dc.par_chunks_mut(h * w))
+            .enumerate()
+            .for_each_init(
+                || vec![0f32; w],
+                |dz, (face, ((dj, dg), dc))| {
+                    let jf = &j[face * w * nj..(face + 1) * w * nj];
+                    for head in 0..h {
+                        let at = (face * h + head) * row;
+                        let (a, (da, ds)) = (&out[at..at + w], grad[at..at + row].split_at(w));
+                        let gh = &g[(face * h + head) * nj..(face * h + head + 1) * nj];
+                        let mut mean = 0.0;
+                        for ((dz, jt), (&a, &da)) in
+                            dz.iter_mut().zip(jf.chunks_exact(nj)).zip(a.iter().zip(da))
+                        {
+                            *dz = da + dot(ds, jt);
+                            mean += a * *dz;
+                        }
+                        for (dz, &a) in dz.iter_mut().zip(a) {
+                            *dz = a * (*dz - mean);
+                        }
+                        let (dgh, dch) = (
+                            &mut dg[head * nj..(head + 1) * nj],
+                            &mut dc[head * w..(head + 1) * w],
+                        );
+                        for (t, (jt, djt)) in
+                            jf.chunks_exact(nj).zip(dj.chunks_exact_mut(nj)).enumerate()
+                        {
+                            let (s, at) = (scale * dz[t], a[t]);
+                            dch[t] = s;
+                            for k in 0..nj {
+                                dgh[k] += s * jt[k];
+                                djt[k] += s * gh[k] + at * ds[k];
+                            }
+                        }
+                    }
+                },
+            );
+        let device = jacobians.device();
+        Ok((
+            Some(Tensor::from_vec(dj, (f, w, nj), device)?),
+            Some(Tensor::from_vec(dg, (f, h, nj), device)?),
+            Some(Tensor::from_vec(dc, (f, h, w), device)?),
+        ))
+    }
 }
 
 /// Multi-head attention of one query per face over that face's `W` keys and values:
@@ -339,7 +445,7 @@ fn attend_products(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<T
     };
     let (q, k, v) = (split(q, 1)?, split(k, w)?, split(v, w)?);
     let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
-    let attn = candle_nn::ops::softmax_last_dim(&scores)?;
+    let attn = softmax_last(&scores)?;
     attn.matmul(&v)?.transpose(1, 2)?.reshape((f, dim))
 }
 
@@ -350,7 +456,7 @@ fn attend_sums(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tenso
     let (f, w, dim) = k.dims3()?;
     let dh = dim / heads;
     let scores = (k.broadcast_mul(q)?.reshape((f, w, heads, dh))?.sum(3)? / (dh as f64).sqrt())?;
-    let attn = candle_nn::ops::softmax_last_dim(&scores.transpose(1, 2)?.contiguous()?)?;
+    let attn = softmax_last(&scores.transpose(1, 2)?.contiguous()?)?;
     let weights = attn.transpose(1, 2)?.unsqueeze(3)?;
     v.reshape((f, w, heads, dh))?
         .broadcast_mul(&weights)?
@@ -405,14 +511,55 @@ mod attend_tests {
             let diff = max_abs_diff(&a, &c);
             assert!(diff < 1e-4, "{diff}");
         }
-        // Variables track gradients, so `forward` takes the plain form while training.
+        // Variables track gradients: `forward` takes either form while training.
         let jac = Tensor::randn(0f32, 1.0, (4, 3, 9), &d).unwrap();
         let times = time_encoding(&[0.0, 0.1, 0.2], 8, &d).unwrap();
         let plain = enc.forward_plain(&jac, &times).unwrap();
         let via = enc.forward(&jac, &times).unwrap();
-        assert_eq!(
-            plain.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
-            via.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        assert!(max_abs_diff(&plain, &via) < 1e-4);
+    }
+
+    #[test]
+    fn the_folded_encoders_gradients_equal_the_plain_layers() {
+        let d = Device::Cpu;
+        let varmap = candle_nn::VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &d);
+        let enc = WindowEncoder::new(9 + 8, 16, 2, 12, vb).unwrap();
+        let (f, w) = (6, 5);
+        // Time-major, read through a view, as the residual stage does.
+        let jac = candle_core::Var::randn(0f32, 1.0, (w, f, 9), &d).unwrap();
+        let view = jac.transpose(0, 1).unwrap();
+        let t: Vec<f32> = (0..w).map(|k| k as f32 / 8.0).collect();
+        let times = time_encoding(&t, 8, &d).unwrap();
+        let weights = Tensor::randn(0f32, 1.0, (f, 16), &d).unwrap();
+        let grads = |out: Tensor| {
+            assert!(out.track_op(), "the encoder's output carries no gradient");
+            let loss = (out * &weights).unwrap().sum_all().unwrap();
+            loss.backward().unwrap()
+        };
+        let plain = grads(enc.forward_plain(&view, &times).unwrap());
+        let folded = grads(
+            enc.forward_folded(&view, &enc.fold(&times).unwrap())
+                .unwrap(),
         );
+        let vars = varmap.all_vars();
+        assert!(vars.len() > 10);
+        for x in vars.iter().map(|v| v.as_tensor()).chain([jac.as_tensor()]) {
+            let (Some(a), Some(b)) = (folded.get(x), plain.get(x)) else {
+                panic!(
+                    "{:?}: {} {}",
+                    x.dims(),
+                    folded.get(x).is_some(),
+                    plain.get(x).is_some()
+                );
+            };
+            let scale = crate::max_abs(b);
+            let diff = max_abs_diff(a, b);
+            assert!(
+                diff < 1e-4 * scale.max(1.0),
+                "{:?}: {diff} of {scale}",
+                x.dims()
+            );
+        }
     }
 }
