@@ -62,7 +62,10 @@ pub struct Args {
     /// Use at most this many training sequences.
     #[arg(long)]
     pub max_sequences: Option<usize>,
-    /// Resume from these weights instead of a fresh initialisation.
+    /// Resume from these weights instead of a fresh initialisation. The optimiser's moments
+    /// and the schedule start again (over this run's `--epochs`, from `--lr`); the epochs
+    /// in the order `--seed` gives, so pass another seed for new orders. The weights'
+    /// training record and loss curve carry on from the earlier run's.
     #[arg(long)]
     pub resume: Option<PathBuf>,
     /// Only redraw the loss curve of these weights (from their training record) and exit.
@@ -94,8 +97,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         args.primary_widths.len() == 3,
         "--primary-widths takes three widths, e.g. 64,64,32"
     );
+    // A resumed run carries the earlier run's record on, so the weights' history and loss
+    // curve cover the whole training.
+    let mut earlier: Option<serde_json::Value> = None;
     let config = match &args.resume {
-        Some(path) => TrjModel::load(path, &device)?.1.config,
+        Some(path) => {
+            let (_, meta) = TrjModel::load(path, &device)?;
+            earlier = Some(meta.training);
+            meta.config
+        }
         None => {
             let pose_encoding = match args.pose_encoding.as_str() {
                 "euler" => RotationEncoding::Euler,
@@ -176,7 +186,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let bar = ProgressBar::new((windows * args.epochs) as u64).with_style(
         ProgressStyle::with_template("epoch {msg} {bar:30} {pos}/{len} windows, ETA {eta}")?,
     );
-    let mut history: Vec<[f64; 3]> = Vec::new();
+    let earlier_history: Vec<[f64; 3]> = earlier
+        .as_ref()
+        .and_then(|t| serde_json::from_value(t["loss_history"].clone()).ok())
+        .unwrap_or_default();
+    let earlier_seconds = earlier
+        .as_ref()
+        .and_then(|t| t["seconds"].as_f64())
+        .unwrap_or(0.0);
+    let mut history = earlier_history.clone();
     let (mut best, mut stale, mut lr) = (f64::INFINITY, 0, args.lr);
     if let Some(parent) = args.out.parent() {
         std::fs::create_dir_all(parent)?;
@@ -198,7 +216,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let lr_now = trainer.learning_rate();
         let line = format!(
             "epoch {:>3}: vertex {:.3e} (rms {:.2} cm), jacobian {:.3e}, beta {:.3e}, lr {lr_now:.1e}",
-            epoch + 1,
+            earlier_history.len() + epoch + 1,
             loss.vertex,
             100.0 * loss.vertex.sqrt(),
             loss.jacobian,
@@ -231,7 +249,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             args,
             &dataset,
             &history,
-            train_start.elapsed().as_secs_f64(),
+            earlier.as_ref(),
+            earlier_seconds + train_start.elapsed().as_secs_f64(),
         )?;
         if deadline.is_some_and(|d| Instant::now() >= d) {
             break;
@@ -239,7 +258,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     bar.finish();
     anyhow::ensure!(
-        !history.is_empty(),
+        history.len() > earlier_history.len(),
         "the time limit ended training before the first window"
     );
     let png = args.out.with_extension("loss.png");
@@ -248,7 +267,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "weights: {} ({} epochs, {:.1} min); loss curve: {}",
         args.out.display(),
         history.len(),
-        train_start.elapsed().as_secs_f64() / 60.0,
+        (earlier_seconds + train_start.elapsed().as_secs_f64()) / 60.0,
         png.display()
     );
     Ok(())
@@ -261,6 +280,7 @@ fn write(
     args: &Args,
     dataset: &Dataset,
     history: &[[f64; 3]],
+    earlier: Option<&serde_json::Value>,
     seconds: f64,
 ) -> anyhow::Result<()> {
     let manifest = std::fs::read(dataset.root.join("manifest.json")).unwrap_or_default();
@@ -276,6 +296,9 @@ fn write(
             "seconds": seconds,
             "loss_history": history,
             "sequences": args.max_sequences,
+            // The record of the run this one resumed (with its own command and options);
+            // `epochs_done`, `seconds` and `loss_history` above count both.
+            "resumed_from": earlier,
         }),
     };
     save_weights(&trainer.varmap, &metadata, &args.out)?;
