@@ -431,6 +431,17 @@ impl TrjModel {
         })
     }
 
+    /// The same model with the temporal residual removed (`J^R = 0`, paper eq. 7 without its
+    /// second term): a TRJ model's primary network alone, run as NJF is. The ablation that
+    /// measures what the residual adds; other kinds come back unchanged.
+    pub fn without_residual(mut self) -> Self {
+        if self.config.kind == ModelKind::Trj {
+            self.config.kind = ModelKind::Njf;
+            (self.encoder_p, self.encoder_r, self.residual) = (None, None, None);
+        }
+        self
+    }
+
     /// The device the weights live on.
     pub fn device(&self) -> &Device {
         &self.device

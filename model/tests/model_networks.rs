@@ -294,6 +294,30 @@ fn njf_baseline_has_no_residual() {
 }
 
 #[test]
+fn without_its_residual_a_trj_model_poses_with_its_primary_network_alone() {
+    let (model, _vm) = live_model(ModelKind::Trj, 5);
+    let geo = geometry(&model.config);
+    let ch = model.character(&geo).unwrap();
+    let state = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+    let p = poses(6, 0.3);
+    // A second window, so the residual has a carried state and a history to read.
+    let (_, state) = model.forward_window(&geo, &ch, &p, &state).unwrap();
+    let (full, _) = model.forward_window(&geo, &ch, &p, &state).unwrap();
+    assert!(
+        abs_sum(&full.residual) > 1e-3,
+        "the live model's residual acts"
+    );
+
+    let ablated = model.clone().without_residual();
+    assert_eq!(ablated.config.kind, ModelKind::Njf);
+    let (out, _) = ablated.forward_window(&geo, &ch, &p, &state).unwrap();
+    assert_eq!(abs_sum(&out.residual), 0.0);
+    assert_eq!(max_diff(&out.primary, &full.primary), 0.0, "the same J^P");
+    assert_eq!(max_diff(&out.jacobians, &full.primary), 0.0, "J = J^P");
+    assert!(max_diff(&out.positions, &full.positions) > 1e-4);
+}
+
+#[test]
 fn poisson_op_gradient_matches_finite_differences() {
     let config = tiny_config(ModelKind::Njf);
     let geo = geometry(&config);

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use trj::eval::{Metrics, Rollout, metrics, ping_pong, rollout};
-use trj::model::TrjModel;
+use trj::model::{ModelKind, TrjModel};
 use trj::synth::{Dataset, Split};
 use trj::train::{Sample, pose_tensor};
 
@@ -41,6 +41,10 @@ pub struct Args {
     /// scores).
     #[arg(long)]
     pub no_rest: bool,
+    /// Also measure the method with its temporal residual removed (`J^R = 0`), as a column
+    /// beside it: what the residual adds over its own primary network.
+    #[arg(long)]
+    pub ablate_residual: bool,
 }
 
 /// Runs `trj eval`.
@@ -60,6 +64,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .split_once('=')
             .with_context(|| format!("{spec:?} is not NAME=WEIGHTS"))?;
         match TrjModel::load(path.as_ref(), &device) {
+            Ok((m, _)) if models.is_empty() && args.ablate_residual => {
+                anyhow::ensure!(
+                    m.config.kind == ModelKind::Trj,
+                    "--ablate-residual: {name} has no temporal residual"
+                );
+                models.push((name.to_string(), m.clone()));
+                models.push((format!("{name}, J^R = 0"), m.without_residual()));
+            }
             Ok((m, _)) => models.push((name.to_string(), m)),
             Err(e) if models.is_empty() => return Err(e.into()),
             Err(e) => eprintln!("skipping {name}: {e}"),
@@ -123,7 +135,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)?;
     let mut names: Vec<&str> = models.iter().map(|(n, _)| n.as_str()).collect();
     if !args.no_rest {
-        names.push("rest pose");
+        names.push(crate::plot::REST_POSE);
     }
     let categories: Vec<String> = table[0].keys().cloned().collect();
     let mean =

@@ -4,6 +4,9 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
+/// The name of the reference column of the evaluation charts (the rest pose held still).
+pub const REST_POSE: &str = "rest pose";
+
 /// The project's bundled font (DejaVu Sans), so charts render the same on any machine.
 static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
 
@@ -119,11 +122,18 @@ pub fn grouped_bars(
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
-        RGBColor(150, 150, 150),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
     ];
     let width = 0.8 / methods.len() as f64;
     for (m, name) in methods.iter().enumerate() {
-        let color = palette[m % palette.len()];
+        // The reference column (what standing still scores) is grey whatever comes before it.
+        let color = if *name == REST_POSE {
+            RGBColor(150, 150, 150)
+        } else {
+            palette[m % palette.len()]
+        };
         chart
             .draw_series(
                 values[m]
