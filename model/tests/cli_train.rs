@@ -67,24 +67,23 @@ fn a_resumed_training_keeps_the_record_and_goes_on() {
         "--out",
         &s(&data),
     ]);
+    let data = s(&data);
     let train = |out: &Path, extra: &[&str]| {
+        let out = s(out);
         let mut args = vec![
             "train",
             "--njf",
             "--data",
-            &s(&data),
+            &data,
             "--max-sequences",
             "2",
             "--epochs",
             "1",
             "--out",
-            &s(out),
-        ]
-        .into_iter()
-        .map(str::to_owned)
-        .collect::<Vec<_>>();
-        args.extend(extra.iter().map(|a| (*a).to_owned()));
-        trj(&args.iter().map(String::as_str).collect::<Vec<_>>())
+            &out,
+        ];
+        args.extend_from_slice(extra);
+        trj(&args)
     };
     train(&first, &[]);
     let out = train(

@@ -186,15 +186,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let bar = ProgressBar::new((windows * args.epochs) as u64).with_style(
         ProgressStyle::with_template("epoch {msg} {bar:30} {pos}/{len} windows, ETA {eta}")?,
     );
-    let earlier_history: Vec<[f64; 3]> = earlier
+    let mut history: Vec<[f64; 3]> = earlier
         .as_ref()
         .and_then(|t| serde_json::from_value(t["loss_history"].clone()).ok())
         .unwrap_or_default();
+    let epochs_before = history.len();
     let earlier_seconds = earlier
         .as_ref()
         .and_then(|t| t["seconds"].as_f64())
         .unwrap_or(0.0);
-    let mut history = earlier_history.clone();
     let (mut best, mut stale, mut lr) = (f64::INFINITY, 0, args.lr);
     if let Some(parent) = args.out.parent() {
         std::fs::create_dir_all(parent)?;
@@ -216,7 +216,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let lr_now = trainer.learning_rate();
         let line = format!(
             "epoch {:>3}: vertex {:.3e} (rms {:.2} cm), jacobian {:.3e}, beta {:.3e}, lr {lr_now:.1e}",
-            earlier_history.len() + epoch + 1,
+            epochs_before + epoch + 1,
             loss.vertex,
             100.0 * loss.vertex.sqrt(),
             loss.jacobian,
@@ -258,7 +258,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     bar.finish();
     anyhow::ensure!(
-        history.len() > earlier_history.len(),
+        history.len() > epochs_before,
         "the time limit ended training before the first window"
     );
     let png = args.out.with_extension("loss.png");
