@@ -127,6 +127,11 @@ pub struct ModelConfig {
     pub primary_output: PrimaryOutput,
     /// Hidden widths of `f_R`.
     pub residual_widths: [usize; 2],
+    /// Leak `lambda` of the residual ODE, `dJ^R/dt = f_R - lambda J^R`, per window of time:
+    /// the carried state forgets over `1 / lambda` windows, so it cannot drift over a long
+    /// sequence (weights from before this field: 0, the paper's ODE).
+    #[serde(default)]
+    pub residual_leak: f64,
     /// Attention keys/values width.
     pub attention_dim: usize,
     /// Attention heads.
@@ -156,6 +161,9 @@ impl Default for ModelConfig {
             primary_widths: [64, 64, 32],
             primary_output: PrimaryOutput::LeftMultiplied,
             residual_widths: [32, 32],
+            // The state forgets over about a window (a second): far longer than a soft-tissue
+            // swing rings, far shorter than the minutes a game plays.
+            residual_leak: 1.0,
             attention_dim: 32,
             attention_heads: 2,
             attention_ff: 32,
@@ -641,7 +649,8 @@ impl TrjModel {
             let face_inputs = Tensor::cat(&[&j0, &e_p, &e_r, &beta], D::Minus1)?;
             let velocity = ode.velocity(&face_inputs, &times)?;
             let carry = state.carry.narrow(0, a, n)?;
-            Ok(integrate(&velocity, &carry, 1.0 / self.config.window as f64)?.into())
+            let dt = 1.0 / self.config.window as f64;
+            Ok(integrate(&velocity, &carry, dt, self.config.residual_leak)?.into())
         })?;
         Ok((
             states.clone(),

@@ -142,6 +142,60 @@ pub struct TrainOptions {
     /// already roughly right.
     #[serde(default)]
     pub primary_epochs: usize,
+    /// TRJ only: train the encoders and the residual alone, the shared networks
+    /// ([`PRIMARY_PREFIXES`], from a warm start) held as they are.
+    #[serde(default)]
+    pub freeze_primary: bool,
+}
+
+/// The variables a TRJ model shares with an NJF model: the per-face features, the shape-code
+/// predictor and the primary network `f_P` (paper eq. 4-5).
+pub const PRIMARY_PREFIXES: [&str; 3] = ["pointnet.", "beta.", "primary."];
+
+/// Warm start: sets every variable of `varmap` whose name starts with one of `prefixes` to
+/// its value in the weights file `path` (the rest keep their initialisation), and returns
+/// their names. Each must be in the file with the same shape; an error says which is not.
+pub fn warm_start(
+    varmap: &VarMap,
+    path: &std::path::Path,
+    prefixes: &[&str],
+) -> Result<Vec<String>, ModelError> {
+    let weights_error = |reason: String| ModelError::Weights {
+        path: path.display().to_string(),
+        reason,
+    };
+    let file = candle_core::safetensors::load(path, &Device::Cpu)
+        .map_err(|e| weights_error(e.to_string()))?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Input("the variables' lock is poisoned".into()))?;
+    let mut names: Vec<String> = data
+        .keys()
+        .filter(|name| prefixes.iter().any(|p| name.starts_with(p)))
+        .cloned()
+        .collect();
+    names.sort();
+    if names.is_empty() {
+        return Err(ModelError::Input(format!(
+            "the model has no variables under {prefixes:?} to start from"
+        )));
+    }
+    for name in &names {
+        let value = file
+            .get(name)
+            .ok_or_else(|| weights_error(format!("it has no variable {name}")))?;
+        let var = &data[name];
+        if value.dims() != var.dims() {
+            return Err(weights_error(format!(
+                "{name} is {:?} there and {:?} in this model",
+                value.dims(),
+                var.dims()
+            )));
+        }
+        var.set(&value.to_dtype(var.dtype())?.to_device(var.device())?)?;
+    }
+    Ok(names)
 }
 
 /// Where the cosine schedule ends, as a fraction of the starting learning rate.
@@ -158,6 +212,7 @@ impl Default for TrainOptions {
             time_limit_s: None,
             cosine: false,
             primary_epochs: 0,
+            freeze_primary: false,
         }
     }
 }
@@ -229,7 +284,22 @@ impl Trainer {
             weight_decay: 0.0,
             ..Default::default()
         };
-        let optimizer = AdamW::new(varmap.all_vars(), params)?;
+        let vars = if options.freeze_primary {
+            let data = varmap
+                .data()
+                .lock()
+                .map_err(|_| ModelError::Input("the variables' lock is poisoned".into()))?;
+            let mut trained: Vec<_> = data
+                .iter()
+                .filter(|(name, _)| !PRIMARY_PREFIXES.iter().any(|p| name.starts_with(p)))
+                .collect();
+            // In name order, so the optimiser's state is laid out the same on every run.
+            trained.sort_by(|a, b| a.0.cmp(b.0));
+            trained.into_iter().map(|(_, v)| v.clone()).collect()
+        } else {
+            varmap.all_vars()
+        };
+        let optimizer = AdamW::new(vars, params)?;
         Ok(Self {
             model,
             varmap,
@@ -258,7 +328,14 @@ impl Trainer {
         primary_only: bool,
     ) -> Result<(Tensor, WindowLoss, WindowState), ModelError> {
         let len = (sample.frames() - start).min(self.model.config.window);
-        let ch = self.model.character(&sample.geometry)?;
+        let mut ch = self.model.character(&sample.geometry)?;
+        if self.options.freeze_primary {
+            ch = crate::model::CharacterTensors {
+                features: ch.features.detach(),
+                beta: ch.beta.detach(),
+                first_layer: ch.first_layer.detach(),
+            };
+        }
         let poses = sample.poses.narrow(0, start, len)?;
         let (out, next) = if primary_only {
             let j = self
@@ -272,6 +349,24 @@ impl Trainer {
                 positions,
             };
             (out, state.clone())
+        } else if self.options.freeze_primary {
+            // Held networks need no graph: `J^P` enters the residual as a constant.
+            let primary = self
+                .model
+                .primary_jacobians(&sample.geometry, &ch, &poses)?
+                .detach();
+            let (residual, next) =
+                self.model
+                    .residual_jacobians(&sample.geometry, &ch, &primary, state)?;
+            let jacobians = (&primary + &residual)?;
+            let positions = self.model.poisson_positions(&sample.geometry, &jacobians)?;
+            let out = crate::model::WindowOutput {
+                primary,
+                residual,
+                jacobians,
+                positions,
+            };
+            (out, next)
         } else {
             self.model
                 .forward_window(&sample.geometry, &ch, &poses, state)?

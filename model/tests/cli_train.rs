@@ -1,5 +1,6 @@
 //! `trj synth` and `trj train` end to end on a tiny dataset: a resumed training carries the
-//! earlier run's record on (history, time, the earlier command) and changes the weights.
+//! earlier run's record on (history, time, the earlier command) and changes the weights, and
+//! a TRJ training warm-started from NJF weights starts from their primary network.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -40,16 +41,10 @@ fn weights(path: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value) {
     (tensors, meta.training)
 }
 
-#[test]
-fn a_resumed_training_keeps_the_record_and_goes_on() {
-    let dir = temp_dir("resume");
+/// A tiny dataset of two bodies and one-second clips under `dir`.
+fn tiny_dataset(dir: &Path) -> String {
     let clips = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
     let data = dir.join("data");
-    let (first, second) = (
-        dir.join("first.safetensors"),
-        dir.join("second.safetensors"),
-    );
-    let s = |p: &Path| p.to_str().unwrap().to_owned();
     trj(&[
         "synth",
         "--clips",
@@ -67,28 +62,52 @@ fn a_resumed_training_keeps_the_record_and_goes_on() {
         "--out",
         &s(&data),
     ]);
-    let data = s(&data);
-    let train = |out: &Path, extra: &[&str]| {
-        let out = s(out);
-        let mut args = vec![
-            "train",
-            "--njf",
-            "--data",
-            &data,
-            "--max-sequences",
-            "2",
-            "--epochs",
-            "1",
-            "--out",
-            &out,
-        ];
-        args.extend_from_slice(extra);
-        trj(&args)
-    };
-    train(&first, &[]);
+    s(&data)
+}
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_owned()
+}
+
+/// `trj train` for one epoch on two sequences of `data`, plus `extra` arguments.
+fn train(data: &str, out: &Path, extra: &[&str]) -> Output {
+    let out = s(out);
+    let mut args = vec![
+        "train",
+        "--data",
+        data,
+        "--max-sequences",
+        "2",
+        "--epochs",
+        "1",
+        "--out",
+        &out,
+    ];
+    args.extend_from_slice(extra);
+    trj(&args)
+}
+
+#[test]
+fn a_resumed_training_keeps_the_record_and_goes_on() {
+    let dir = temp_dir("resume");
+    let data = tiny_dataset(&dir);
+    let (first, second) = (
+        dir.join("first.safetensors"),
+        dir.join("second.safetensors"),
+    );
+    train(&data, &first, &["--njf"]);
     let out = train(
+        &data,
         &second,
-        &["--resume", &s(&first), "--seed", "2", "--lr", "1e-4"],
+        &[
+            "--njf",
+            "--resume",
+            &s(&first),
+            "--seed",
+            "2",
+            "--lr",
+            "1e-4",
+        ],
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("epoch   2:"), "epochs count on:\n{text}");
@@ -106,5 +125,52 @@ fn a_resumed_training_keeps_the_record_and_goes_on() {
     assert_eq!(names(&before), names(&after));
     assert!(before != after, "the resumed run trained");
     assert!(second.with_extension("loss.png").is_file());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_trj_training_starts_its_primary_network_from_njf_weights() {
+    let dir = temp_dir("primary_from");
+    let data = tiny_dataset(&dir);
+    let (njf, trj_out) = (dir.join("njf.safetensors"), dir.join("trj.safetensors"));
+    train(&data, &njf, &["--njf"]);
+    // A zero learning rate keeps the variables where the warm start put them.
+    let out = train(
+        &data,
+        &trj_out,
+        &["--primary-from", &s(&njf), "--seed", "2", "--lr", "0"],
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("variables of the primary network from"),
+        "{text}"
+    );
+    assert!(text.contains("epoch   2:"), "epochs count on:\n{text}");
+
+    let (a_tensors, a) = weights(&njf);
+    let (b_tensors, b) = weights(&trj_out);
+    let (_, meta) = TrjModel::load(&trj_out, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(meta.config.kind, trj::model::ModelKind::Trj);
+    assert_eq!(b["epochs_done"], 2);
+    assert_eq!(b["primary_from"], a, "the NJF run's record is kept whole");
+    assert!(b["resumed_from"].is_null());
+    for (name, value) in &a_tensors {
+        let copied = b_tensors.iter().find(|(n, _)| n == name);
+        assert_eq!(copied.map(|(_, v)| v), Some(value), "{name} comes from NJF");
+    }
+    assert!(b_tensors.iter().any(|(n, _)| n.starts_with("residual.")));
+
+    // A VertexODE model has no primary network to start from.
+    train(&data, &dir.join("vode.safetensors"), &["--vertex-ode"]);
+    let refused = Command::new(env!("CARGO_BIN_EXE_trj"))
+        .args(["train", "--data", &data, "--epochs", "1", "--out"])
+        .arg(dir.join("x.safetensors"))
+        .arg("--primary-from")
+        .arg(dir.join("vode.safetensors"))
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("no primary network"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -26,6 +26,7 @@ fn tiny_config(kind: ModelKind) -> ModelConfig {
         primary_widths: [16, 12, 8],
         primary_output: Default::default(),
         residual_widths: [8, 8],
+        residual_leak: 1.0,
         attention_dim: 8,
         attention_heads: 2,
         attention_ff: 8,
@@ -102,7 +103,7 @@ fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
 fn euler_integration_of_a_constant_velocity_is_linear() {
     let v = Tensor::ones((4, 2, 9), DType::F32, &Device::Cpu).unwrap();
     let carry = (Tensor::ones((2, 9), DType::F32, &Device::Cpu).unwrap() * 3.0).unwrap();
-    let (states, next) = integrate(&v, &carry, 0.25).unwrap();
+    let (states, next) = integrate(&v, &carry, 0.25, 0.0).unwrap();
     let s: Vec<f32> = states
         .narrow(1, 0, 1)
         .unwrap()
@@ -602,18 +603,24 @@ fn vertex_ode_baseline_starts_at_rest_and_carries_its_state_across_windows() {
 }
 
 #[test]
-fn configs_written_before_the_encoding_choices_read_as_euler_and_additive() {
+fn configs_written_before_these_choices_read_as_euler_additive_and_without_leak() {
     let mut json = serde_json::to_value(ModelConfig::default()).unwrap();
     let map = json.as_object_mut().unwrap();
     map.remove("pose_encoding");
     map.remove("primary_output");
+    map.remove("residual_leak");
     map.insert("pose_dim".into(), 63.into());
     let old: ModelConfig = serde_json::from_value(json).unwrap();
     assert_eq!(old.pose_encoding, RotationEncoding::Euler);
     assert_eq!(old.primary_output, PrimaryOutput::Additive);
+    assert_eq!(
+        old.residual_leak, 0.0,
+        "the paper's ODE, as those weights were trained"
+    );
     // The default for new training: body-frame 6-D rotations, left-multiplied output.
     let new = ModelConfig::default();
     assert_eq!(new.pose_encoding, RotationEncoding::BodySixD);
     assert_eq!(new.pose_dim, new.pose_encoding.feature_len());
     assert_eq!(new.primary_output, PrimaryOutput::LeftMultiplied);
+    assert!(new.residual_leak > 0.0);
 }

@@ -1,11 +1,16 @@
-//! A few training steps on a tiny pose-driven deformation reduce the loss, deterministically.
+//! A few training steps on a tiny pose-driven deformation reduce the loss, deterministically;
+//! a TRJ model warm-started from NJF weights starts where NJF ended, and with its primary
+//! network frozen only the residual trains.
 
 use candle_core::{Device, Tensor};
 use glam::{DMat3, DVec3};
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{CharacterGeometry, ModelConfig, ModelKind};
+use trj::model::{
+    CharacterGeometry, ModelConfig, ModelKind, WEIGHTS_FORMAT_VERSION, WeightsMetadata,
+    save_weights,
+};
 use trj::poisson::mat3_to_row_major;
-use trj::train::{Sample, TrainOptions, Trainer};
+use trj::train::{PRIMARY_PREFIXES, Sample, TrainOptions, Trainer, warm_start};
 
 fn config() -> ModelConfig {
     ModelConfig {
@@ -20,6 +25,7 @@ fn config() -> ModelConfig {
         primary_widths: [32, 32, 16],
         primary_output: Default::default(),
         residual_widths: [16, 16],
+        residual_leak: 1.0,
         attention_dim: 8,
         attention_heads: 2,
         attention_ff: 8,
@@ -108,4 +114,119 @@ fn the_baselines_train_too() {
         let a = run_kind(kind, 3, 20);
         assert!(a[19] < 0.5 * a[0], "{kind:?}: vertex loss went {a:?}");
     }
+}
+
+fn njf_options() -> TrainOptions {
+    TrainOptions {
+        seed: 3,
+        learning_rate: 1e-2,
+        ..Default::default()
+    }
+}
+
+/// An NJF model trained a few epochs on `s`, and its weights file (named for `name`).
+fn trained_njf(s: &[Sample], name: &str) -> (Trainer, std::path::PathBuf) {
+    let njf_config = ModelConfig {
+        kind: ModelKind::Njf,
+        ..config()
+    };
+    let mut njf = Trainer::new(njf_config.clone(), njf_options(), &Device::Cpu).unwrap();
+    for e in 0..5 {
+        njf.epoch(s, e, None, |_| {}).unwrap();
+    }
+    let path = std::env::temp_dir().join(format!("trj_{name}_{}.safetensors", std::process::id()));
+    let metadata = WeightsMetadata {
+        format_version: WEIGHTS_FORMAT_VERSION,
+        config: njf_config,
+        training: serde_json::json!({}),
+    };
+    save_weights(&njf.varmap, &metadata, &path).unwrap();
+    (njf, path)
+}
+
+fn values(t: &Trainer, name: &str) -> Vec<f32> {
+    t.varmap.data().lock().unwrap()[name]
+        .as_tensor()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+}
+
+#[test]
+fn a_trj_model_warm_started_from_njf_weights_starts_where_njf_ended() {
+    let s = vec![sample(&config())];
+    let (njf, path) = trained_njf(&s, "warm_start");
+    let options = TrainOptions {
+        seed: 9,
+        ..njf_options()
+    };
+    let trj = Trainer::new(config(), options, &Device::Cpu).unwrap();
+    let residual_before = values(&trj, "residual.h1.weight");
+    let names = warm_start(&trj.varmap, &path, &PRIMARY_PREFIXES).unwrap();
+    assert!(names.iter().any(|n| n.starts_with("primary.")), "{names:?}");
+    assert!(
+        names
+            .iter()
+            .all(|n| PRIMARY_PREFIXES.iter().any(|p| n.starts_with(p)))
+    );
+    for name in &names {
+        assert_eq!(values(&trj, name), values(&njf, name), "{name}");
+    }
+    assert_eq!(
+        values(&trj, "residual.h1.weight"),
+        residual_before,
+        "the residual starts fresh"
+    );
+    // f_R's last layer starts at zero, so J^R = 0 and the first window is NJF's own.
+    let loss = |t: &Trainer| {
+        let state = t.model.start_state(&s[0].geometry).unwrap();
+        t.window_loss(&s[0], 0, &state).unwrap().1.vertex
+    };
+    let (a, b) = (loss(&njf), loss(&trj));
+    assert!((a - b).abs() <= 1e-6 * a, "NJF {a}, warm-started TRJ {b}");
+
+    // Another architecture is refused, naming the variable that does not fit.
+    let narrow = Trainer::new(
+        ModelConfig {
+            primary_widths: [16, 16, 16],
+            ..config()
+        },
+        TrainOptions::default(),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let err = warm_start(&narrow.varmap, &path, &PRIMARY_PREFIXES).unwrap_err();
+    assert!(err.to_string().contains("primary."), "{err}");
+    let _ = std::fs::remove_file(path);
+}
+
+#[test]
+fn a_frozen_primary_stays_as_it_was_while_the_residual_learns() {
+    let s = vec![sample(&config())];
+    let (njf, path) = trained_njf(&s, "freeze");
+    let options = TrainOptions {
+        seed: 9,
+        freeze_primary: true,
+        ..njf_options()
+    };
+    let mut trj = Trainer::new(config(), options, &Device::Cpu).unwrap();
+    let names = warm_start(&trj.varmap, &path, &PRIMARY_PREFIXES).unwrap();
+    let residual_before = values(&trj, "residual.out.weight");
+    let losses: Vec<f64> = (0..8)
+        .map(|e| trj.epoch(&s, e, None, |_| {}).unwrap().unwrap().vertex)
+        .collect();
+    for name in &names {
+        assert_eq!(values(&trj, name), values(&njf, name), "{name} is held");
+    }
+    assert_ne!(
+        values(&trj, "residual.out.weight"),
+        residual_before,
+        "f_R trains"
+    );
+    assert!(
+        losses[7] < losses[0],
+        "the residual lowers the loss: {losses:?}"
+    );
+    let _ = std::fs::remove_file(path);
 }

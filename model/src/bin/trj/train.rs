@@ -14,7 +14,7 @@ use trj::model::{
 use trj::motion::RotationEncoding;
 use trj::primary::PrimaryOutput;
 use trj::synth::{Dataset, Split};
-use trj::train::{Sample, TrainOptions, Trainer};
+use trj::train::{PRIMARY_PREFIXES, Sample, TrainOptions, Trainer, warm_start};
 
 /// Arguments of `trj train`.
 #[derive(Debug, ClapArgs)]
@@ -68,6 +68,21 @@ pub struct Args {
     /// training record and loss curve carry on from the earlier run's.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Train TRJ with its shared networks (the per-face features, the shape code and `f_P`)
+    /// starting from these weights, an NJF model's or a TRJ model's; the encoders and the
+    /// residual start fresh. The architecture is those weights' own, and their training
+    /// record and loss curve carry on, so the recorded time counts both runs.
+    #[arg(long, conflicts_with_all = ["resume", "njf", "vertex_ode"])]
+    pub primary_from: Option<PathBuf>,
+    /// With `--primary-from`: hold the networks it sets as they are, and train only the
+    /// encoders and the residual.
+    #[arg(long, requires = "primary_from")]
+    pub freeze_primary: bool,
+    /// TRJ: leak `lambda` of the residual ODE, `dJ^R/dt = f_R - lambda J^R`, per window of
+    /// time (0: the paper's ODE, whose state can drift over a long sequence). A fresh model
+    /// or `--primary-from` only; resuming keeps the weights' own.
+    #[arg(long, default_value_t = ModelConfig::default().residual_leak)]
+    pub residual_leak: f64,
     /// Only redraw the loss curve of these weights (from their training record) and exit.
     #[arg(long)]
     pub replot: Option<PathBuf>,
@@ -100,13 +115,27 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     // A resumed run carries the earlier run's record on, so the weights' history and loss
     // curve cover the whole training.
     let mut earlier: Option<serde_json::Value> = None;
-    let config = match &args.resume {
-        Some(path) => {
+    let config = match (&args.resume, &args.primary_from) {
+        (Some(path), _) => {
             let (_, meta) = TrjModel::load(path, &device)?;
             earlier = Some(meta.training);
             meta.config
         }
-        None => {
+        (None, Some(path)) => {
+            let (_, meta) = TrjModel::load(path, &device)?;
+            anyhow::ensure!(
+                meta.config.kind != ModelKind::VertexOde,
+                "{} holds a VertexODE model, which has no primary network",
+                path.display()
+            );
+            earlier = Some(meta.training);
+            ModelConfig {
+                kind: ModelKind::Trj,
+                residual_leak: args.residual_leak,
+                ..meta.config
+            }
+        }
+        (None, None) => {
             let pose_encoding = match args.pose_encoding.as_str() {
                 "euler" => RotationEncoding::Euler,
                 "six_d" => RotationEncoding::SixD,
@@ -132,10 +161,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     PrimaryOutput::LeftMultiplied
                 },
                 pose_encoding,
+                residual_leak: args.residual_leak,
                 ..Default::default()
             }
         }
     };
+    anyhow::ensure!(
+        (0.0..=config.window as f64).contains(&config.residual_leak),
+        "--residual-leak takes 0 to {} (the steps in a window), not {}",
+        config.window,
+        config.residual_leak
+    );
     let started = Instant::now();
     let bar = ProgressBar::new(entries.len() as u64).with_style(ProgressStyle::with_template(
         "preparing {bar:30} {pos}/{len} {msg}",
@@ -160,6 +196,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         time_limit_s: args.minutes.map(|m| m * 60.0),
         cosine: args.schedule == "cosine",
         primary_epochs: args.primary_epochs,
+        freeze_primary: args.freeze_primary,
         ..Default::default()
     };
     let mut trainer = match &args.resume {
@@ -174,7 +211,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 .with_context(|| format!("resuming from {}", path.display()))?;
             Trainer::with_model(model, vm, options.clone())?
         }
-        None => Trainer::new(config.clone(), options.clone(), &device)?,
+        None => {
+            let trainer = Trainer::new(config.clone(), options.clone(), &device)?;
+            if let Some(path) = &args.primary_from {
+                let names = warm_start(&trainer.varmap, path, &PRIMARY_PREFIXES)?;
+                println!(
+                    "{} variables of the primary network from {}",
+                    names.len(),
+                    path.display()
+                );
+            }
+            trainer
+        }
     };
     let deadline = options
         .time_limit_s
@@ -242,16 +290,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 }
             }
         }
-        write(
-            &trainer,
-            &config,
-            &options,
-            args,
-            &dataset,
-            &history,
-            earlier.as_ref(),
-            earlier_seconds + train_start.elapsed().as_secs_f64(),
-        )?;
+        let record = Record {
+            history: &history,
+            earlier: earlier.as_ref(),
+            seconds: earlier_seconds + train_start.elapsed().as_secs_f64(),
+        };
+        write(&trainer, &config, &options, args, &dataset, &record)?;
         if deadline.is_some_and(|d| Instant::now() >= d) {
             break;
         }
@@ -273,16 +317,25 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What the weights' record says of the training so far, earlier runs included.
+struct Record<'a> {
+    /// Mean loss terms per epoch, the earlier run's first.
+    history: &'a [[f64; 3]],
+    /// The record of the run this one continues (`--resume` or `--primary-from`).
+    earlier: Option<&'a serde_json::Value>,
+    /// Training seconds of both runs.
+    seconds: f64,
+}
+
 fn write(
     trainer: &Trainer,
     config: &ModelConfig,
     options: &TrainOptions,
     args: &Args,
     dataset: &Dataset,
-    history: &[[f64; 3]],
-    earlier: Option<&serde_json::Value>,
-    seconds: f64,
+    record: &Record,
 ) -> anyhow::Result<()> {
+    let history = record.history;
     let manifest = std::fs::read(dataset.root.join("manifest.json")).unwrap_or_default();
     let metadata = WeightsMetadata {
         format_version: WEIGHTS_FORMAT_VERSION,
@@ -293,12 +346,14 @@ fn write(
             "dataset_manifest_sha256": format!("{:x}", sha2::Sha256::digest(&manifest)),
             "dataset_seed": dataset.manifest.seed,
             "epochs_done": history.len(),
-            "seconds": seconds,
+            "seconds": record.seconds,
             "loss_history": history,
             "sequences": args.max_sequences,
             // The record of the run this one resumed (with its own command and options);
             // `epochs_done`, `seconds` and `loss_history` above count both.
-            "resumed_from": earlier,
+            "resumed_from": record.earlier.filter(|_| args.resume.is_some()),
+            // The NJF (or TRJ) run whose primary network this TRJ run started from.
+            "primary_from": record.earlier.filter(|_| args.primary_from.is_some()),
         }),
     };
     save_weights(&trainer.varmap, &metadata, &args.out)?;
