@@ -639,52 +639,39 @@ fn a_hierarchy_with_a_skinned_part_animates_as_one_character_until_the_animator_
         .map(|k| direct.pose_features(&timeline_frame(&motion, true, k)))
         .collect();
     let window = direct.next_window(&poses).unwrap();
-    let first = direct.to_imported(&window[0], None);
     let nb = body.positions.len();
-    let body_now = positions(&app, body_entity);
-    let head_now = positions(&app, head_entity);
-    let f32s = |p: &DVec3| p.to_array().map(|v| v as f32);
-    let body_want: Vec<_> = first[..nb].iter().map(f32s).collect();
-    // The head mesh's own space is 0.5 m above the body's.
-    let head_want: Vec<_> = first[nb..]
-        .iter()
-        .map(|p| f32s(&(*p - DVec3::new(0.0, 0.5, 0.0))))
-        .collect();
+    // Frame `k` of direct inference, split into the body's and the head's vertices (the
+    // head mesh's own space is 0.5 m above the body's).
+    let want = |k: usize| {
+        let frame = direct.to_imported(&window[k], None);
+        let f32s = |p: &DVec3| p.to_array().map(|v| v as f32);
+        let body: Vec<_> = frame[..nb].iter().map(f32s).collect();
+        let head: Vec<_> = frame[nb..]
+            .iter()
+            .map(|p| f32s(&(*p - DVec3::new(0.0, 0.5, 0.0))))
+            .collect();
+        (body, head)
+    };
+    let (body_now, head_now) = (positions(&app, body_entity), positions(&app, head_entity));
+    let (body_want, head_want) = want(0);
     assert!(max_distance(&body_now, &body_want) < 1e-4);
     assert!(max_distance(&head_now, &head_want) < 1e-4);
-    // The head stays attached while the body moves: its centre keeps its distance to the
-    // body vertex it started nearest to (the head's space is 0.5 m above the body's).
-    let centre = |head: &[[f32; 3]]| {
-        let n = head.len() as f32;
-        let s = head
-            .iter()
-            .fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
-        [s[0] / n, s[1] / n + 0.5, s[2] / n]
-    };
-    let dist = |a: [f32; 3], b: [f32; 3]| {
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-    };
-    let c0 = centre(&head_now);
-    let k = (0..body_now.len())
-        .min_by(|&i, &j| dist(c0, body_now[i]).total_cmp(&dist(c0, body_now[j])))
-        .unwrap();
-    let d0 = dist(c0, body_now[k]);
+    // Playing on, both parts stay exactly where direct inference on the whole character
+    // puts them, the head carried by the body's deformation at its anchor (the timeline
+    // advances a frame per tick).
     unpause(&mut app, player);
     for _ in 0..30 {
         app.update();
     }
     let (body_later, head_later) = (positions(&app, body_entity), positions(&app, head_entity));
-    let d1 = dist(centre(&head_later), body_later[k]);
+    let (body_want, head_want) = want(30);
+    assert!(max_distance(&body_later, &body_want) < 1e-4);
+    assert!(max_distance(&head_later, &head_want) < 1e-4);
+    // ...and the head really moved with it, not held still.
     assert!(
-        (d1 - d0).abs() < 0.01,
-        "the head's centre went from {d0} to {d1} from its body vertex"
-    );
-    // ...while that vertex itself moves three times the tolerance, so a head left behind
-    // would fail.
-    assert!(
-        dist(body_later[k], body_now[k]) > 0.03,
-        "the body under the head moves ({} m)",
-        dist(body_later[k], body_now[k])
+        max_distance(&head_later, &head_now) > 1e-3,
+        "the head moves ({} m)",
+        max_distance(&head_later, &head_now)
     );
     // Taking the animator off puts the original meshes and the skin back, and the
     // character stops being animated.
