@@ -91,9 +91,9 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     );
 }
 
-/// Bound for the smoke test: the shipped weights measured 5.4 cm here (holding the first
-/// frame: 12.3 cm); see also the evaluation table in docs/.
-const V2V_BOUND_CM: f64 = 8.0;
+/// Bound for the smoke test: the shipped weights measured 2.18 cm here (holding the first
+/// frame: 12.3 cm; the earlier TRJ weights, 5.4 cm); see also the evaluation table in docs/.
+const V2V_BOUND_CM: f64 = 4.0;
 
 #[test]
 fn a_real_character_animates_through_the_inference_api() {
