@@ -382,7 +382,9 @@ fn switching_motion_blends_without_a_jump() {
             let messages = app.world().resource::<Messages<MotionSwitched>>();
             switched.extend(cursor.read(messages).map(|m| m.entity));
             ticks += 1;
-            stats(app, character).windows_computed >= 4 && ticks > 60
+            // Enough moves of the new motion that its last 20 come well after the blend,
+            // however long a loaded machine keeps the worker behind the playhead.
+            stats(app, character).windows_computed >= 4 && ticks > 60 && speeds.len() >= 40
         },
     );
     let worst = speeds.iter().copied().fold(0.0f32, f32::max);
