@@ -16,8 +16,14 @@ fn register_font() -> anyhow::Result<()> {
 }
 
 /// Training loss per epoch (vertex and Jacobian terms), log scale; `model` names the
-/// network in the caption.
-pub fn loss_curve(model: &str, history: &[[f64; 3]], path: &Path) -> anyhow::Result<()> {
+/// network in the caption. `runs` marks where each later run of the training began: the
+/// epochs before it and how it began.
+pub fn loss_curve(
+    model: &str,
+    history: &[[f64; 3]],
+    runs: &[(usize, &str)],
+    path: &Path,
+) -> anyhow::Result<()> {
     register_font()?;
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -49,6 +55,22 @@ pub fn loss_curve(model: &str, history: &[[f64; 3]], path: &Path) -> anyhow::Res
         .y_label_formatter(&|y| format!("{y:.0e}"))
         .label_style(("sans-serif", 15))
         .draw()?;
+    for &(before, how) in runs {
+        let x = before as f64 + 0.5;
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x, lo * 0.5), (x, hi * 2.0)],
+            BLACK.mix(0.45).stroke_width(1),
+        )))?;
+        // Left of the line, so a run that began near the last epoch keeps its label.
+        chart.draw_series(std::iter::once(Text::new(
+            format!("{how} "),
+            (x, hi * 1.4),
+            ("sans-serif", 14)
+                .into_font()
+                .color(&BLACK.mix(0.7))
+                .pos(Pos::new(HPos::Right, VPos::Center)),
+        )))?;
+    }
     let series = [("vertex (m^2)", 0usize, BLUE), ("Jacobian", 1, RED)];
     for (name, i, color) in series {
         chart

@@ -97,7 +97,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let history: Vec<[f64; 3]> = serde_json::from_value(meta.training["loss_history"].clone())
             .context("the weights carry no loss history")?;
         let png = path.with_extension("loss.png");
-        crate::plot::loss_curve(name, &history, &png)?;
+        crate::plot::loss_curve(name, &history, &run_starts(&meta.training), &png)?;
         println!("wrote {}", png.display());
         return Ok(());
     }
@@ -306,7 +306,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "the time limit ended training before the first window"
     );
     let png = args.out.with_extension("loss.png");
-    crate::plot::loss_curve(kind_name(config.kind), &history, &png)?;
+    let mut runs = earlier.as_ref().map(run_starts).unwrap_or_default();
+    if earlier.is_some() {
+        runs.push((epochs_before, start_name(args.primary_from.is_some())));
+    }
+    crate::plot::loss_curve(kind_name(config.kind), &history, &runs, &png)?;
     println!(
         "weights: {} ({} epochs, {:.1} min); loss curve: {}",
         args.out.display(),
@@ -360,10 +364,59 @@ fn write(
     Ok(())
 }
 
+/// Where each run after the first began in a training record's history: the epochs before
+/// it (the earlier run's `epochs_done`) and how it began, the earliest first.
+fn run_starts(record: &serde_json::Value) -> Vec<(usize, &'static str)> {
+    let mut starts = Vec::new();
+    let mut run = record;
+    loop {
+        let (earlier, warm) = match (&run["resumed_from"], &run["primary_from"]) {
+            (r, _) if r.is_object() => (r, false),
+            (_, p) if p.is_object() => (p, true),
+            _ => break,
+        };
+        if let Some(n) = earlier["epochs_done"].as_u64() {
+            starts.push((n as usize, start_name(warm)));
+        }
+        run = earlier;
+    }
+    starts.reverse();
+    starts
+}
+
+fn start_name(warm_start: bool) -> &'static str {
+    if warm_start {
+        "TRJ from here"
+    } else {
+        "resumed"
+    }
+}
+
 fn kind_name(kind: ModelKind) -> &'static str {
     match kind {
         ModelKind::Trj => "TRJ",
         ModelKind::Njf => "NJF",
         ModelKind::VertexOde => "VertexODE",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_records_chain_gives_where_each_run_began() {
+        let first = serde_json::json!({ "epochs_done": 21, "resumed_from": null });
+        let resumed = serde_json::json!({ "epochs_done": 32, "resumed_from": first });
+        let trj = serde_json::json!({
+            "epochs_done": 34,
+            "resumed_from": null,
+            "primary_from": resumed,
+        });
+        assert_eq!(
+            run_starts(&trj),
+            vec![(21, start_name(false)), (32, start_name(true))]
+        );
+        assert!(run_starts(&first).is_empty());
     }
 }
