@@ -166,10 +166,7 @@ pub fn warm_start(
     };
     let file = candle_core::safetensors::load(path, &Device::Cpu)
         .map_err(|e| weights_error(e.to_string()))?;
-    let data = varmap
-        .data()
-        .lock()
-        .map_err(|_| ModelError::Input("the variables' lock is poisoned".into()))?;
+    let data = variables(varmap)?;
     let mut names: Vec<String> = data
         .keys()
         .filter(|name| prefixes.iter().any(|p| name.starts_with(p)))
@@ -196,6 +193,19 @@ pub fn warm_start(
         var.set(&value.to_dtype(var.dtype())?.to_device(var.device())?)?;
     }
     Ok(names)
+}
+
+/// The variables of `varmap` by name, locked.
+fn variables(
+    varmap: &VarMap,
+) -> Result<
+    std::sync::MutexGuard<'_, std::collections::HashMap<String, candle_core::Var>>,
+    ModelError,
+> {
+    varmap
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Input("the variables' lock is poisoned".into()))
 }
 
 /// Where the cosine schedule ends, as a fraction of the starting learning rate.
@@ -285,10 +295,7 @@ impl Trainer {
             ..Default::default()
         };
         let vars = if options.freeze_primary {
-            let data = varmap
-                .data()
-                .lock()
-                .map_err(|_| ModelError::Input("the variables' lock is poisoned".into()))?;
+            let data = variables(&varmap)?;
             let mut trained: Vec<_> = data
                 .iter()
                 .filter(|(name, _)| !PRIMARY_PREFIXES.iter().any(|p| name.starts_with(p)))
