@@ -5,8 +5,9 @@
 //! columns, the solve minimises `sum_i A_i |G_i X - J_i[:, 0..2]^T|^2`, i.e. `L X = G^T A J`
 //! with `L = G^T A G`. `L` is singular (one constant per connected component), so one vertex
 //! per component is pinned and the reduced system is factorised once per mesh (sparse Cholesky
-//! with an approximate-minimum-degree ordering); on large meshes it is kept in two forms,
-//! simplicial for one frame and supernodal for windows of many. The translation is then fixed per component: the
+//! with an approximate-minimum-degree ordering). Windows of many frames use faer's solve (on
+//! large meshes a supernodal factor); a single frame, simplicial, has a kernel of its own
+//! for its three right-hand sides. The translation is then fixed per component: the
 //! main component's area-weighted centroid goes where the caller says (the source root);
 //! every other component keeps its rest offset from the nearest point of the main component,
 //! carried by that point's local deformation, so eyes and buttons stay attached.
@@ -155,6 +156,134 @@ impl SparseCholesky {
     }
 }
 
+/// The simplicial factor laid out for one frame's three right-hand sides, solved by a kernel
+/// of its own: each unknown's x, y and z sit together (padded to four, one 256-bit vector),
+/// so a factor entry costs one vector update where faer's column loops make three scalar
+/// ones, and the fill-reducing ordering is folded into the caller's gather and placement
+/// instead of two permuting copies (BENCHMARKS.md has the figures).
+#[derive(Debug, Clone)]
+struct FrameFactor {
+    /// Factor row of each reduced row (the fill-reducing ordering).
+    position: Vec<u32>,
+    /// Column `j`'s strictly lower entries are `start[j]..start[j + 1]`.
+    start: Vec<u32>,
+    row: Vec<u32>,
+    value: Vec<f64>,
+    inv_diagonal: Vec<f64>,
+}
+
+impl FrameFactor {
+    /// From a simplicial factorisation; `None` for a supernodal one.
+    fn new(cholesky: &SparseCholesky) -> Option<Self> {
+        let SymbolicCholeskyRaw::Simplicial(s) = cholesky.symbolic.raw() else {
+            return None;
+        };
+        let n = cholesky.dim();
+        let order = match cholesky.symbolic.perm() {
+            Some(p) => p.arrays().0.to_vec(),
+            None => (0..n as u32).collect(),
+        };
+        let mut position = vec![0u32; n];
+        for (k, &r) in order.iter().enumerate() {
+            position[r as usize] = k as u32;
+        }
+        let (col_ptr, row_idx) = (s.col_ptr(), s.row_idx());
+        // The kernel indexes without bounds checks on the strength of this.
+        assert!(
+            row_idx.iter().all(|&i| (i as usize) < n),
+            "factor rows in range"
+        );
+        let mut start = Vec::with_capacity(n + 1);
+        let mut row = Vec::with_capacity(row_idx.len() - n);
+        let mut value = Vec::with_capacity(row_idx.len() - n);
+        let mut inv_diagonal = Vec::with_capacity(n);
+        start.push(0);
+        for j in 0..n {
+            let (a, b) = (col_ptr[j] as usize, col_ptr[j + 1] as usize);
+            // faer stores each column's diagonal first.
+            debug_assert_eq!(row_idx[a] as usize, j);
+            inv_diagonal.push(cholesky.values[a].recip());
+            row.extend_from_slice(&row_idx[a + 1..b]);
+            value.extend_from_slice(&cholesky.values[a + 1..b]);
+            start.push(row.len() as u32);
+        }
+        Some(Self {
+            position,
+            start,
+            row,
+            value,
+            inv_diagonal,
+        })
+    }
+
+    /// Solves `L L^T x = b` in place; `x[position[r]]` holds reduced row `r` (its fourth
+    /// lane is carried along).
+    fn solve(&self, x: &mut [[f64; 4]]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has the feature just checked.
+            return unsafe { self.solve_avx2(x) };
+        }
+        self.solve_portable(x)
+    }
+
+    /// The kernel compiled for 256-bit vectors (the build targets baseline x86-64, whose
+    /// 128-bit form takes 0.88 against 0.67 ms for a 10k-unknown frame).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn solve_avx2(&self, x: &mut [[f64; 4]]) {
+        self.solve_portable(x)
+    }
+
+    #[inline(always)]
+    fn solve_portable(&self, x: &mut [[f64; 4]]) {
+        let n = x.len();
+        assert_eq!(n, self.inv_diagonal.len(), "one value per unknown");
+        let (start, row, value) = (&self.start[..], &self.row[..], &self.value[..]);
+        // Forward, `L y = b`, by columns: scatter each solved unknown into the rows below.
+        for j in 0..n {
+            let d = self.inv_diagonal[j];
+            let xj = x[j].map(|v| v * d);
+            x[j] = xj;
+            let (a, b) = (start[j] as usize, start[j + 1] as usize);
+            for (&i, &l) in row[a..b].iter().zip(&value[a..b]) {
+                // SAFETY: row indices are below `n` (asserted in `new`) and `x.len() == n`.
+                let xi = unsafe { x.get_unchecked_mut(i as usize) };
+                for k in 0..4 {
+                    xi[k] -= l * xj[k];
+                }
+            }
+        }
+        // Backward, `L^T x = y`, by rows of `L^T`: a dot product per unknown, in four
+        // accumulators to shorten the chain of dependent subtractions.
+        for j in (0..n).rev() {
+            let (a, b) = (start[j] as usize, start[j + 1] as usize);
+            let (rows, values) = (&row[a..b], &value[a..b]);
+            let mut acc = [x[j], [0.0; 4], [0.0; 4], [0.0; 4]];
+            let (r4, rr) = rows.split_at(rows.len() / 4 * 4);
+            let (v4, vr) = values.split_at(r4.len());
+            for (quad_r, quad_v) in r4.chunks_exact(4).zip(v4.chunks_exact(4)) {
+                for s in 0..4 {
+                    // SAFETY: as above.
+                    let xi = unsafe { x.get_unchecked(quad_r[s] as usize) };
+                    for k in 0..4 {
+                        acc[s][k] -= quad_v[s] * xi[k];
+                    }
+                }
+            }
+            for (&i, &l) in rr.iter().zip(vr) {
+                // SAFETY: as above.
+                let xi = unsafe { x.get_unchecked(i as usize) };
+                for k in 0..4 {
+                    acc[1][k] -= l * xi[k];
+                }
+            }
+            let d = self.inv_diagonal[j];
+            x[j] = std::array::from_fn(|k| ((acc[0][k] + acc[1][k]) + (acc[2][k] + acc[3][k])) * d);
+        }
+    }
+}
+
 /// How a secondary component is held to the main one.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Attachment {
@@ -203,9 +332,13 @@ pub struct PoissonSolver {
     reduced: Vec<Option<u32>>,
     /// `L` factorised for many frames at once (supernodal on large meshes).
     cholesky: SparseCholesky,
-    /// The same `L` kept simplicial for one frame (faster for three right-hand sides), where
-    /// `cholesky` is supernodal.
-    single_frame: Option<SparseCholesky>,
+    /// `L`'s simplicial factor laid out for one frame (three right-hand sides), solved by its
+    /// own kernel: on large meshes a second factorisation, since `cholesky` is supernodal.
+    single_frame: FrameFactor,
+    /// `G^T A` by faces for the single-frame factor: each corner's row of that factor (a
+    /// spare row past the end for pinned vertices) and its two weights. One frame's
+    /// right-hand side is scattered face by face, reading the Jacobians in order.
+    frame_corners: Vec<[(u32, [f64; 2]); 3]>,
     components: Vec<ComponentFix>,
 }
 
@@ -250,10 +383,10 @@ impl PoissonSolver {
         }
         let laplacian = geometry::reduced_laplacian(rest, faces, &reduced, rows as usize);
         let cholesky = SparseCholesky::new(&laplacian)?;
-        let single_frame = if cholesky.is_supernodal() {
-            Some(SparseCholesky::simplicial(&laplacian)?)
-        } else {
-            None
+        let single_frame = match FrameFactor::new(&cholesky) {
+            Some(f) => f,
+            None => FrameFactor::new(&SparseCholesky::simplicial(&laplacian)?)
+                .expect("a simplicial factorisation"),
         };
 
         // Attach every secondary component to the nearest main vertex (to its centroid).
@@ -300,6 +433,21 @@ impl PoissonSolver {
                 }
             }
         }
+        let spare = rows;
+        let frame_corners = faces
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                std::array::from_fn(|k| {
+                    let row =
+                        reduced[f[k] as usize].map_or(spare, |r| single_frame.position[r as usize]);
+                    (
+                        row,
+                        [coeffs[i][0][k] * areas[i], coeffs[i][1][k] * areas[i]],
+                    )
+                })
+            })
+            .collect();
         by_row.sort_by_key(|c| c.0);
         let corner_start = (0..=rows)
             .map(|r| by_row.partition_point(|c| c.0 < r) as u32)
@@ -313,6 +461,7 @@ impl PoissonSolver {
             reduced,
             cholesky,
             single_frame,
+            frame_corners,
             components: fixes,
         })
     }
@@ -335,9 +484,9 @@ impl PoissonSolver {
     /// Non-zeros of the separate single-frame factor, where there is one: on meshes large
     /// enough that the many-frame factor is supernodal.
     pub fn single_frame_nonzeros(&self) -> Option<usize> {
-        self.single_frame
-            .as_ref()
-            .map(SparseCholesky::factor_nonzeros)
+        self.cholesky
+            .is_supernodal()
+            .then(|| self.single_frame.value.len() + self.single_frame.inv_diagonal.len())
     }
 
     /// Area-weighted centroid of the main component of `positions`.
@@ -383,6 +532,31 @@ impl PoissonSolver {
     ) -> Vec<DVec3> {
         use rayon::prelude::*;
         let (t, n) = (centroids.len(), self.cholesky.dim());
+        let mut out = vec![DVec3::ZERO; t * self.vertex_count];
+        if t == 1 {
+            let frame = &self.single_frame;
+            // One row past the end takes the pinned corners.
+            let mut x = vec![[0.0f64; 4]; n + 1];
+            for (face, corners) in self.frame_corners.iter().enumerate() {
+                let j = jacobian(0, face);
+                for &(row, [w0, w1]) in corners {
+                    let g = j.x_axis * w0 + j.y_axis * w1;
+                    let x = &mut x[row as usize];
+                    x[0] += g.x;
+                    x[1] += g.y;
+                    x[2] += g.z;
+                }
+            }
+            frame.solve(&mut x[..n]);
+            for (v, r) in self.reduced.iter().enumerate() {
+                if let Some(r) = r {
+                    let [a, b, c, _] = x[frame.position[*r as usize] as usize];
+                    out[v] = DVec3::new(a, b, c);
+                }
+            }
+            self.fix_translations(&mut out, centroids[0], |face| jacobian(0, face));
+            return out;
+        }
         // Column-major right-hand sides, three columns (x, y, z) per frame.
         let mut rhs = vec![0.0f64; n * 3 * t];
         rhs.par_chunks_exact_mut(3 * n)
@@ -390,11 +564,12 @@ impl PoissonSolver {
             .for_each(|(frame, cols)| {
                 let (cx, rest) = cols.split_at_mut(n);
                 let (cy, cz) = rest.split_at_mut(n);
-                self.gather_rows([cx, cy, cz], |face| jacobian(frame, face));
+                for (row, ((x, y), z)) in cx.iter_mut().zip(cy).zip(cz).enumerate() {
+                    [*x, *y, *z, _] = self.gather_row(row, |face| jacobian(frame, face));
+                }
             });
-        self.factor_for(t)
+        self.cholesky
             .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, n, 3 * t));
-        let mut out = vec![DVec3::ZERO; t * self.vertex_count];
         out.par_chunks_exact_mut(self.vertex_count)
             .enumerate()
             .for_each(|(frame, x)| {
@@ -405,48 +580,49 @@ impl PoissonSolver {
                         x[v] = DVec3::new(cols[r], cols[n + r], cols[2 * n + r]);
                     }
                 }
-                for fix in &self.components {
-                    let mean = fix.mean(x);
-                    let target = match fix.attachment {
-                        None => centroids[frame],
-                        Some(a) => {
-                            x[a.anchor as usize] + jacobian(frame, a.face as usize) * a.local_offset
-                        }
-                    };
-                    // Components come main first, so anchors are final before they are read.
-                    for &v in &fix.vertices {
-                        x[v as usize] += target - mean;
-                    }
-                }
+                self.fix_translations(x, centroids[frame], |face| jacobian(frame, face));
             });
         out
     }
 
-    /// One frame's right-hand side `G^T A J` into its columns `x`, `y`, `z`. (Splitting one
-    /// frame between threads was slower on 10k unknowns: waking a thread costs about as much.)
-    fn gather_rows(&self, [x, y, z]: [&mut [f64]; 3], jacobian: impl Fn(usize) -> DMat3) {
-        for (row, ((x, y), z)) in x.iter_mut().zip(y).zip(z).enumerate() {
-            let mut g = DVec3::ZERO;
-            for &(face, [w0, w1]) in self.row_corners(row) {
-                let j = jacobian(face as usize);
-                g += j.x_axis * w0 + j.y_axis * w1;
+    /// Places each component of one frame's solved positions `x`: the main one's centroid at
+    /// `centroid`, every other one at its anchor carried by the anchor face's Jacobian.
+    fn fix_translations(
+        &self,
+        x: &mut [DVec3],
+        centroid: DVec3,
+        jacobian: impl Fn(usize) -> DMat3,
+    ) {
+        for fix in &self.components {
+            let mean = fix.mean(x);
+            let target = match fix.attachment {
+                None => centroid,
+                Some(a) => x[a.anchor as usize] + jacobian(a.face as usize) * a.local_offset,
+            };
+            // Components come main first, so anchors are final before they are read.
+            for &v in &fix.vertices {
+                x[v as usize] += target - mean;
             }
-            (*x, *y, *z) = (g.x, g.y, g.z);
         }
+    }
+
+    /// Row `row` of one frame's right-hand side `G^T A J` (x, y, z, and a zero pad).
+    /// (Splitting one frame between threads was slower on 10k unknowns: waking a thread
+    /// costs about as much.)
+    #[inline]
+    fn gather_row(&self, row: usize, jacobian: impl Fn(usize) -> DMat3) -> [f64; 4] {
+        let mut g = DVec3::ZERO;
+        for &(face, [w0, w1]) in self.row_corners(row) {
+            let j = jacobian(face as usize);
+            g += j.x_axis * w0 + j.y_axis * w1;
+        }
+        [g.x, g.y, g.z, 0.0]
     }
 
     /// Row `row`'s face corners in `G^T A`: `(face, weights of its Jacobian's first two
     /// columns)`.
     fn row_corners(&self, row: usize) -> &[(u32, [f64; 2])] {
         &self.corners[self.corner_start[row] as usize..self.corner_start[row + 1] as usize]
-    }
-
-    /// The factorisation that solves `frames` frames (three right-hand sides each) fastest.
-    fn factor_for(&self, frames: usize) -> &SparseCholesky {
-        match &self.single_frame {
-            Some(single) if frames == 1 => single,
-            _ => &self.cholesky,
-        }
     }
 
     /// The adjoint (transpose) of [`solve`](Self::solve) with respect to the Jacobians: given
@@ -467,7 +643,10 @@ impl PoissonSolver {
         );
         let mut grad_j = vec![DMat3::ZERO; f * frames];
         let m = self.cholesky.dim();
+        // Right-hand sides by reduced row: three columns per frame, or for one frame the
+        // single-frame factor's rows.
         let mut rhs = vec![0.0f64; m * 3 * frames];
+        let mut single = vec![[0.0f64; 4]; if frames == 1 { m + 1 } else { 0 }];
         for frame in 0..frames {
             let mut g = grad_positions[frame * n..(frame + 1) * n].to_vec();
             let gj = &mut grad_j[frame * f..(frame + 1) * f];
@@ -486,15 +665,36 @@ impl PoissonSolver {
             let cols = &mut rhs[frame * 3 * m..(frame + 1) * 3 * m];
             for (v, r) in self.reduced.iter().enumerate() {
                 if let Some(r) = r {
-                    for d in 0..3 {
-                        cols[d * m + *r as usize] = g[v][d];
+                    let r = *r as usize;
+                    if frames == 1 {
+                        single[self.single_frame.position[r] as usize] =
+                            [g[v].x, g[v].y, g[v].z, 0.0];
+                    } else {
+                        for d in 0..3 {
+                            cols[d * m + r] = g[v][d];
+                        }
                     }
                 }
             }
         }
-        self.factor_for(frames)
-            .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, m, 3 * frames));
+        if frames == 1 {
+            self.single_frame.solve(&mut single[..m]);
+        } else {
+            self.cholesky
+                .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, m, 3 * frames));
+        }
         // `(G^T A)^T`: each row's solution goes back to the faces at its corners.
+        if frames == 1 {
+            for (out, corners) in grad_j.iter_mut().zip(&self.frame_corners) {
+                for &(row, [w0, w1]) in corners {
+                    let [a, b, c, _] = single[row as usize];
+                    let b = DVec3::new(a, b, c);
+                    out.x_axis += b * w0;
+                    out.y_axis += b * w1;
+                }
+            }
+            return grad_j;
+        }
         for (frame, gj) in grad_j.chunks_exact_mut(f).enumerate() {
             let cols = &rhs[frame * 3 * m..(frame + 1) * 3 * m];
             for row in 0..m {
@@ -606,5 +806,61 @@ impl candle_core::CustomOp1 for PoissonOp {
             arg.dims(),
             arg.device(),
         )?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes;
+
+    /// The reduced Laplacian of an icosphere with its first vertex pinned.
+    fn pinned_laplacian(subdivisions: u32) -> SparseMatrix {
+        let mesh = shapes::icosphere(subdivisions, 1.0);
+        let n = mesh.positions.len();
+        let keep: Vec<Option<u32>> = (0..n).map(|v| v.checked_sub(1).map(|r| r as u32)).collect();
+        geometry::reduced_laplacian(&mesh.positions, &mesh.triangles, &keep, n - 1)
+    }
+
+    #[test]
+    fn the_frame_kernel_solves_as_faer_does() {
+        let laplacian = pinned_laplacian(3);
+        let m = laplacian.nrows();
+        let cholesky = SparseCholesky::simplicial(&laplacian).unwrap();
+        let frame = FrameFactor::new(&cholesky).expect("a simplicial factor");
+        let b = |r: usize, d: usize| ((r * 7 + d * 13) as f64 * 0.37).sin();
+        let mut cols: Vec<f64> = (0..3 * m).map(|i| b(i % m, i / m)).collect();
+        cholesky.solve_in_place(MatMut::from_column_major_slice_mut(&mut cols, m, 3));
+        let mut x = vec![[0.0f64; 4]; m];
+        for r in 0..m {
+            x[frame.position[r] as usize] = [b(r, 0), b(r, 1), b(r, 2), 0.0];
+        }
+        let mut portable = x.clone();
+        frame.solve(&mut x);
+        frame.solve_portable(&mut portable);
+        let scale = cols.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for r in 0..m {
+            let k = frame.position[r] as usize;
+            for d in 0..3 {
+                let (ours, faer) = (x[k][d], cols[d * m + r]);
+                assert!(
+                    (ours - faer).abs() < 1e-12 * scale,
+                    "row {r} axis {d}: {ours} vs {faer}"
+                );
+                assert!(
+                    (portable[k][d] - ours).abs() < 1e-12 * scale,
+                    "both compiled forms"
+                );
+            }
+            assert_eq!(x[k][3], 0.0, "the zero pad stays zero");
+        }
+    }
+
+    #[test]
+    fn only_a_simplicial_factor_has_a_frame_layout() {
+        // 10,241 unknowns, which faer factorises supernodally.
+        let supernodal = SparseCholesky::new(&pinned_laplacian(5)).unwrap();
+        assert!(supernodal.is_supernodal());
+        assert!(FrameFactor::new(&supernodal).is_none());
     }
 }

@@ -235,7 +235,8 @@ fn dot(a: &DMat3, b: &DMat3) -> f64 {
 }
 
 #[test]
-fn batched_frames_equal_single_solves() {
+fn batched_frames_and_adjoints_equal_single_ones() {
+    // Batches go through faer's solve and single frames through the solver's own kernel.
     // 4 frames of a small mesh; a whole window (32 frames) of 2,562 vertices, 96 right-hand
     // sides: large enough that the columns split across threads (where there are several);
     // 10,242 vertices, whose frames are solved with a supernodal factor and single frames
@@ -269,6 +270,17 @@ fn batched_frames_equal_single_solves() {
                 assert!(a.distance(*b) < 1e-12, "frame {t} vertex {i}");
             }
             assert!(single[0].distance(x[0]) < 1e-6, "frame {t} round trip");
+        }
+        let (n, f) = (solver.vertex_count(), solver.face_count());
+        let grads: Vec<DVec3> = (0..count * n)
+            .map(|i| DVec3::new(noise(i), noise(i + 1), noise(i + 2)))
+            .collect();
+        let batch = solver.adjoint_frames(&grads, count);
+        for t in 0..count {
+            let single = solver.adjoint(&grads[t * n..(t + 1) * n]);
+            for (i, (a, b)) in batch[t * f..(t + 1) * f].iter().zip(&single).enumerate() {
+                assert!(a.abs_diff_eq(*b, 1e-10), "adjoint frame {t} face {i}");
+            }
         }
     }
 }
