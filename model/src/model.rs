@@ -525,6 +525,19 @@ impl TrjModel {
             return self.vertex_window(vertex, geometry, character, poses, state);
         }
         let primary = self.primary_jacobians(geometry, character, poses)?;
+        self.window_from_primary(geometry, character, primary, state)
+    }
+
+    /// The rest of a window once `J^P (T, F, 9)` is known: the residual (paper eq. 6-9),
+    /// `J = J^P + J^R` (eq. 7) and the Poisson solve. Training with the primary network held
+    /// passes a detached `J^P` here.
+    pub fn window_from_primary(
+        &self,
+        geometry: &CharacterGeometry,
+        character: &CharacterTensors,
+        primary: Tensor,
+        state: &WindowState,
+    ) -> Result<(WindowOutput, WindowState), ModelError> {
         let (residual, next) = self.residual_jacobians(geometry, character, &primary, state)?;
         let jacobians = (&primary + &residual)?;
         let positions = self.poisson_positions(geometry, &jacobians)?;

@@ -362,18 +362,8 @@ impl Trainer {
                 .model
                 .primary_jacobians(&sample.geometry, &ch, &poses)?
                 .detach();
-            let (residual, next) =
-                self.model
-                    .residual_jacobians(&sample.geometry, &ch, &primary, state)?;
-            let jacobians = (&primary + &residual)?;
-            let positions = self.model.poisson_positions(&sample.geometry, &jacobians)?;
-            let out = crate::model::WindowOutput {
-                primary,
-                residual,
-                jacobians,
-                positions,
-            };
-            (out, next)
+            self.model
+                .window_from_primary(&sample.geometry, &ch, primary, state)?
         } else {
             self.model
                 .forward_window(&sample.geometry, &ch, &poses, state)?
