@@ -75,6 +75,12 @@ impl ShiftInvert {
     /// under [`RITZ_TOLERANCE`] relatively (the vectors' error goes as its square root).
     /// Unlike Lanczos it has no re-orthogonalisation loop to stall, and a block handles
     /// repeated eigenvalues.
+    ///
+    /// The next `X` takes one tall product: with `Z = Y W D^{-1}` (`D = diag(mu)`, so its
+    /// columns are of about unit length and nearly orthogonal), one pass of Cholesky QR
+    /// `Z^T Z = R^T R` needs only `Y^T Y`, since `Z^T Z = (W D^{-1})^T (Y^T Y) (W D^{-1})`,
+    /// and then `X = Z R^{-1} = Y (W D^{-1} R^{-1})`: the small factors are `p x p`. Three
+    /// `n x p x p` products per iteration, two of them half (symmetric), instead of four.
     fn largest_eigenpairs(&self, wanted: usize) -> Result<(Vec<f64>, Mat<f64>), MeshError> {
         let n = self.sqrt_mass.len();
         let p = (2 * wanted).max(wanted + 16).min(n);
@@ -89,8 +95,8 @@ impl ShiftInvert {
         let mut previous: Option<Vec<f64>> = None;
         for _ in 0..SUBSPACE_ITERATIONS {
             self.apply(y.as_mut(), x.as_ref());
-            let h = product(x.transpose(), y.as_ref());
-            let h = Mat::<f64>::from_fn(p, p, |i, j| 0.5 * (h[(i, j)] + h[(j, i)]));
+            // Symmetric in exact arithmetic (`A` is).
+            let h = symmetric_product(x.as_ref(), y.as_ref());
             let evd = h.self_adjoint_eigen(faer::Side::Lower).map_err(|e| {
                 MeshError::InvalidOption(format!("the Rayleigh-Ritz step failed: {e:?}"))
             })?;
@@ -103,19 +109,29 @@ impl ShiftInvert {
                 (0..wanted).all(|k| (mu[k] - old[k]).abs() <= RITZ_TOLERANCE * mu[k].abs())
             });
             if converged {
-                let ritz = product(x.as_ref(), w.as_ref());
-                let vectors = Mat::from_fn(n, wanted, |i, j| ritz[(i, j)]);
+                let vectors = product(x.as_ref(), w.subcols(0, wanted));
                 return Ok((mu[..wanted].to_vec(), vectors));
             }
             // The Ritz vectors' images, scaled back to about unit length, are nearly
-            // orthogonal, which is what Cholesky QR needs.
-            let mut z = product(y.as_ref(), w.as_ref());
-            for (j, &m) in mu.iter().enumerate() {
+            // orthogonal, which is what one pass of Cholesky QR needs.
+            let scaled = Mat::<f64>::from_fn(p, p, |i, j| {
+                let m = mu[j];
                 if m.abs() > f64::MIN_POSITIVE {
-                    z.col_mut(j).iter_mut().for_each(|v| *v /= m);
+                    w[(i, j)] / m
+                } else {
+                    w[(i, j)]
                 }
-            }
-            x = orthonormal_columns(z, 1)?;
+            });
+            let gram = symmetric_product(y.as_ref(), y.as_ref());
+            let gram = product(
+                scaled.transpose(),
+                product(gram.as_ref(), scaled.as_ref()).as_ref(),
+            );
+            let r_inverse = cholesky_inverse_transpose(gram)?;
+            x = product(
+                y.as_ref(),
+                product(scaled.as_ref(), r_inverse.as_ref()).as_ref(),
+            );
             previous = Some(mu);
         }
         Err(MeshError::InvalidOption(format!(
@@ -138,23 +154,54 @@ fn product(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     out
 }
 
+/// `a^T b` for a product known to be symmetric: the lower half computed (half the work of
+/// a full product), the upper half mirrored from it.
+fn symmetric_product(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::{self, BlockStructure};
+    let p = a.ncols();
+    let mut out = Mat::<f64>::zeros(p, b.ncols());
+    triangular::matmul(
+        out.as_mut(),
+        BlockStructure::TriangularLower,
+        faer::Accum::Replace,
+        a.transpose(),
+        BlockStructure::Rectangular,
+        b,
+        BlockStructure::Rectangular,
+        1.0,
+        faer::Par::rayon(0),
+    );
+    for j in 0..p {
+        for i in 0..j {
+            out[(i, j)] = out[(j, i)];
+        }
+    }
+    out
+}
+
+/// `R^{-1}` for the Cholesky factor `g = R^T R` of a symmetric positive-definite matrix.
+fn cholesky_inverse_transpose(g: Mat<f64>) -> Result<Mat<f64>, MeshError> {
+    let p = g.nrows();
+    let llt = g.llt(faer::Side::Lower).map_err(|e| {
+        MeshError::InvalidOption(format!("the eigensolver's basis lost rank: {e:?}"))
+    })?;
+    // `R = L^T`, so `R^{-1} = (L^{-1})^T`.
+    let mut inverse = Mat::<f64>::identity(p, p);
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+        llt.L(),
+        inverse.as_mut(),
+        faer::Par::Seq,
+    );
+    Ok(inverse.transpose().to_owned())
+}
+
 /// `Z R^{-1}` for `Z = Q R` by `passes` of Cholesky QR (`G = Z^T Z = L L^T`, then
 /// `Z L^{-T}`): one pass is orthonormal to rounding when `Z`'s columns are nearly orthogonal
 /// already, two when they are merely independent. A fraction of a Householder QR's time.
 fn orthonormal_columns(mut z: Mat<f64>, passes: usize) -> Result<Mat<f64>, MeshError> {
-    let p = z.ncols();
     for _ in 0..passes {
-        let g = product(z.transpose(), z.as_ref());
-        let llt = g.llt(faer::Side::Lower).map_err(|e| {
-            MeshError::InvalidOption(format!("the eigensolver's basis lost rank: {e:?}"))
-        })?;
-        let mut inverse = Mat::<f64>::identity(p, p);
-        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-            llt.L(),
-            inverse.as_mut(),
-            faer::Par::Seq,
-        );
-        z = product(z.as_ref(), inverse.transpose());
+        let r_inverse = cholesky_inverse_transpose(symmetric_product(z.as_ref(), z.as_ref()))?;
+        z = product(z.as_ref(), r_inverse.as_ref());
     }
     Ok(z)
 }
