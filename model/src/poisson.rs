@@ -534,8 +534,10 @@ impl PoissonSolver {
         let (t, n) = (centroids.len(), self.cholesky.dim());
         let mut out = vec![DVec3::ZERO; t * self.vertex_count];
         if t == 1 {
+            // One thread: splitting a frame between two was slower on 10k unknowns, since
+            // waking a thread costs about as much. One row past the end takes the pinned
+            // corners.
             let frame = &self.single_frame;
-            // One row past the end takes the pinned corners.
             let mut x = vec![[0.0f64; 4]; n + 1];
             for (face, corners) in self.frame_corners.iter().enumerate() {
                 let j = jacobian(0, face);
@@ -606,9 +608,8 @@ impl PoissonSolver {
         }
     }
 
-    /// Row `row` of one frame's right-hand side `G^T A J` (x, y, z, and a zero pad).
-    /// (Splitting one frame between threads was slower on 10k unknowns: waking a thread
-    /// costs about as much.)
+    /// Row `row` of one frame's right-hand side `G^T A J` (x, y, z, and a zero pad), for
+    /// the many-frame layout.
     #[inline]
     fn gather_row(&self, row: usize, jacobian: impl Fn(usize) -> DMat3) -> [f64; 4] {
         let mut g = DVec3::ZERO;
