@@ -55,6 +55,11 @@ pub struct Metrics {
     pub drift_ratio: f64,
     /// Mean number of faces per frame whose normal points against the ground truth's.
     pub inverted_faces: f64,
+    /// Mean number of faces per frame folded over on themselves
+    /// ([`geometry::folded_faces`]), which needs no reference.
+    pub folded_faces: f64,
+    /// The ground truth's own folded faces per frame.
+    pub gt_folded_faces: f64,
     /// Frames measured.
     pub frames: usize,
 }
@@ -90,9 +95,14 @@ pub fn metrics(
         })
         .collect();
     let (mut normal, mut inverted) = (0.0, 0.0);
+    let neighbours = geometry::face_neighbours(faces);
+    let (mut folded, mut gt_folded) = (0, 0);
     for k in 0..t {
-        let np = geometry::face_normals(&x[k * v..(k + 1) * v], faces);
-        let ng = geometry::face_normals(&g[k * v..(k + 1) * v], faces);
+        let (xk, gk) = (&x[k * v..(k + 1) * v], &g[k * v..(k + 1) * v]);
+        folded += geometry::folded_faces(xk, faces, &neighbours);
+        gt_folded += geometry::folded_faces(gk, faces, &neighbours);
+        let np = geometry::face_normals(xk, faces);
+        let ng = geometry::face_normals(gk, faces);
         for (a, b) in np.iter().zip(&ng) {
             let c = a.dot(*b).clamp(-1.0, 1.0);
             normal += c.acos().to_degrees();
@@ -126,6 +136,8 @@ pub fn metrics(
         gt_acceleration: 100.0 * acc_gt / inner,
         drift_ratio: mean(&frame_v2v[t - tenth..]) / mean(&frame_v2v[..tenth]).max(1e-12),
         inverted_faces: inverted / t as f64,
+        folded_faces: folded as f64 / t as f64,
+        gt_folded_faces: gt_folded as f64 / t as f64,
         frames: t,
     })
 }

@@ -56,6 +56,45 @@ pub fn face_normals(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
         .collect()
 }
 
+/// The faces sharing an edge with each face (up to three on a manifold mesh; fewer on a
+/// boundary).
+pub fn face_neighbours(faces: &[[u32; 3]]) -> Vec<Vec<u32>> {
+    let mut first_face = std::collections::HashMap::with_capacity(3 * faces.len() / 2);
+    let mut neighbours = vec![Vec::new(); faces.len()];
+    for (i, f) in faces.iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            match first_face.entry((a.min(b), a.max(b))) {
+                std::collections::hash_map::Entry::Occupied(e) => {
+                    let j: u32 = *e.get();
+                    neighbours[i].push(j);
+                    neighbours[j as usize].push(i as u32);
+                }
+                std::collections::hash_map::Entry::Vacant(e) => {
+                    e.insert(i as u32);
+                }
+            }
+        }
+    }
+    neighbours
+}
+
+/// Faces folded over on themselves: whose normal points against the sum of their edge
+/// neighbours' normals (a triangle flipped within the surface, or pinched into a crease
+/// sharper than a right angle). Needs no reference pose, so it scores the ground truth the
+/// same way as a prediction.
+pub fn folded_faces(positions: &[DVec3], faces: &[[u32; 3]], neighbours: &[Vec<u32>]) -> usize {
+    let normals = face_normals(positions, faces);
+    normals
+        .iter()
+        .zip(neighbours)
+        .filter(|(n, around)| {
+            let sum: DVec3 = around.iter().map(|&j| normals[j as usize]).sum();
+            n.dot(sum) < 0.0
+        })
+        .count()
+}
+
 /// Unit normal of each vertex: the area-weighted mean of its faces' normals (zero for a
 /// vertex on no face of non-zero area).
 pub fn vertex_normals(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
@@ -171,6 +210,34 @@ mod tests {
             }
         }
         d
+    }
+
+    #[test]
+    fn a_face_folded_past_a_right_angle_counts_as_folded() {
+        // A unit square split along its diagonal 0-2; vertex 3 turns about that diagonal,
+        // so the angle between the two faces' normals is `angle`.
+        let faces = [[0, 1, 2], [0, 2, 3]];
+        let neighbours = face_neighbours(&faces);
+        assert_eq!(neighbours, vec![vec![1], vec![0]]);
+        let folded_at = |angle: f64| {
+            let axis = DVec3::new(1.0, 1.0, 0.0).normalize();
+            let turned = glam::DQuat::from_axis_angle(axis, -angle) * DVec3::new(0.0, 1.0, 0.0);
+            let positions = [DVec3::ZERO, DVec3::X, DVec3::new(1.0, 1.0, 0.0), turned];
+            let normals = face_normals(&positions, &faces);
+            assert!((normals[0].dot(normals[1]) - angle.cos()).abs() < 1e-12);
+            folded_faces(&positions, &faces, &neighbours)
+        };
+        assert_eq!(folded_at(0.0), 0);
+        assert_eq!(folded_at(60f64.to_radians()), 0);
+        assert_eq!(folded_at(120f64.to_radians()), 2);
+        assert_eq!(folded_at(180f64.to_radians() - 1e-3), 2);
+        let sphere = shapes::icosphere(2, 1.0);
+        let around = face_neighbours(&sphere.triangles);
+        assert!(around.iter().all(|n| n.len() == 3), "a closed mesh");
+        assert_eq!(
+            folded_faces(&sphere.positions, &sphere.triangles, &around),
+            0
+        );
     }
 
     #[test]

@@ -141,13 +141,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mean =
         |v: &[Metrics], f: fn(&Metrics) -> f64| v.iter().map(f).sum::<f64>() / v.len() as f64;
     type Column = (&'static str, fn(&Metrics) -> f64);
-    let columns: [Column; 6] = [
+    let columns: [Column; 8] = [
         ("v2v (cm)", |m| m.v2v_cm),
         ("Jacobian L2", |m| m.jacobian_l2),
         ("normal (deg)", |m| m.normal_deg),
         ("jitter (cm/frame^2)", |m| m.jitter),
         ("GT acceleration (cm/frame^2)", |m| m.gt_acceleration),
         ("inverted faces/frame", |m| m.inverted_faces),
+        ("folded faces/frame", |m| m.folded_faces),
+        ("GT folded faces/frame", |m| m.gt_folded_faces),
     ];
     let mut md = String::new();
     writeln!(md, "# Evaluation on split `{}`\n", args.split)?;
@@ -155,6 +157,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         md,
         "Produced by `{}`.\n",
         std::env::args().collect::<Vec<_>>().join(" ")
+    )?;
+    writeln!(
+        md,
+        "Inverted faces: normals more than 90 degrees from the ground truth's. Folded faces: \
+         normals against the sum of their edge neighbours' (`geometry::folded_faces`), which \
+         needs no reference; the ground truth's own count is the last table.\n"
     )?;
     for (title, f) in &columns {
         writeln!(
