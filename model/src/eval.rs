@@ -98,11 +98,10 @@ pub fn metrics(
     let neighbours = geometry::face_neighbours(faces);
     let (mut folded, mut gt_folded) = (0, 0);
     for k in 0..t {
-        let (xk, gk) = (&x[k * v..(k + 1) * v], &g[k * v..(k + 1) * v]);
-        folded += geometry::folded_faces(xk, faces, &neighbours);
-        gt_folded += geometry::folded_faces(gk, faces, &neighbours);
-        let np = geometry::face_normals(xk, faces);
-        let ng = geometry::face_normals(gk, faces);
+        let np = geometry::face_normals(&x[k * v..(k + 1) * v], faces);
+        let ng = geometry::face_normals(&g[k * v..(k + 1) * v], faces);
+        folded += geometry::folded_faces(&np, &neighbours);
+        gt_folded += geometry::folded_faces(&ng, &neighbours);
         for (a, b) in np.iter().zip(&ng) {
             let c = a.dot(*b).clamp(-1.0, 1.0);
             normal += c.acos().to_degrees();

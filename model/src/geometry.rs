@@ -79,12 +79,11 @@ pub fn face_neighbours(faces: &[[u32; 3]]) -> Vec<Vec<u32>> {
     neighbours
 }
 
-/// Faces folded over on themselves: whose normal points against the sum of their edge
-/// neighbours' normals (a triangle flipped within the surface, or pinched into a crease
-/// sharper than a right angle). Needs no reference pose, so it scores the ground truth the
-/// same way as a prediction.
-pub fn folded_faces(positions: &[DVec3], faces: &[[u32; 3]], neighbours: &[Vec<u32>]) -> usize {
-    let normals = face_normals(positions, faces);
+/// How many faces are folded over on themselves: their normal (of `normals`, one per face)
+/// points against the sum of their edge neighbours' (a triangle flipped within the surface,
+/// or pinched into a crease sharper than a right angle). Needs no reference pose, so it
+/// scores the ground truth the same way as a prediction.
+pub fn folded_faces(normals: &[DVec3], neighbours: &[Vec<u32>]) -> usize {
     normals
         .iter()
         .zip(neighbours)
@@ -225,7 +224,7 @@ mod tests {
             let positions = [DVec3::ZERO, DVec3::X, DVec3::new(1.0, 1.0, 0.0), turned];
             let normals = face_normals(&positions, &faces);
             assert!((normals[0].dot(normals[1]) - angle.cos()).abs() < 1e-12);
-            folded_faces(&positions, &faces, &neighbours)
+            folded_faces(&normals, &neighbours)
         };
         assert_eq!(folded_at(0.0), 0);
         assert_eq!(folded_at(60f64.to_radians()), 0);
@@ -234,10 +233,8 @@ mod tests {
         let sphere = shapes::icosphere(2, 1.0);
         let around = face_neighbours(&sphere.triangles);
         assert!(around.iter().all(|n| n.len() == 3), "a closed mesh");
-        assert_eq!(
-            folded_faces(&sphere.positions, &sphere.triangles, &around),
-            0
-        );
+        let normals = face_normals(&sphere.positions, &sphere.triangles);
+        assert_eq!(folded_faces(&normals, &around), 0);
     }
 
     #[test]
