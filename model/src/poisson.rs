@@ -567,7 +567,8 @@ impl PoissonSolver {
                 let (cx, rest) = cols.split_at_mut(n);
                 let (cy, cz) = rest.split_at_mut(n);
                 for (row, ((x, y), z)) in cx.iter_mut().zip(cy).zip(cz).enumerate() {
-                    [*x, *y, *z, _] = self.gather_row(row, |face| jacobian(frame, face));
+                    let g = self.gather_row(row, |face| jacobian(frame, face));
+                    (*x, *y, *z) = (g.x, g.y, g.z);
                 }
             });
         self.cholesky
@@ -608,16 +609,15 @@ impl PoissonSolver {
         }
     }
 
-    /// Row `row` of one frame's right-hand side `G^T A J` (x, y, z, and a zero pad), for
-    /// the many-frame layout.
+    /// Row `row` of one frame's right-hand side `G^T A J`, for the many-frame layout.
     #[inline]
-    fn gather_row(&self, row: usize, jacobian: impl Fn(usize) -> DMat3) -> [f64; 4] {
+    fn gather_row(&self, row: usize, jacobian: impl Fn(usize) -> DMat3) -> DVec3 {
         let mut g = DVec3::ZERO;
         for &(face, [w0, w1]) in self.row_corners(row) {
             let j = jacobian(face as usize);
             g += j.x_axis * w0 + j.y_axis * w1;
         }
-        [g.x, g.y, g.z, 0.0]
+        g
     }
 
     /// Row `row`'s face corners in `G^T A`: `(face, weights of its Jacobian's first two
@@ -644,51 +644,22 @@ impl PoissonSolver {
         );
         let mut grad_j = vec![DMat3::ZERO; f * frames];
         let m = self.cholesky.dim();
-        // Right-hand sides by reduced row: three columns per frame, or for one frame the
-        // single-frame factor's rows.
-        let mut rhs = vec![0.0f64; m * 3 * frames];
-        let mut single = vec![[0.0f64; 4]; if frames == 1 { m + 1 } else { 0 }];
-        for frame in 0..frames {
-            let mut g = grad_positions[frame * n..(frame + 1) * n].to_vec();
-            let gj = &mut grad_j[frame * f..(frame + 1) * f];
-            // Secondary components last in the forward pass, so first here.
-            for fix in self.components.iter().rev() {
-                let total: DVec3 = fix.vertices.iter().map(|&v| g[v as usize]).sum();
-                if let Some(a) = fix.attachment {
-                    g[a.anchor as usize] += total;
-                    let q = a.local_offset;
-                    gj[a.face as usize] += DMat3::from_cols(total * q.x, total * q.y, total * q.z);
-                }
-                for (&v, &w) in fix.vertices.iter().zip(&fix.weights) {
-                    g[v as usize] -= total * w;
-                }
-            }
-            let cols = &mut rhs[frame * 3 * m..(frame + 1) * 3 * m];
+        if frames == 1 {
+            // The single-frame factor's layout, as in the forward pass.
+            let mut g = grad_positions.to_vec();
+            self.fix_translations_adjoint(&mut g, &mut grad_j);
+            let frame = &self.single_frame;
+            let mut x = vec![[0.0f64; 4]; m + 1];
             for (v, r) in self.reduced.iter().enumerate() {
                 if let Some(r) = r {
-                    let r = *r as usize;
-                    if frames == 1 {
-                        single[self.single_frame.position[r] as usize] =
-                            [g[v].x, g[v].y, g[v].z, 0.0];
-                    } else {
-                        for d in 0..3 {
-                            cols[d * m + r] = g[v][d];
-                        }
-                    }
+                    x[frame.position[*r as usize] as usize] = [g[v].x, g[v].y, g[v].z, 0.0];
                 }
             }
-        }
-        if frames == 1 {
-            self.single_frame.solve(&mut single[..m]);
-        } else {
-            self.cholesky
-                .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, m, 3 * frames));
-        }
-        // `(G^T A)^T`: each row's solution goes back to the faces at its corners.
-        if frames == 1 {
+            frame.solve(&mut x[..m]);
+            // `(G^T A)^T`, face by face; the spare row past the end is zero.
             for (out, corners) in grad_j.iter_mut().zip(&self.frame_corners) {
                 for &(row, [w0, w1]) in corners {
-                    let [a, b, c, _] = single[row as usize];
+                    let [a, b, c, _] = x[row as usize];
                     let b = DVec3::new(a, b, c);
                     out.x_axis += b * w0;
                     out.y_axis += b * w1;
@@ -696,6 +667,22 @@ impl PoissonSolver {
             }
             return grad_j;
         }
+        let mut rhs = vec![0.0f64; m * 3 * frames];
+        for frame in 0..frames {
+            let mut g = grad_positions[frame * n..(frame + 1) * n].to_vec();
+            self.fix_translations_adjoint(&mut g, &mut grad_j[frame * f..(frame + 1) * f]);
+            let cols = &mut rhs[frame * 3 * m..(frame + 1) * 3 * m];
+            for (v, r) in self.reduced.iter().enumerate() {
+                if let Some(r) = r {
+                    for d in 0..3 {
+                        cols[d * m + *r as usize] = g[v][d];
+                    }
+                }
+            }
+        }
+        self.cholesky
+            .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, m, 3 * frames));
+        // `(G^T A)^T`: each row's solution goes back to the faces at its corners.
         for (frame, gj) in grad_j.chunks_exact_mut(f).enumerate() {
             let cols = &rhs[frame * 3 * m..(frame + 1) * 3 * m];
             for row in 0..m {
@@ -708,6 +695,24 @@ impl PoissonSolver {
             }
         }
         grad_j
+    }
+
+    /// The transpose of [`fix_translations`](Self::fix_translations) for one frame: takes
+    /// `dLoss/dX` in `g` back through the placement, adding the anchor faces' share to
+    /// `grad_j`.
+    fn fix_translations_adjoint(&self, g: &mut [DVec3], grad_j: &mut [DMat3]) {
+        // Secondary components last in the forward pass, so first here.
+        for fix in self.components.iter().rev() {
+            let total: DVec3 = fix.vertices.iter().map(|&v| g[v as usize]).sum();
+            if let Some(a) = fix.attachment {
+                g[a.anchor as usize] += total;
+                let q = a.local_offset;
+                grad_j[a.face as usize] += DMat3::from_cols(total * q.x, total * q.y, total * q.z);
+            }
+            for (&v, &w) in fix.vertices.iter().zip(&fix.weights) {
+                g[v as usize] -= total * w;
+            }
+        }
     }
 }
 
