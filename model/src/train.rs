@@ -146,6 +146,12 @@ pub struct TrainOptions {
     /// ([`PRIMARY_PREFIXES`], from a warm start) held as they are.
     #[serde(default)]
     pub freeze_primary: bool,
+    /// Train on one stretch of this many frames per sequence and epoch, starting where the
+    /// seed and the epoch say, instead of on whole sequences: an epoch costs no more than on
+    /// clips cut to this length, while over the epochs every frame of the longer clips is
+    /// seen. `None`: whole sequences.
+    #[serde(default)]
+    pub crop_frames: Option<usize>,
 }
 
 /// The variables a TRJ model shares with an NJF model: the per-face features, the shape-code
@@ -223,6 +229,7 @@ impl Default for TrainOptions {
             cosine: false,
             primary_epochs: 0,
             freeze_primary: false,
+            crop_frames: None,
         }
     }
 }
@@ -322,19 +329,21 @@ impl Trainer {
         start: usize,
         state: &WindowState,
     ) -> Result<(Tensor, WindowLoss, WindowState), ModelError> {
-        self.window_loss_with(sample, start, state, false)
+        self.window_loss_with(sample, start, sample.frames(), state, false)
     }
 
-    /// [`window_loss`](Self::window_loss), with `primary_only` running the primary network
-    /// alone (no residual, the state passed through).
+    /// [`window_loss`](Self::window_loss) of the window from `start`, cut at `end`, with
+    /// `primary_only` running the primary network alone (no residual, the state passed
+    /// through).
     fn window_loss_with(
         &self,
         sample: &Sample,
         start: usize,
+        end: usize,
         state: &WindowState,
         primary_only: bool,
     ) -> Result<(Tensor, WindowLoss, WindowState), ModelError> {
-        let len = (sample.frames() - start).min(self.model.config.window);
+        let len = (end - start).min(self.model.config.window);
         let mut ch = self.model.character(&sample.geometry)?;
         if self.options.freeze_primary {
             ch = crate::model::CharacterTensors {
@@ -404,13 +413,20 @@ impl Trainer {
         mut progress: impl FnMut(Progress),
     ) -> Result<Option<WindowLoss>, ModelError> {
         let w = self.model.config.window;
-        let windows: usize = samples.iter().map(|s| s.frames().div_ceil(w)).sum();
-        let order = shuffled(samples.len(), self.options.seed.wrapping_add(epoch as u64));
+        let seed = self.options.seed.wrapping_add(epoch as u64);
+        let stretches: Vec<(usize, usize)> = samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| crop(s.frames(), self.options.crop_frames, seed, i))
+            .collect();
+        let windows: usize = stretches.iter().map(|(a, b)| (b - a).div_ceil(w)).sum();
+        let order = shuffled(samples.len(), seed);
         let (mut sum, mut count) = (WindowLoss::default(), 0usize);
         for &i in &order {
             let sample = &samples[i];
+            let (first, end) = stretches[i];
             let mut state = self.model.start_state(&sample.geometry)?;
-            for start in (0..sample.frames()).step_by(w) {
+            for start in (first..end).step_by(w) {
                 if deadline.is_some_and(|d| std::time::Instant::now() >= d) {
                     return Ok((count > 0).then(|| scale(sum, count)));
                 }
@@ -425,7 +441,7 @@ impl Trainer {
                 let primary_only =
                     self.model.config.kind == ModelKind::Trj && epoch < self.options.primary_epochs;
                 let (loss, terms, next) =
-                    self.window_loss_with(sample, start, &state, primary_only)?;
+                    self.window_loss_with(sample, start, end, &state, primary_only)?;
                 self.optimizer.backward_step(&loss)?;
                 state = next;
                 sum.vertex += terms.vertex;
@@ -470,14 +486,30 @@ fn scale(l: WindowLoss, n: usize) -> WindowLoss {
 
 /// A seeded permutation of `0..n` (SplitMix64 keys, so it is stable across platforms).
 pub fn shuffled(n: usize, seed: u64) -> Vec<usize> {
-    let mut keyed: Vec<(u64, usize)> = (0..n)
-        .map(|i| {
-            let mut z = seed.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            (z ^ (z >> 31), i)
-        })
-        .collect();
+    let mut keyed: Vec<(u64, usize)> = (0..n).map(|i| (mix(seed, i), i)).collect();
     keyed.sort();
     keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+/// The stretch `[first, end)` of a sequence of `frames` that an epoch with `seed` trains on:
+/// `crop_frames` of them at a seeded start (a fixed hash of the seed and the sequence's
+/// index), or the whole sequence when it is no longer or no crop is asked for.
+pub fn crop(frames: usize, crop_frames: Option<usize>, seed: u64, index: usize) -> (usize, usize) {
+    match crop_frames {
+        Some(n) if n > 0 && n < frames => {
+            // Another stream than the order's, so the start is not tied to the position.
+            let first =
+                (mix(seed ^ 0xC3A5_C85C_97CB_3127, index) % (frames - n + 1) as u64) as usize;
+            (first, first + n)
+        }
+        _ => (0, frames),
+    }
+}
+
+/// SplitMix64 of `seed` and `i`: a fixed, well-spread hash.
+fn mix(seed: u64, i: usize) -> u64 {
+    let mut z = seed.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }

@@ -174,3 +174,70 @@ fn a_trj_training_starts_its_primary_network_from_njf_weights() {
     assert!(err.contains("no primary network"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn synth_records_its_springs_and_train_its_crop() {
+    let dir = temp_dir("springs");
+    let clips = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
+    let data = dir.join("data");
+    let synth = |extra: &[&str]| {
+        let mut args = vec![
+            "synth".to_owned(),
+            "--clips".into(),
+            s(&clips),
+            "--bodies".into(),
+            "2".into(),
+            "--variants".into(),
+            "0".into(),
+            "--faces".into(),
+            "500".into(),
+            "--max-seconds".into(),
+            "2".into(),
+            "--seed".into(),
+            "3".into(),
+            "--out".into(),
+            s(&data),
+        ];
+        args.extend(extra.iter().map(|a| a.to_string()));
+        Command::new(env!("CARGO_BIN_EXE_trj"))
+            .args(&args)
+            .output()
+            .unwrap()
+    };
+    let refused = synth(&["--soft-hz", "0"]);
+    assert!(!refused.status.success());
+    let message = String::from_utf8_lossy(&refused.stderr);
+    assert!(message.contains("--soft-hz"), "{message}");
+    assert!(!message.contains("panicked"), "{message}");
+
+    let made = synth(&[
+        "--soft-hz",
+        "1.5",
+        "--soft-damping",
+        "0.1",
+        "--soft-max-offset",
+        "0.01",
+    ]);
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(data.join("manifest.json")).unwrap()).unwrap();
+    let soft = &manifest["soft"];
+    assert_eq!(soft["soft_hz"], 1.5);
+    assert_eq!(soft["firm_hz"], 6.0, "the default");
+    assert_eq!(soft["damping"], 0.1);
+    assert_eq!(soft["max_offset"], 0.01);
+    for seq in manifest["sequences"].as_array().unwrap() {
+        let offset = seq["max_soft_offset"].as_f64().unwrap();
+        // Softness 1 times the heaviest body's scale (at most 0.35 + 0.5 + 0.35).
+        assert!(offset <= 0.01 * 1.2 + 1e-12, "{}: {offset}", seq["file"]);
+    }
+
+    let out = dir.join("crop.safetensors");
+    train(&s(&data), &out, &["--njf", "--crop-frames", "16"]);
+    let (_, record) = weights(&out);
+    assert_eq!(record["options"]["crop_frames"], 16);
+}

@@ -230,3 +230,68 @@ fn a_frozen_primary_stays_as_it_was_while_the_residual_learns() {
     );
     let _ = std::fs::remove_file(path);
 }
+
+#[test]
+fn a_crop_is_a_seeded_stretch_of_the_asked_length_and_covers_the_clip_over_epochs() {
+    use trj::train::crop;
+    assert_eq!(crop(100, None, 7, 3), (0, 100));
+    assert_eq!(
+        crop(100, Some(100), 7, 3),
+        (0, 100),
+        "no longer than the clip"
+    );
+    assert_eq!(crop(60, Some(180), 7, 3), (0, 60));
+    assert_eq!(crop(100, Some(0), 7, 3), (0, 100));
+    let mut seen = vec![false; 100];
+    for seed in 0..200u64 {
+        let (first, end) = crop(100, Some(30), seed, 3);
+        assert_eq!(end - first, 30);
+        assert!(end <= 100);
+        assert_eq!(crop(100, Some(30), seed, 3), (first, end), "deterministic");
+        seen[first..end].iter_mut().for_each(|s| *s = true);
+    }
+    assert!(
+        seen.iter().all(|&s| s),
+        "every frame is trained on over the epochs"
+    );
+    let starts: std::collections::HashSet<usize> =
+        (0..20).map(|i| crop(100, Some(30), 1, i).0).collect();
+    assert!(
+        starts.len() > 10,
+        "sequences of one epoch start at different frames"
+    );
+}
+
+#[test]
+fn a_cropped_epoch_trains_on_the_stretch_it_chose() {
+    let c = config();
+    let s = vec![sample(&c)];
+    let options = TrainOptions {
+        seed: 11,
+        learning_rate: 0.0,
+        crop_frames: Some(c.window),
+        ..Default::default()
+    };
+    let mut t = Trainer::new(c.clone(), options, &Device::Cpu).unwrap();
+    let mut moved = 0;
+    for epoch in 0..6 {
+        let (first, end) = trj::train::crop(16, Some(c.window), 11 + epoch as u64, 0);
+        assert_eq!(end - first, c.window);
+        moved += usize::from(first > 0);
+        let mut windows = 0;
+        let loss = t
+            .epoch(&s, epoch, None, |p| windows = p.windows)
+            .unwrap()
+            .unwrap();
+        assert_eq!(windows, 1, "one window of the crop, not the clip's two");
+        let state = t.model.start_state(&s[0].geometry).unwrap();
+        let direct = t.window_loss(&s[0], first, &state).unwrap().1;
+        assert!(
+            (loss.vertex - direct.vertex).abs() <= 1e-9 * direct.vertex,
+            "epoch {epoch}: {} against the window at {first}: {}",
+            loss.vertex,
+            direct.vertex
+        );
+    }
+    assert!(moved > 0, "some crops start after the first frame");
+}

@@ -212,6 +212,10 @@ pub struct Manifest {
     /// Clip files that could not be imported and body shapes that had to be redrawn, with
     /// the reason.
     pub failures: Vec<String>,
+    /// The soft-tissue springs every sequence was made with (datasets from before the field
+    /// were made with the defaults).
+    #[serde(default)]
+    pub soft: SoftParams,
 }
 
 /// A planned body: index, id, variant, split and shape.
@@ -537,6 +541,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
         seed: options.seed,
+        soft: options.soft,
         faces: options.faces,
         fps: CANONICAL_FPS,
         bodies: plans

@@ -18,7 +18,7 @@
 use glam::{DQuat, DVec3};
 
 /// Spring parameters shared by all vertices of a body.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SoftParams {
     /// Natural frequency of the softest tissue, Hz.
     pub soft_hz: f64,

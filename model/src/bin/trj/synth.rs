@@ -8,6 +8,7 @@ use clap::Args as ClapArgs;
 use trj::synth::dataset::{self, DatasetOptions, Split};
 use trj::synth::preview::{self, View};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
+use trj::synth::soft::SoftParams;
 use trj::synth::{Body, RiggedCharacter, Sequence};
 
 /// Arguments of `trj synth`.
@@ -47,6 +48,18 @@ pub struct Args {
     /// own weights into the `test_rigged` split; repeat for several.
     #[arg(long)]
     pub rigged: Vec<PathBuf>,
+    /// Natural frequency of the softest tissue (belly), Hz; lower is slower and floppier.
+    #[arg(long, default_value_t = SoftParams::default().soft_hz)]
+    pub soft_hz: f64,
+    /// Natural frequency of the firmest tissue that still moves, Hz.
+    #[arg(long, default_value_t = SoftParams::default().firm_hz)]
+    pub firm_hz: f64,
+    /// Damping ratio of the softest tissue (firmer tissue is damped more).
+    #[arg(long, default_value_t = SoftParams::default().damping)]
+    pub soft_damping: f64,
+    /// Largest soft-tissue offset of the softest vertex, metres (smooth saturation).
+    #[arg(long, default_value_t = SoftParams::default().max_offset)]
+    pub soft_max_offset: f64,
 }
 
 /// Runs `trj synth`.
@@ -57,6 +70,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .map(|d| d.join("mocap"))
             .context("no --clips given and the shared data folder was not found")?,
     };
+    anyhow::ensure!(
+        args.soft_hz > 0.0 && args.firm_hz > 0.0,
+        "--soft-hz and --firm-hz must be positive frequencies (got {} and {})",
+        args.soft_hz,
+        args.firm_hz
+    );
+    anyhow::ensure!(
+        args.soft_damping >= 0.0 && args.soft_max_offset >= 0.0,
+        "--soft-damping and --soft-max-offset must not be negative (got {} and {})",
+        args.soft_damping,
+        args.soft_max_offset
+    );
     let options = DatasetOptions {
         clips: clips.clone(),
         out: args.out.clone(),
@@ -67,6 +92,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         max_clip_seconds: args.max_seconds,
         progress: true,
         rigged: args.rigged.clone(),
+        soft: SoftParams {
+            soft_hz: args.soft_hz,
+            firm_hz: args.firm_hz,
+            damping: args.soft_damping,
+            max_offset: args.soft_max_offset,
+            ..SoftParams::default()
+        },
         ..DatasetOptions::default()
     };
     if !args.preview_only {
@@ -134,6 +166,10 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
         .iter()
         .position(|p| p.split == Split::Train)
         .unwrap_or(0);
+    let sequence_options = SequenceOptions {
+        soft: options.soft,
+        ..SequenceOptions::default()
+    };
     let sequence = Sequence::simulate(
         &bodies[body_index],
         motion,
@@ -143,7 +179,7 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
             category: clip.category.clone(),
             split: "preview".into(),
         },
-        &SequenceOptions::default(),
+        &sequence_options,
     )?;
     let n = 8usize;
     let frames: Vec<usize> = (0..n)
@@ -178,7 +214,7 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
                 category: clip.category.clone(),
                 split: "preview".into(),
             },
-            &SequenceOptions::default(),
+            &sequence_options,
         )?;
         // The file's bind pose, the T-pose made from it, then frames of the clip.
         let poses = [character.bind.clone(), character.mesh.positions.clone()];

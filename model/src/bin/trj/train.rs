@@ -62,6 +62,11 @@ pub struct Args {
     /// Use at most this many training sequences.
     #[arg(long)]
     pub max_sequences: Option<usize>,
+    /// Train on one stretch of this many frames per sequence and epoch, at a start the seed
+    /// and the epoch choose (longer clips are then seen whole over the epochs, at the cost
+    /// per epoch of clips cut to this length); whole sequences when left out.
+    #[arg(long)]
+    pub crop_frames: Option<usize>,
     /// Resume from these weights instead of a fresh initialisation. The optimiser's moments
     /// and the schedule start again (over this run's `--epochs`, from `--lr`); the epochs
     /// in the order `--seed` gives, so pass another seed for new orders. The weights'
@@ -197,6 +202,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         cosine: args.schedule == "cosine",
         primary_epochs: args.primary_epochs,
         freeze_primary: args.freeze_primary,
+        crop_frames: args.crop_frames,
         ..Default::default()
     };
     let mut trainer = match &args.resume {
