@@ -141,6 +141,26 @@ pub fn metrics(
     })
 }
 
+/// Frame indices of the drift sequence of `length` frames from a clip of `frames`: the
+/// clip's first frames played forwards and backwards ([`ping_pong`]), as many of them as let
+/// the last tenth of the sequence replay exactly the frames of the first tenth (the turn's
+/// period divides the tenth, which [`metrics`] compares). A model without state then scores
+/// a drift of exactly 1 whatever the clip shows, so the ratio measures the carried state,
+/// not which poses the two tenths happen to hold.
+pub fn drift_sequence(frames: usize, length: usize) -> Vec<usize> {
+    let tenth = (length / 10).max(1);
+    let longest = 2 * frames.saturating_sub(1);
+    // Periods are even (there and back); the longest that fits the clip and divides both
+    // the tenth and the start of the last tenth.
+    let period = (2..=longest.min(tenth))
+        .rev()
+        .find(|p| p % 2 == 0 && tenth % p == 0 && (length - tenth) % p == 0);
+    match period {
+        Some(p) => ping_pong(p / 2 + 1, length),
+        None => ping_pong(frames, length),
+    }
+}
+
 /// Frame indices of a long sequence made from a short one played forwards and backwards
 /// (no jump at the turns), for drift measurements over thousands of frames.
 pub fn ping_pong(frames: usize, length: usize) -> Vec<usize> {

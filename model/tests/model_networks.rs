@@ -624,3 +624,27 @@ fn configs_written_before_these_choices_read_as_euler_additive_and_without_leak(
     assert_eq!(new.primary_output, PrimaryOutput::LeftMultiplied);
     assert!(new.residual_leak > 0.0);
 }
+
+#[test]
+fn the_drift_sequence_replays_its_first_tenth_at_the_end_without_jumps() {
+    use trj::eval::drift_sequence;
+    for (frames, length) in [(688, 2000), (180, 2000), (36, 2000), (2, 2000), (101, 1000)] {
+        let idx = drift_sequence(frames, length);
+        assert_eq!(idx.len(), length);
+        assert!(idx.iter().all(|&i| i < frames), "{frames}: in the clip");
+        assert!(
+            idx.windows(2).all(|w| w[0].abs_diff(w[1]) == 1),
+            "{frames}: one frame on at a time, no jump at the turns"
+        );
+        let tenth = length / 10;
+        assert_eq!(
+            idx[..tenth],
+            idx[length - tenth..],
+            "{frames}: the last tenth replays the first"
+        );
+    }
+    // As much of the clip as fits: a 200-frame tenth takes a period of 200, 101 frames.
+    assert_eq!(drift_sequence(688, 2000).iter().max(), Some(&100));
+    assert_eq!(drift_sequence(36, 2000).iter().max(), Some(&25));
+    assert_eq!(drift_sequence(1, 20), vec![0; 20]);
+}

@@ -7,7 +7,7 @@ use clap::Args as ClapArgs;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use trj::eval::{Metrics, Rollout, metrics, ping_pong, rollout};
+use trj::eval::{Metrics, Rollout, drift_sequence, metrics, rollout};
 use trj::model::{ModelKind, TrjModel};
 use trj::synth::{Dataset, Split};
 use trj::train::{Sample, pose_tensor};
@@ -31,7 +31,8 @@ pub struct Args {
     /// Folder for the table and charts.
     #[arg(long, default_value = "docs")]
     pub out: PathBuf,
-    /// Length of the drift sequence (a held-out clip played back and forth).
+    /// Length of the drift sequence (the start of a held-out clip played back and forth, so
+    /// that its last tenth replays the frames of its first tenth).
     #[arg(long, default_value_t = 2000)]
     pub drift_frames: usize,
     /// Use at most this many sequences.
@@ -99,7 +100,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             );
             table[m].entry(sample.category.clone()).or_default().push(r);
             if n == 0 {
-                let idx: Vec<u32> = ping_pong(sample.frames(), args.drift_frames)
+                let idx: Vec<u32> = drift_sequence(sample.frames(), args.drift_frames)
                     .iter()
                     .map(|&i| i as u32)
                     .collect();
@@ -192,7 +193,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     writeln!(
         md,
-        "## Drift\n\nv2v over the last 10% of a {}-frame sequence (a held-out clip played forwards and backwards) over the first 10%:\n",
+        "## Drift\n\nv2v over the last 10% of a {}-frame sequence (the start of a held-out clip played forwards and backwards, so that the last 10% replays the frames of the first 10% and a model without state scores 1) over the first 10%:\n",
         args.drift_frames
     )?;
     for (m, name) in names.iter().take(models.len()).enumerate() {
