@@ -91,9 +91,10 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     );
 }
 
-/// Bound for the smoke test: the shipped weights measured 2.18 cm here (holding the first
-/// frame: 12.3 cm; the earlier TRJ weights, 5.4 cm); see also the evaluation table in docs/.
-const V2V_BOUND_CM: f64 = 4.0;
+/// Bound for the smoke test: the shipped weights measured 1.53 cm here (holding the first
+/// frame: 12.3 cm; earlier TRJ weights, 2.18 and 5.4 cm); see also the evaluation table in
+/// docs/.
+const V2V_BOUND_CM: f64 = 3.0;
 
 #[test]
 fn a_real_character_animates_through_the_inference_api() {
