@@ -43,12 +43,24 @@ fn weights(path: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value) {
 
 /// A tiny dataset of two bodies and one-second clips under `dir`.
 fn tiny_dataset(dir: &Path) -> String {
-    let clips = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
     let data = dir.join("data");
-    trj(&[
+    let out = synth(&data, &[]);
+    assert!(
+        out.status.success(),
+        "trj synth failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    s(&data)
+}
+
+/// `trj synth` of two bodies and one-second clips into `data`, plus `extra` arguments.
+fn synth(data: &Path, extra: &[&str]) -> Output {
+    let clips = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
+    let (clips, data) = (s(&clips), s(data));
+    let mut args = vec![
         "synth",
         "--clips",
-        &s(&clips),
+        &clips,
         "--bodies",
         "2",
         "--variants",
@@ -60,9 +72,13 @@ fn tiny_dataset(dir: &Path) -> String {
         "--seed",
         "3",
         "--out",
-        &s(&data),
-    ]);
-    s(&data)
+        &data,
+    ];
+    args.extend_from_slice(extra);
+    Command::new(env!("CARGO_BIN_EXE_trj"))
+        .args(&args)
+        .output()
+        .unwrap()
 }
 
 fn s(p: &Path) -> String {
@@ -178,46 +194,24 @@ fn a_trj_training_starts_its_primary_network_from_njf_weights() {
 #[test]
 fn synth_records_its_springs_and_train_its_crop() {
     let dir = temp_dir("springs");
-    let clips = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/motions");
     let data = dir.join("data");
-    let synth = |extra: &[&str]| {
-        let mut args = vec![
-            "synth".to_owned(),
-            "--clips".into(),
-            s(&clips),
-            "--bodies".into(),
-            "2".into(),
-            "--variants".into(),
-            "0".into(),
-            "--faces".into(),
-            "500".into(),
-            "--max-seconds".into(),
-            "2".into(),
-            "--seed".into(),
-            "3".into(),
-            "--out".into(),
-            s(&data),
-        ];
-        args.extend(extra.iter().map(|a| a.to_string()));
-        Command::new(env!("CARGO_BIN_EXE_trj"))
-            .args(&args)
-            .output()
-            .unwrap()
-    };
-    let refused = synth(&["--soft-hz", "0"]);
+    let refused = synth(&data, &["--soft-hz", "0"]);
     assert!(!refused.status.success());
     let message = String::from_utf8_lossy(&refused.stderr);
     assert!(message.contains("--soft-hz"), "{message}");
     assert!(!message.contains("panicked"), "{message}");
 
-    let made = synth(&[
-        "--soft-hz",
-        "1.5",
-        "--soft-damping",
-        "0.1",
-        "--soft-max-offset",
-        "0.01",
-    ]);
+    let made = synth(
+        &data,
+        &[
+            "--soft-hz",
+            "1.5",
+            "--soft-damping",
+            "0.1",
+            "--soft-max-offset",
+            "0.01",
+        ],
+    );
     assert!(
         made.status.success(),
         "{}",
@@ -240,4 +234,5 @@ fn synth_records_its_springs_and_train_its_crop() {
     train(&s(&data), &out, &["--njf", "--crop-frames", "16"]);
     let (_, record) = weights(&out);
     assert_eq!(record["options"]["crop_frames"], 16);
+    let _ = std::fs::remove_dir_all(dir);
 }
