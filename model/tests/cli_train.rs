@@ -192,7 +192,7 @@ fn a_trj_training_starts_its_primary_network_from_njf_weights() {
 }
 
 #[test]
-fn synth_records_its_springs_and_train_its_crop() {
+fn synth_records_its_springs_and_mirrors_and_train_its_crop() {
     let dir = temp_dir("springs");
     let data = dir.join("data");
     let refused = synth(&data, &["--soft-hz", "0"]);
@@ -210,6 +210,7 @@ fn synth_records_its_springs_and_train_its_crop() {
             "0.1",
             "--soft-max-offset",
             "0.01",
+            "--mirror",
         ],
     );
     assert!(
@@ -224,6 +225,17 @@ fn synth_records_its_springs_and_train_its_crop() {
     assert_eq!(soft["firm_hz"], 6.0, "the default");
     assert_eq!(soft["damping"], 0.1);
     assert_eq!(soft["max_offset"], 0.01);
+    // `--mirror` adds each training clip reflected, and only those.
+    assert_eq!(manifest["mirror"], true);
+    let clips = manifest["clips"].as_array().unwrap();
+    let copies: Vec<&serde_json::Value> = clips.iter().filter(|c| c["mirrored"] == true).collect();
+    let training = clips
+        .iter()
+        .filter(|c| c["split"] == "train" && c["mirrored"] == false)
+        .count();
+    assert!(!copies.is_empty());
+    assert_eq!(copies.len(), training);
+    assert!(copies.iter().all(|c| c["split"] == "train"));
     for seq in manifest["sequences"].as_array().unwrap() {
         let offset = seq["max_soft_offset"].as_f64().unwrap();
         // Softness 1 times the heaviest body's scale (at most 0.35 + 0.5 + 0.35).

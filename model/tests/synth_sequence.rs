@@ -332,7 +332,75 @@ fn the_dataset_is_deterministic_and_holds_out_bodies_and_clips() {
             s.file
         );
     }
+    // Mirroring adds every training clip reflected, only for training bodies, and leaves
+    // every other sequence as it was.
+    let mut mirrored = options("m");
+    mirrored.mirror = true;
+    let with_mirrors = dataset::build(&mirrored).unwrap();
+    assert!(with_mirrors.mirror && !manifest.mirror);
+    let (copies, originals): (Vec<_>, Vec<_>) =
+        with_mirrors.clips.iter().cloned().partition(|c| c.mirrored);
+    assert_eq!(originals, manifest.clips);
+    let training: Vec<_> = manifest
+        .clips
+        .iter()
+        .filter(|c| c.split == Split::Train)
+        .collect();
+    assert_eq!(copies.len(), training.len());
+    for (copy, source) in copies.iter().zip(&training) {
+        assert_eq!(copy.id, format!("{}_mirrored", source.id));
+        assert_eq!(copy.split, Split::Train);
+        assert_eq!(
+            (copy.frames, copy.start_frame, &copy.source),
+            (source.frames, source.start_frame, &source.source)
+        );
+    }
+    let (reflected, unreflected): (Vec<_>, Vec<_>) = with_mirrors
+        .sequences
+        .iter()
+        .cloned()
+        .partition(|s| s.clip.ends_with("_mirrored"));
+    assert_eq!(unreflected, manifest.sequences);
+    let training_bodies = manifest
+        .bodies
+        .iter()
+        .filter(|b| b.split == Split::Train)
+        .count();
+    assert_eq!(reflected.len(), training_bodies * training.len());
+    // The stick figure of a mirrored sequence is the original's reflected through x = 0,
+    // left and right swapped (the body's rig is symmetric).
+    let opened = Dataset::open(root.join("m")).unwrap();
+    let copy = opened.load(&reflected[0]).unwrap();
+    let source_clip = reflected[0].clip.trim_end_matches("_mirrored");
+    let source = with_mirrors
+        .sequences
+        .iter()
+        .find(|s| s.body == reflected[0].body && s.clip == source_clip)
+        .unwrap();
+    let source = opened.load(source).unwrap();
+    assert_eq!(copy.frames(), source.frames());
+    let mut worst = 0.0f32;
+    for t in 0..copy.frames() {
+        for j in 0..JOINT_COUNT {
+            let a = copy.frame_joints(t)[j];
+            let b = source.frame_joints(t)[trj::motion::skeleton::MIRROR[j]];
+            worst = worst
+                .max((a[0] + b[0]).abs())
+                .max((a[1] - b[1]).abs())
+                .max((a[2] - b[2]).abs());
+        }
+    }
+    assert!(worst < 1e-4, "mirrored joints off by {worst} m");
+    assert!(
+        source.frame_joints(source.frames() / 2)[Joint::LeftWrist.index()][0].abs() > 0.05,
+        "the test needs a joint off the midline"
+    );
+
     // Bad options are errors, not panics.
+    let mut bad = options("c");
+    bad.soft.soft_hz = 500.0;
+    let err = dataset::build(&bad).unwrap_err();
+    assert!(err.to_string().contains("soft_hz"), "{err}");
     let mut bad = options("c");
     bad.faces = 0;
     assert!(matches!(

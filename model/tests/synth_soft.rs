@@ -146,10 +146,7 @@ fn springs_lag_behind_acceleration() {
     for _ in 0..600 {
         soft.step(&[a], &[frame], 1.0 / 30.0, &mut out);
     }
-    let w = 2.0 * std::f64::consts::PI * params.soft_hz;
-    let expected = -a / (w * w);
-    let limit = params.max_offset;
-    let saturated = expected.normalize() * limit * (expected.length() / limit).tanh();
+    let saturated = settled(&params, a);
     assert!(
         out[0].distance(saturated) < 1e-6,
         "{} vs {}",
@@ -160,4 +157,130 @@ fn springs_lag_behind_acceleration() {
     let mut rigid = SoftTissue::new(&[0.0], 1.0, params);
     rigid.step(&[a * 100.0], &[frame], 1.0 / 30.0, &mut out);
     assert_eq!(out[0], DVec3::ZERO);
+}
+
+/// Where a fully soft spring settles under a constant acceleration `a`: `-a / w^2`,
+/// smoothly saturated.
+fn settled(params: &SoftParams, a: DVec3) -> DVec3 {
+    let w = 2.0 * std::f64::consts::PI * params.soft_hz;
+    let expected = -a / (w * w);
+    let limit = params.max_offset;
+    expected.normalize() * limit * (expected.length() / limit).tanh()
+}
+
+#[test]
+fn the_check_refuses_springs_that_would_ring_up() {
+    assert!(SoftParams::default().check(30.0).is_ok());
+    for (params, field) in [
+        (
+            SoftParams {
+                soft_hz: 0.0,
+                ..SoftParams::default()
+            },
+            "soft_hz",
+        ),
+        (
+            SoftParams {
+                firm_hz: f64::NAN,
+                ..SoftParams::default()
+            },
+            "firm_hz",
+        ),
+        (
+            SoftParams {
+                damping: -0.1,
+                ..SoftParams::default()
+            },
+            "damping",
+        ),
+        (
+            SoftParams {
+                max_offset: -1.0,
+                ..SoftParams::default()
+            },
+            "max_offset",
+        ),
+        (
+            SoftParams {
+                substeps: 0,
+                ..SoftParams::default()
+            },
+            "substeps",
+        ),
+    ] {
+        let err = params.check(30.0).unwrap_err().to_string();
+        assert!(err.contains(field), "{err}");
+    }
+    // Find the stiffest soft spring the check accepts at 30 fps, then step one fully soft
+    // vertex just below and just above it: below, it settles where statics says; above,
+    // it never does.
+    let accepted = |hz: f64| {
+        SoftParams {
+            soft_hz: hz,
+            ..SoftParams::default()
+        }
+        .check(30.0)
+        .is_ok()
+    };
+    let (mut lo, mut hi) = (1.0, 1000.0);
+    assert!(accepted(lo) && !accepted(hi));
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if accepted(mid) { lo = mid } else { hi = mid }
+    }
+    let a = DVec3::new(3.0, 0.0, 0.0);
+    let run = |hz: f64| {
+        let params = SoftParams {
+            soft_hz: hz,
+            ..SoftParams::default()
+        };
+        let mut soft = SoftTissue::new(&[1.0], 1.0, params);
+        let mut out = Vec::new();
+        for _ in 0..3000 {
+            soft.step(&[a], &[DQuat::IDENTITY], 1.0 / 30.0, &mut out);
+        }
+        (out[0], settled(&params, a))
+    };
+    let (below, expected) = run(lo * 0.97);
+    assert!(below.distance(expected) < 1e-6, "{below} vs {expected}");
+    let (above, expected) = run(lo * 1.03);
+    assert!(
+        !(above.distance(expected) < 1e-3),
+        "{above} settled although the check refuses {} Hz",
+        lo * 1.03
+    );
+    let err = SoftParams {
+        soft_hz: lo * 1.03,
+        ..SoftParams::default()
+    }
+    .check(30.0)
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("soft_hz") && err.contains("sub-steps"),
+        "{err}"
+    );
+    // More sub-steps make the same spring stable.
+    let finer = SoftParams {
+        soft_hz: lo * 1.03,
+        substeps: 8,
+        ..SoftParams::default()
+    };
+    assert!(finer.check(30.0).is_ok());
+    // A sequence refuses springs the check refuses, with an error, not a panic.
+    let b = body(1.0, 1.0);
+    let rest = Motion::rest(Skeleton::canonical(), 30.0, 4).unwrap();
+    let refused = Sequence::simulate(
+        &b,
+        &rest,
+        SequenceIds::default(),
+        &SequenceOptions {
+            soft: SoftParams {
+                soft_hz: 1000.0,
+                ..SoftParams::default()
+            },
+            soft_tissue: true,
+        },
+    );
+    assert!(refused.is_err());
 }

@@ -10,6 +10,7 @@
 //! Every category holds out clips the training never sees: with clips of two or more
 //! captures, one capture (drawn from the seed; conversions of the same CMU trial count as
 //! one capture); with a single capture, the last 30 % of each clip (the first 70 % trains).
+//! With [`DatasetOptions::mirror`] the training clips are also used mirrored left/right.
 //! The format of the files is described in the [`synth`](super) module docs.
 
 use std::collections::BTreeMap;
@@ -91,6 +92,10 @@ pub struct DatasetOptions {
     /// Skinned glTF characters (CesiumMan) driven with their own weights into the
     /// `test_rigged` split.
     pub rigged: Vec<PathBuf>,
+    /// Also drive the training bodies with every training clip mirrored left/right
+    /// ([`mirror_training_clips`]): twice the training poses from the same captures.
+    /// Held-out clips are never mirrored.
+    pub mirror: bool,
 }
 
 impl Default for DatasetOptions {
@@ -107,6 +112,7 @@ impl Default for DatasetOptions {
             progress: false,
             soft: SoftParams::default(),
             rigged: Vec::new(),
+            mirror: false,
         }
     }
 }
@@ -158,6 +164,9 @@ pub struct ClipEntry {
     pub frames: usize,
     /// Split.
     pub split: Split,
+    /// Whether the motion is the source clip mirrored left/right (id ending `_mirrored`).
+    #[serde(default)]
+    pub mirrored: bool,
 }
 
 /// A sequence of the manifest.
@@ -216,6 +225,9 @@ pub struct Manifest {
     /// were made with the defaults).
     #[serde(default)]
     pub soft: SoftParams,
+    /// Whether the training clips were also used mirrored ([`DatasetOptions::mirror`]).
+    #[serde(default)]
+    pub mirror: bool,
 }
 
 /// A planned body: index, id, variant, split and shape.
@@ -366,6 +378,7 @@ pub fn plan_clips(
                 start_frame: start,
                 frames,
                 split,
+                mirrored: false,
             };
             if trials.len() >= 2 {
                 let split = if &trial_key(&clip.name) == held_trial {
@@ -401,6 +414,28 @@ pub fn plan_clips(
     Ok(out)
 }
 
+/// The clips with, after them, every training clip mirrored left/right
+/// ([`Motion::mirrored`]: the reflection `x -> -x` with left and right joints swapped),
+/// named `<id>_mirrored`. A mirrored capture is still that capture, so it stays in training
+/// and held-out clips are left as they are. Appending keeps every unmirrored sequence of a
+/// dataset what it would be without the mirrors.
+pub fn mirror_training_clips(mut clips: Vec<(ClipEntry, Motion)>) -> Vec<(ClipEntry, Motion)> {
+    let mirrored: Vec<(ClipEntry, Motion)> = clips
+        .iter()
+        .filter(|(entry, _)| entry.split == Split::Train && !entry.mirrored)
+        .map(|(entry, motion)| {
+            let entry = ClipEntry {
+                id: format!("{}_mirrored", entry.id),
+                mirrored: true,
+                ..entry.clone()
+            };
+            (entry, motion.mirrored())
+        })
+        .collect();
+    clips.extend(mirrored);
+    clips
+}
+
 /// The capture a clip comes from: `cmu_SS_TT` for CMU files named after their subject and
 /// trial, else the whole name.
 pub fn trial_key(name: &str) -> String {
@@ -429,6 +464,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     if !(super::body::MIN_FACES..=super::body::MAX_FACES).contains(&options.faces) {
         return Err(SynthError::InvalidFaces(options.faces));
     }
+    options.soft.check(CANONICAL_FPS)?;
     let mut plans = plan_bodies(options.seed, options.bodies, options.variants)?;
     let library = Library::load(&options.clips, &library_options())?;
     if library.clips.is_empty() {
@@ -437,7 +473,10 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
             options.clips.display()
         )));
     }
-    let clips = plan_clips(&library, options.seed, options.max_clip_seconds)?;
+    let mut clips = plan_clips(&library, options.seed, options.max_clip_seconds)?;
+    if options.mirror {
+        clips = mirror_training_clips(clips);
+    }
     let sequences_dir = options.out.join("sequences");
     std::fs::create_dir_all(&sequences_dir).map_err(|source| SynthError::Io {
         path: sequences_dir.clone(),
@@ -542,6 +581,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         format_version: FORMAT_VERSION,
         seed: options.seed,
         soft: options.soft,
+        mirror: options.mirror,
         faces: options.faces,
         fps: CANONICAL_FPS,
         bodies: plans

@@ -206,6 +206,9 @@ impl Sequence {
             (pose, x)
         };
         let soft_tissue = options.soft_tissue && body.softness.is_some();
+        if soft_tissue {
+            options.soft.check(motion.fps())?;
+        }
         let (softness, scale) = body.softness.unwrap_or((&[], 0.0));
         let mut soft = SoftTissue::new(softness, scale, options.soft);
 

@@ -17,6 +17,8 @@
 
 use glam::{DQuat, DVec3};
 
+use super::SynthError;
+
 /// Spring parameters shared by all vertices of a body.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SoftParams {
@@ -44,6 +46,67 @@ impl Default for SoftParams {
     }
 }
 
+impl SoftParams {
+    /// Checks the springs can be simulated at `fps`: positive frequencies, damping and
+    /// saturation not negative, at least one sub-step, and every spring stable under the
+    /// semi-implicit Euler sub-step, which would otherwise ring up without
+    /// bound. The error names the offending field.
+    pub fn check(&self, fps: f64) -> Result<(), SynthError> {
+        let invalid = |what: String| Err(SynthError::InvalidOption(what));
+        for (name, hz) in [("soft_hz", self.soft_hz), ("firm_hz", self.firm_hz)] {
+            if !(hz.is_finite() && hz > 0.0) {
+                return invalid(format!(
+                    "soft-tissue {name} = {hz} must be a positive frequency"
+                ));
+            }
+        }
+        for (name, value) in [("damping", self.damping), ("max_offset", self.max_offset)] {
+            if !(value.is_finite() && value >= 0.0) {
+                return invalid(format!("soft-tissue {name} = {value} must not be negative"));
+            }
+        }
+        if self.substeps == 0 {
+            return invalid("soft-tissue substeps must be at least 1".into());
+        }
+        if !(fps.is_finite() && fps > 0.0) {
+            return invalid(format!("frame rate {fps} must be positive"));
+        }
+        // The sub-step `v += (-w^2 u - 2 z w v - a) h; u += v h` is stable iff
+        // (w h)^2 + 4 z (w h) < 4; w and z vary with the softness, so check across it.
+        let h = 1.0 / (fps * self.substeps as f64);
+        let worst = (0..=100)
+            .map(|k| {
+                let (w, z) = self.spring(k as f64 / 100.0);
+                let x = w * h;
+                (x * x + 4.0 * z * x, k)
+            })
+            .fold((0.0f64, 0), |m, v| if v.0 > m.0 { v } else { m });
+        if worst.0 >= 4.0 {
+            let (name, hz) = if worst.1 >= 50 {
+                ("soft_hz", self.soft_hz)
+            } else {
+                ("firm_hz", self.firm_hz)
+            };
+            return invalid(format!(
+                "soft-tissue {name} = {hz} Hz is too stiff for {} sub-steps at {fps} fps: \
+                 the springs would ring up without bound",
+                self.substeps
+            ));
+        }
+        Ok(())
+    }
+
+    /// Angular frequency (rad/s) and damping ratio of a vertex of softness `s` in `[0, 1]`:
+    /// softer tissue oscillates slower and rings longer.
+    pub fn spring(&self, s: f64) -> (f64, f64) {
+        let hz = self.firm_hz + (self.soft_hz - self.firm_hz) * s;
+        (
+            2.0 * std::f64::consts::PI * hz,
+            self.damping + 0.25 * (1.0 - s),
+        )
+    }
+}
+
 /// Per-vertex damped springs.
 #[derive(Debug, Clone)]
 pub struct SoftTissue {
@@ -64,17 +127,7 @@ impl SoftTissue {
     /// Springs for a softness map (per vertex, clamped to `[0, 1]`) scaled by `scale`.
     pub fn new(softness_map: &[f64], scale: f64, params: SoftParams) -> SoftTissue {
         let map: Vec<f64> = softness_map.iter().map(|s| s.clamp(0.0, 1.0)).collect();
-        let omega = map
-            .iter()
-            .map(|&s| {
-                2.0 * std::f64::consts::PI
-                    * (params.firm_hz + (params.soft_hz - params.firm_hz) * s)
-            })
-            .collect();
-        let zeta = map
-            .iter()
-            .map(|&s| params.damping + 0.25 * (1.0 - s))
-            .collect();
+        let (omega, zeta) = map.iter().map(|&s| params.spring(s)).unzip();
         let n = map.len();
         SoftTissue {
             softness: map.iter().map(|s| s * scale.max(0.0)).collect(),

@@ -60,6 +60,10 @@ pub struct Args {
     /// Largest soft-tissue offset of the softest vertex, metres (smooth saturation).
     #[arg(long, default_value_t = SoftParams::default().max_offset)]
     pub soft_max_offset: f64,
+    /// Also drive the training bodies with every training clip mirrored left/right
+    /// (augmentation; held-out clips are never mirrored).
+    #[arg(long)]
+    pub mirror: bool,
 }
 
 /// Runs `trj synth`.
@@ -70,18 +74,6 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .map(|d| d.join("mocap"))
             .context("no --clips given and the shared data folder was not found")?,
     };
-    anyhow::ensure!(
-        args.soft_hz > 0.0 && args.firm_hz > 0.0,
-        "--soft-hz and --firm-hz must be positive frequencies (got {} and {})",
-        args.soft_hz,
-        args.firm_hz
-    );
-    anyhow::ensure!(
-        args.soft_damping >= 0.0 && args.soft_max_offset >= 0.0,
-        "--soft-damping and --soft-max-offset must not be negative (got {} and {})",
-        args.soft_damping,
-        args.soft_max_offset
-    );
     let options = DatasetOptions {
         clips: clips.clone(),
         out: args.out.clone(),
@@ -92,6 +84,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         max_clip_seconds: args.max_seconds,
         progress: true,
         rigged: args.rigged.clone(),
+        mirror: args.mirror,
         soft: SoftParams {
             soft_hz: args.soft_hz,
             firm_hz: args.firm_hz,
@@ -101,6 +94,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         },
         ..DatasetOptions::default()
     };
+    options.soft.check(trj::motion::CANONICAL_FPS).context(
+        "the soft-tissue springs (--soft-hz, --firm-hz, --soft-damping, --soft-max-offset)",
+    )?;
     if !args.preview_only {
         let start = Instant::now();
         let manifest = dataset::build(&options)
