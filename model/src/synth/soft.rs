@@ -62,7 +62,9 @@ impl SoftParams {
         }
         for (name, value) in [("damping", self.damping), ("max_offset", self.max_offset)] {
             if !(value.is_finite() && value >= 0.0) {
-                return invalid(format!("soft-tissue {name} = {value} must not be negative"));
+                return invalid(format!(
+                    "soft-tissue {name} = {value} must be a finite number, not negative"
+                ));
             }
         }
         if self.substeps == 0 {
@@ -80,7 +82,8 @@ impl SoftParams {
                 let x = w * h;
                 (x * x + 4.0 * z * x, k)
             })
-            .fold((0.0f64, 0), |m, v| if v.0 > m.0 { v } else { m });
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap_or((0.0, 0));
         if worst.0 >= 4.0 {
             let (name, hz) = if worst.1 >= 50 {
                 ("soft_hz", self.soft_hz)
