@@ -63,7 +63,7 @@ impl SoftParams {
         for (name, value) in [("damping", self.damping), ("max_offset", self.max_offset)] {
             if !(value.is_finite() && value >= 0.0) {
                 return invalid(format!(
-                    "soft-tissue {name} = {value} must be a finite number, not negative"
+                    "soft-tissue {name} = {value} must be finite and not negative"
                 ));
             }
         }
