@@ -10,7 +10,7 @@ use trj::motion::skeleton::{JOINT_COUNT, Joint};
 use trj::motion::{Frame, Motion, Skeleton};
 use trj::synth::dataset::{self, Dataset, DatasetOptions, Split};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
-use trj::synth::{Body, BodyOptions, Sequence, SynthError, Variant};
+use trj::synth::{Body, BodyOptions, Sequence, SplitMix64, SynthError, Variant};
 
 /// The artist-rigged character that ships with the demo.
 fn cesium_man() -> PathBuf {
@@ -396,7 +396,56 @@ fn the_dataset_is_deterministic_and_holds_out_bodies_and_clips() {
         "the test needs a joint off the midline"
     );
 
+    // Pose noise turns the joints of the training sequences and leaves the held-out
+    // sequences, the clips and every root as they were.
+    let mut noisy = options("n");
+    noisy.pose_noise_degrees = 8.0;
+    let with_noise = dataset::build(&noisy).unwrap();
+    assert_eq!(with_noise.pose_noise_degrees, 8.0);
+    assert_eq!(manifest.pose_noise_degrees, 0.0);
+    assert_eq!(with_noise.clips, manifest.clips);
+    for s in &manifest.sequences {
+        let file = |dir: &str| std::fs::read(root.join(dir).join(&s.file)).unwrap();
+        assert_eq!(
+            file("a") == file("n"),
+            s.split != Split::Train,
+            "{}",
+            s.file
+        );
+    }
+    let entry = manifest
+        .sequences
+        .iter()
+        .find(|s| s.split == Split::Train)
+        .unwrap();
+    let clean = Dataset::open(root.join("a")).unwrap().load(entry).unwrap();
+    let turned = Dataset::open(root.join("n")).unwrap().load(entry).unwrap();
+    let mut angles = vec![];
+    for t in 0..clean.frames() {
+        let (a, b) = (
+            clean.motion_frame(t).unwrap(),
+            turned.motion_frame(t).unwrap(),
+        );
+        assert!(
+            (a.root - b.root).length() < 1e-6,
+            "frame {t}: the root's path is kept"
+        );
+        assert!(a.rotations[0].abs_diff_eq(b.rotations[0], 1e-9));
+        angles.extend((1..JOINT_COUNT).map(|j| a.rotations[j].angle_between(b.rotations[j])));
+    }
+    // Three axes of 8 degrees each: about 8 * sqrt(3) = 13.9 degrees rms.
+    let rms = (angles.iter().map(|a| a * a).sum::<f64>() / angles.len() as f64).sqrt();
+    assert!(
+        (8f64..20.0).contains(&rms.to_degrees()),
+        "{}",
+        rms.to_degrees()
+    );
+
     // Bad options are errors, not panics.
+    let mut bad = options("n");
+    bad.pose_noise_degrees = f64::NAN;
+    let err = dataset::build(&bad).unwrap_err();
+    assert!(err.to_string().contains("pose noise"), "{err}");
     let mut bad = options("c");
     bad.soft.soft_hz = 500.0;
     let err = dataset::build(&bad).unwrap_err();
@@ -411,4 +460,62 @@ fn the_dataset_is_deterministic_and_holds_out_bodies_and_clips() {
     bad.clips = root.join("nowhere");
     assert!(dataset::build(&bad).is_err());
     let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn perturbed_joints_turn_smoothly_by_the_asked_spread_and_keep_the_root() {
+    let skeleton = Skeleton::default();
+    let frames: Vec<Frame> = (0..900)
+        .map(|t| Frame {
+            root: DVec3::new(0.01 * t as f64, 1.0, 0.0),
+            rotations: std::array::from_fn(|j| DQuat::from_rotation_y(0.1 * j as f64)),
+        })
+        .collect();
+    let motion = Motion::new(30.0, skeleton, frames).unwrap();
+    let mut rng = SplitMix64::new(11);
+    let same = dataset::perturb_joints(&motion, 0.0, &mut rng).unwrap();
+    assert_eq!(same.frames(), motion.frames(), "0 degrees: as captured");
+
+    let sigma = 6f64.to_radians();
+    let turned = dataset::perturb_joints(&motion, 6.0, &mut rng).unwrap();
+    let offset = |t: usize, j: usize| {
+        (motion.frames()[t].rotations[j].inverse() * turned.frames()[t].rotations[j])
+            .to_scaled_axis()
+    };
+    let (mut sum_sq, mut count, mut fastest) = (0.0, 0, 0.0f64);
+    for t in 0..motion.len() {
+        let (a, b) = (motion.frames()[t], turned.frames()[t]);
+        assert_eq!(a.root, b.root);
+        assert!(a.rotations[0].abs_diff_eq(b.rotations[0], 1e-12));
+        for j in 1..JOINT_COUNT {
+            let v = offset(t, j);
+            sum_sq += v.length_squared();
+            count += 3;
+            if t > 0 {
+                fastest = fastest.max((v - offset(t - 1, j)).length());
+            }
+        }
+    }
+    // Each axis' offset has the standard deviation sigma over time and joints (63 draws,
+    // so within a fifth).
+    let spread = (sum_sq / count as f64).sqrt();
+    assert!(
+        (0.8 * sigma..1.2 * sigma).contains(&spread),
+        "{} degrees",
+        spread.to_degrees()
+    );
+    // Sines of periods of at least 1.5 s: a frame moves an offset by a fraction of sigma
+    // (a fresh draw every frame would move it by about 2.4 sigma).
+    assert!(
+        fastest > 0.0 && fastest < 0.5 * sigma,
+        "{}",
+        fastest / sigma
+    );
+
+    for bad in [f64::NAN, -1.0, 90.0] {
+        assert!(
+            dataset::perturb_joints(&motion, bad, &mut rng).is_err(),
+            "{bad}"
+        );
+    }
 }

@@ -342,6 +342,29 @@ impl Motion {
         out
     }
 
+    /// The motion with each joint's local rotation (the root's orientation and path kept)
+    /// turned in the joint's own frame by `offset(frame, joint)`, `r_j -> r_j * offset`, for
+    /// the joints `1..JOINT_COUNT`. Offsets change the poses, so the result does not loop.
+    /// Errors when an offset is not a finite rotation.
+    pub fn with_joint_offsets(
+        &self,
+        mut offset: impl FnMut(usize, usize) -> DQuat,
+    ) -> Result<Motion, MotionError> {
+        let frames = self
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(t, f)| {
+                let mut f = *f;
+                for (j, r) in f.rotations.iter_mut().enumerate().skip(1) {
+                    *r *= offset(t, j);
+                }
+                f
+            })
+            .collect();
+        Motion::new(self.fps, self.skeleton, frames)
+    }
+
     /// The motion with the root moved by `delta` in every frame.
     pub fn translated(&self, delta: DVec3) -> Motion {
         let mut out = self.clone();

@@ -25,7 +25,9 @@ use super::rigged::RiggedCharacter;
 use super::sequence::{Sequence, SequenceIds, SequenceOptions};
 use super::soft::SoftParams;
 use super::{FORMAT_VERSION, SplitMix64, SynthError};
+use crate::motion::skeleton::{JOINT_COUNT, Skeleton};
 use crate::motion::{CANONICAL_FPS, Library, LibraryOptions, Motion};
+use glam::{DQuat, DVec3};
 
 /// Which part of the dataset a body, clip or sequence belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -96,6 +98,11 @@ pub struct DatasetOptions {
     /// ([`mirror_training_clips`]): twice the training poses from the same captures.
     /// Held-out clips are never mirrored.
     pub mirror: bool,
+    /// Turn the joints of every training sequence by smooth random offsets of this standard
+    /// deviation per axis, in degrees ([`perturb_joints`]), drawn anew for each body and
+    /// clip: the bodies that share a clip then see different poses. 0: the clips as
+    /// captured. Held-out sequences are never perturbed.
+    pub pose_noise_degrees: f64,
 }
 
 impl Default for DatasetOptions {
@@ -113,6 +120,7 @@ impl Default for DatasetOptions {
             soft: SoftParams::default(),
             rigged: Vec::new(),
             mirror: false,
+            pose_noise_degrees: 0.0,
         }
     }
 }
@@ -228,6 +236,10 @@ pub struct Manifest {
     /// Whether the training clips were also used mirrored ([`DatasetOptions::mirror`]).
     #[serde(default)]
     pub mirror: bool,
+    /// Standard deviation of the training sequences' joint offsets, degrees
+    /// ([`DatasetOptions::pose_noise_degrees`]); 0 for clips as captured.
+    #[serde(default)]
+    pub pose_noise_degrees: f64,
 }
 
 /// A planned body: index, id, variant, split and shape.
@@ -436,6 +448,49 @@ pub fn mirror_training_clips(mut clips: Vec<(ClipEntry, Motion)>) -> Vec<(ClipEn
     clips
 }
 
+/// Random stream of the joint offsets ([`perturb_joints`]); the other streams are the bodies'
+/// shapes (1, 1000 and up) and the held-out trials (2).
+const POSE_NOISE_STREAM: u64 = 3;
+
+/// `motion` with every joint's local rotation (the root's orientation and path kept) turned
+/// by a smooth random axis-angle offset ([`Motion::with_joint_offsets`]): per joint and
+/// axis, a constant plus a sine of a period between 1.5 and 5 seconds at a random phase,
+/// each of variance `degrees^2 / 2`, so that over time each axis' offset has the standard
+/// deviation `degrees`. The poses stay near the captured ones and change as smoothly.
+pub fn perturb_joints(
+    motion: &Motion,
+    degrees: f64,
+    rng: &mut SplitMix64,
+) -> Result<Motion, SynthError> {
+    if !(degrees.is_finite() && (0.0..=45.0).contains(&degrees)) {
+        return Err(SynthError::InvalidOption(format!(
+            "the pose noise takes 0 to 45 degrees, not {degrees}"
+        )));
+    }
+    if degrees == 0.0 {
+        return Ok(motion.clone());
+    }
+    let sigma = degrees.to_radians();
+    // [constant, amplitude, angular frequency per frame, phase] per joint and axis.
+    let terms: Vec<[[f64; 4]; 3]> = (0..JOINT_COUNT)
+        .map(|_| {
+            std::array::from_fn(|_| {
+                let period = rng.uniform(1.5, 5.0) * motion.fps();
+                [
+                    sigma * std::f64::consts::FRAC_1_SQRT_2 * rng.normalish(),
+                    sigma * rng.normalish(),
+                    std::f64::consts::TAU / period,
+                    rng.uniform(0.0, std::f64::consts::TAU),
+                ]
+            })
+        })
+        .collect();
+    Ok(motion.with_joint_offsets(|t, j| {
+        let axis = terms[j].map(|[c, a, w, phase]| c + a * (w * t as f64 + phase).sin());
+        DQuat::from_scaled_axis(DVec3::from_array(axis))
+    })?)
+}
+
 /// The capture a clip comes from: `cmu_SS_TT` for CMU files named after their subject and
 /// trial, else the whole name.
 pub fn trial_key(name: &str) -> String {
@@ -465,6 +520,14 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         return Err(SynthError::InvalidFaces(options.faces));
     }
     options.soft.check(CANONICAL_FPS)?;
+    if options.pose_noise_degrees != 0.0 {
+        // Refuses a bad value before any body is meshed.
+        perturb_joints(
+            &Motion::rest(Skeleton::default(), CANONICAL_FPS, 1)?,
+            options.pose_noise_degrees,
+            &mut SplitMix64::new(0),
+        )?;
+    }
     let mut plans = plan_bodies(options.seed, options.bodies, options.variants)?;
     let library = Library::load(&options.clips, &library_options())?;
     if library.clips.is_empty() {
@@ -549,6 +612,15 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
                 category: clip.category.clone(),
                 split: split.name().to_string(),
             };
+            let perturbed;
+            let motion = if split == Split::Train && options.pose_noise_degrees > 0.0 {
+                let pair = ((b as u64) << 32) | c as u64;
+                let mut rng = SplitMix64::derive(options.seed, POSE_NOISE_STREAM, pair);
+                perturbed = perturb_joints(motion, options.pose_noise_degrees, &mut rng)?;
+                &perturbed
+            } else {
+                motion
+            };
             let seq = Sequence::drive(&driven, motion, ids, &sequence_options)?;
             let check: Vec<usize> = check_frames(seq.frames(), options.check_frames);
             let poisson_error = seq.poisson_error(&check)?;
@@ -582,6 +654,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         seed: options.seed,
         soft: options.soft,
         mirror: options.mirror,
+        pose_noise_degrees: options.pose_noise_degrees,
         faces: options.faces,
         fps: CANONICAL_FPS,
         bodies: plans

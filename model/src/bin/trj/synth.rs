@@ -64,6 +64,11 @@ pub struct Args {
     /// (augmentation; held-out clips are never mirrored).
     #[arg(long)]
     pub mirror: bool,
+    /// Turn the joints of every training sequence by smooth random offsets of this standard
+    /// deviation per axis, degrees, drawn anew for each body and clip (augmentation;
+    /// held-out sequences are never perturbed). 0: the clips as captured.
+    #[arg(long, default_value_t = 0.0)]
+    pub pose_noise: f64,
 }
 
 /// Runs `trj synth`.
@@ -85,6 +90,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         progress: true,
         rigged: args.rigged.clone(),
         mirror: args.mirror,
+        pose_noise_degrees: args.pose_noise,
         soft: SoftParams {
             soft_hz: args.soft_hz,
             firm_hz: args.firm_hz,
