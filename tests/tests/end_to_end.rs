@@ -91,8 +91,8 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     );
 }
 
-/// Bound for the smoke test: the shipped weights measured 1.41 cm here (holding the first
-/// frame: 12.3 cm; earlier TRJ weights, 1.53, 2.18 and 5.4 cm); see also the evaluation
+/// Bound for the smoke test: the shipped weights measured 1.52 cm here (holding the first
+/// frame: 12.3 cm; earlier TRJ weights, 1.41, 1.53, 2.18 and 5.4 cm); see also the evaluation
 /// table in docs/.
 const V2V_BOUND_CM: f64 = 3.0;
 
