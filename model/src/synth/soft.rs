@@ -85,6 +85,8 @@ impl SoftParams {
             .max_by(|a, b| a.0.total_cmp(&b.0))
             .unwrap_or((0.0, 0));
         if worst.0 >= 4.0 {
+            // Name the end of the range the least stable spring is nearer: softness 1 is
+            // `soft_hz`'s, softness 0 `firm_hz`'s.
             let (name, hz) = if worst.1 >= 50 {
                 ("soft_hz", self.soft_hz)
             } else {
