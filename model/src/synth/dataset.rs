@@ -25,7 +25,7 @@ use super::rigged::RiggedCharacter;
 use super::sequence::{Sequence, SequenceIds, SequenceOptions};
 use super::soft::SoftParams;
 use super::{FORMAT_VERSION, SplitMix64, SynthError};
-use crate::motion::skeleton::{JOINT_COUNT, Skeleton};
+use crate::motion::skeleton::JOINT_COUNT;
 use crate::motion::{CANONICAL_FPS, Library, LibraryOptions, Motion};
 use glam::{DQuat, DVec3};
 
@@ -462,11 +462,7 @@ pub fn perturb_joints(
     degrees: f64,
     rng: &mut SplitMix64,
 ) -> Result<Motion, SynthError> {
-    if !(degrees.is_finite() && (0.0..=45.0).contains(&degrees)) {
-        return Err(SynthError::InvalidOption(format!(
-            "the pose noise takes 0 to 45 degrees, not {degrees}"
-        )));
-    }
+    check_pose_noise(degrees)?;
     if degrees == 0.0 {
         return Ok(motion.clone());
     }
@@ -489,6 +485,17 @@ pub fn perturb_joints(
         let axis = terms[j].map(|[c, a, w, phase]| c + a * (w * t as f64 + phase).sin());
         DQuat::from_scaled_axis(DVec3::from_array(axis))
     })?)
+}
+
+/// Refuses a pose-noise spread ([`perturb_joints`]) outside 0 to 45 degrees.
+fn check_pose_noise(degrees: f64) -> Result<(), SynthError> {
+    if degrees.is_finite() && (0.0..=45.0).contains(&degrees) {
+        Ok(())
+    } else {
+        Err(SynthError::InvalidOption(format!(
+            "the pose noise takes 0 to 45 degrees, not {degrees}"
+        )))
+    }
 }
 
 /// The capture a clip comes from: `cmu_SS_TT` for CMU files named after their subject and
@@ -520,14 +527,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         return Err(SynthError::InvalidFaces(options.faces));
     }
     options.soft.check(CANONICAL_FPS)?;
-    if options.pose_noise_degrees != 0.0 {
-        // Refuses a bad value before any body is meshed.
-        perturb_joints(
-            &Motion::rest(Skeleton::default(), CANONICAL_FPS, 1)?,
-            options.pose_noise_degrees,
-            &mut SplitMix64::new(0),
-        )?;
-    }
+    check_pose_noise(options.pose_noise_degrees)?;
     let mut plans = plan_bodies(options.seed, options.bodies, options.variants)?;
     let library = Library::load(&options.clips, &library_options())?;
     if library.clips.is_empty() {
