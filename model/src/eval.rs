@@ -175,3 +175,67 @@ pub fn ping_pong(frames: usize, length: usize) -> Vec<usize> {
         })
         .collect()
 }
+
+/// The body regions of [`region_v2v`], each a group of stick-figure joints.
+pub const REGIONS: [&str; 5] = ["head", "torso", "arm", "thigh", "shin_foot"];
+
+/// The region (an index into [`REGIONS`]) of a stick-figure joint.
+pub fn joint_region(joint: usize) -> usize {
+    match joint {
+        12 | 15 => 0,                 // neck, head
+        0 | 3 | 6 | 9 | 13 | 14 => 1, // pelvis, spine, collars
+        16..=21 => 2,                 // shoulders, elbows, wrists
+        1 | 2 | 4 | 5 => 3,           // hips, knees
+        _ => 4,                       // ankles, feet
+    }
+}
+
+/// Each vertex's region: that of the rest joint nearest to it. `rest` and `joints` must be in
+/// the same frame (a sequence's rest mesh and rest stick figure).
+pub fn vertex_regions(rest: &[DVec3], joints: &[DVec3]) -> Vec<usize> {
+    rest.iter()
+        .map(|p| {
+            let nearest = (0..joints.len())
+                .min_by(|&a, &b| p.distance(joints[a]).total_cmp(&p.distance(joints[b])))
+                .unwrap_or(0);
+            joint_region(nearest)
+        })
+        .collect()
+}
+
+/// Mean vertex-to-vertex error (cm) per region over all frames of `(T, V, 3)` positions, so
+/// that a researcher sees where on the body the error is; NaN for a region with no vertex.
+pub fn region_v2v(
+    gt_positions: &Tensor,
+    pred_positions: &Tensor,
+    regions: &[usize],
+) -> Result<[f64; REGIONS.len()], ModelError> {
+    let (_, v, _) = gt_positions.dims3()?;
+    if pred_positions.dims() != gt_positions.dims()
+        || regions.len() != v
+        || regions.iter().any(|&r| r >= REGIONS.len())
+    {
+        return Err(ModelError::Input(format!(
+            "region_v2v: positions {:?} and {:?} with {} regions do not match",
+            gt_positions.dims(),
+            pred_positions.dims(),
+            regions.len()
+        )));
+    }
+    let g: Vec<f32> = gt_positions.flatten_all()?.to_vec1()?;
+    let x: Vec<f32> = pred_positions.flatten_all()?.to_vec1()?;
+    let (mut sum, mut count) = ([0.0f64; REGIONS.len()], [0usize; REGIONS.len()]);
+    for (k, (a, b)) in x.chunks_exact(3).zip(g.chunks_exact(3)).enumerate() {
+        let r = regions[k % v];
+        let d = (0..3).map(|i| ((a[i] - b[i]) as f64).powi(2)).sum::<f64>();
+        sum[r] += d.sqrt();
+        count[r] += 1;
+    }
+    Ok(std::array::from_fn(|r| {
+        if count[r] == 0 {
+            f64::NAN
+        } else {
+            100.0 * sum[r] / count[r] as f64
+        }
+    }))
+}

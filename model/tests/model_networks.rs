@@ -648,3 +648,47 @@ fn the_drift_sequence_replays_its_first_tenth_at_the_end_without_jumps() {
     assert_eq!(drift_sequence(36, 2000).iter().max(), Some(&25));
     assert_eq!(drift_sequence(1, 20), vec![0; 20]);
 }
+
+#[test]
+fn v2v_by_region_groups_vertices_by_their_nearest_joint_and_averages_each_region() {
+    use trj::eval::{REGIONS, joint_region, region_v2v, vertex_regions};
+    // Joints one metre apart on a line, a vertex 0.3 m past each: each takes its joint's
+    // region.
+    let joints: Vec<DVec3> = (0..22).map(|j| DVec3::new(j as f64, 0.0, 0.0)).collect();
+    let rest: Vec<DVec3> = (0..22)
+        .map(|j| DVec3::new(j as f64 + 0.3, 0.2, 0.0))
+        .collect();
+    let regions = vertex_regions(&rest, &joints);
+    let expected: Vec<usize> = (0..22).map(joint_region).collect();
+    assert_eq!(regions, expected);
+    assert_eq!(REGIONS[joint_region(15)], "head");
+    assert_eq!(REGIONS[joint_region(20)], "arm");
+    assert_eq!(REGIONS[joint_region(10)], "shin_foot");
+    // Each vertex off by (region + 1) cm, in a direction that turns from frame to frame.
+    let (t, v) = (3, rest.len());
+    let mut gt = Vec::new();
+    let mut pred = Vec::new();
+    for k in 0..t {
+        for (i, p) in rest.iter().enumerate() {
+            let dir = DVec3::new((i + k) as f64, 1.0, -2.0).normalize();
+            let q = *p + dir * 0.01 * (regions[i] + 1) as f64;
+            gt.extend([p.x as f32, p.y as f32, p.z as f32]);
+            pred.extend([q.x as f32, q.y as f32, q.z as f32]);
+        }
+    }
+    let gt = Tensor::from_vec(gt, (t, v, 3), &Device::Cpu).unwrap();
+    let pred = Tensor::from_vec(pred, (t, v, 3), &Device::Cpu).unwrap();
+    let per = region_v2v(&gt, &pred, &regions).unwrap();
+    for (r, cm) in per.iter().enumerate() {
+        assert!((cm - (r + 1) as f64).abs() < 1e-4, "{}: {cm}", REGIONS[r]);
+    }
+    // A region without vertices is NaN, not zero; mismatched inputs are errors.
+    let no_arms: Vec<usize> = regions
+        .iter()
+        .map(|&r| if r == 2 { 1 } else { r })
+        .collect();
+    assert!(region_v2v(&gt, &pred, &no_arms).unwrap()[2].is_nan());
+    assert!(region_v2v(&gt, &pred, &regions[1..]).is_err());
+    assert!(region_v2v(&gt, &pred.narrow(0, 0, 2).unwrap(), &regions).is_err());
+    assert!(region_v2v(&gt, &pred, &vec![REGIONS.len(); v]).is_err());
+}

@@ -7,7 +7,9 @@ use clap::Args as ClapArgs;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use trj::eval::{Metrics, Rollout, drift_sequence, metrics, rollout};
+use trj::eval::{
+    Metrics, REGIONS, Rollout, drift_sequence, metrics, region_v2v, rollout, vertex_regions,
+};
 use trj::model::{ModelKind, TrjModel};
 use trj::synth::{Dataset, Split};
 use trj::train::{Sample, pose_tensor};
@@ -46,6 +48,10 @@ pub struct Args {
     /// beside it: what the residual adds over its own primary network.
     #[arg(long)]
     pub ablate_residual: bool,
+    /// Also break v2v down by body region (head, torso, arms, thighs, shins and feet; each
+    /// vertex goes with its nearest rest joint), one table per model.
+    #[arg(long)]
+    pub regions: bool,
 }
 
 /// Runs `trj eval`.
@@ -87,13 +93,28 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let columns_n = models.len() + usize::from(!args.no_rest);
     let mut table: Vec<BTreeMap<String, Vec<Metrics>>> = vec![BTreeMap::new(); columns_n];
     let mut drift: Vec<f64> = vec![f64::NAN; models.len()];
+    type RegionTable = BTreeMap<String, Vec<[f64; REGIONS.len()]>>;
+    let mut by_region: Vec<RegionTable> = vec![BTreeMap::new(); models.len()];
     for (n, entry) in entries.iter().enumerate() {
         let seq = dataset.load(entry)?;
         let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
+        let regions = args.regions.then(|| {
+            let d3 = |p: &[f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let rest: Vec<_> = seq.rest_positions.iter().map(d3).collect();
+            let joints: Vec<_> = seq.rest_joints.iter().map(d3).collect();
+            vertex_regions(&sample.geometry.surface.gather(&rest), &joints)
+        });
         for (m, (name, model)) in models.iter().enumerate() {
             let poses = pose_tensor(&seq, &model.config, &device)?;
             let pred = rollout(model, &sample, &poses)?;
             let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
+            if let Some(regions) = &regions {
+                let per = region_v2v(&sample.positions, &pred.positions, regions)?;
+                by_region[m]
+                    .entry(sample.category.clone())
+                    .or_default()
+                    .push(per);
+            }
             println!(
                 "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}",
                 sample.name, r.v2v_cm, r.normal_deg, r.jitter
@@ -175,11 +196,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         for c in categories.iter().chain(std::iter::once(&"all".to_string())) {
             let cells: Vec<String> = (0..names.len())
                 .map(|m| {
-                    let v: Vec<Metrics> = if c == "all" {
-                        table[m].values().flatten().copied().collect()
-                    } else {
-                        table[m].get(c).cloned().unwrap_or_default()
-                    };
+                    let v = category_rows(&table[m], c);
                     if v.is_empty() {
                         "-".into()
                     } else {
@@ -190,6 +207,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             writeln!(md, "| {c} | {} |", cells.join(" | "))?;
         }
         writeln!(md)?;
+    }
+    if args.regions {
+        write_region_tables(&mut md, &names[..models.len()], &categories, &by_region)?;
     }
     writeln!(
         md,
@@ -221,6 +241,49 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         )?;
     }
     println!("wrote {} and charts", md_path.display());
+    Ok(())
+}
+
+/// The sequences' rows of one category, or of all of them for `"all"`.
+fn category_rows<T: Clone>(table: &BTreeMap<String, Vec<T>>, category: &str) -> Vec<T> {
+    if category == "all" {
+        table.values().flatten().cloned().collect()
+    } else {
+        table.get(category).cloned().unwrap_or_default()
+    }
+}
+
+/// One table per model of v2v per body region and category: the mean over sequences of
+/// each sequence's mean, like the other tables, leaving out sequences without the region.
+fn write_region_tables(
+    md: &mut String,
+    names: &[&str],
+    categories: &[String],
+    by_region: &[BTreeMap<String, Vec<[f64; REGIONS.len()]>>],
+) -> std::fmt::Result {
+    for (name, table) in names.iter().zip(by_region) {
+        writeln!(
+            md,
+            "## v2v by body region (cm): {name}\n\nEach vertex belongs to the region of its nearest rest joint.\n\n| category | {} |\n|---|{}",
+            REGIONS.join(" | "),
+            "---|".repeat(REGIONS.len())
+        )?;
+        for c in categories.iter().chain(std::iter::once(&"all".to_string())) {
+            let rows = category_rows(table, c);
+            let cells: Vec<String> = (0..REGIONS.len())
+                .map(|r| {
+                    let v: Vec<f64> = rows.iter().map(|x| x[r]).filter(|x| !x.is_nan()).collect();
+                    if v.is_empty() {
+                        "-".into()
+                    } else {
+                        format!("{:.3}", v.iter().sum::<f64>() / v.len() as f64)
+                    }
+                })
+                .collect();
+            writeln!(md, "| {c} | {} |", cells.join(" | "))?;
+        }
+        writeln!(md)?;
+    }
     Ok(())
 }
 
