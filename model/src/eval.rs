@@ -3,6 +3,7 @@
 
 use crate::geometry;
 use crate::model::{ModelError, TrjModel};
+use crate::motion::skeleton::{JOINT_COUNT, Joint};
 use crate::train::Sample;
 use candle_core::Tensor;
 use glam::DVec3;
@@ -180,27 +181,39 @@ pub fn ping_pong(frames: usize, length: usize) -> Vec<usize> {
 pub const REGIONS: [&str; 5] = ["head", "torso", "arm", "thigh", "shin_foot"];
 
 /// The region (an index into [`REGIONS`]) of a stick-figure joint.
-pub fn joint_region(joint: usize) -> usize {
+pub fn joint_region(joint: Joint) -> usize {
+    use Joint::*;
     match joint {
-        12 | 15 => 0,                 // neck, head
-        0 | 3 | 6 | 9 | 13 | 14 => 1, // pelvis, spine, collars
-        16..=21 => 2,                 // shoulders, elbows, wrists
-        1 | 2 | 4 | 5 => 3,           // hips, knees
-        _ => 4,                       // ankles, feet
+        Neck | Head => 0,
+        Pelvis | Spine1 | Spine2 | Spine3 | LeftCollar | RightCollar => 1,
+        LeftShoulder | RightShoulder | LeftElbow | RightElbow | LeftWrist | RightWrist => 2,
+        LeftHip | RightHip | LeftKnee | RightKnee => 3,
+        LeftAnkle | RightAnkle | LeftFoot | RightFoot => 4,
     }
 }
 
 /// Each vertex's region: that of the rest joint nearest to it. `rest` and `joints` must be in
-/// the same frame (a sequence's rest mesh and rest stick figure).
-pub fn vertex_regions(rest: &[DVec3], joints: &[DVec3]) -> Vec<usize> {
-    rest.iter()
+/// the same frame (a sequence's rest mesh and rest stick figure, `joints[i]` being joint `i`).
+pub fn vertex_regions(rest: &[DVec3], joints: &[DVec3]) -> Result<Vec<usize>, ModelError> {
+    if joints.len() != JOINT_COUNT {
+        return Err(ModelError::Input(format!(
+            "a stick figure has {JOINT_COUNT} joints, not {}",
+            joints.len()
+        )));
+    }
+    Ok(rest
+        .iter()
         .map(|p| {
-            let nearest = (0..joints.len())
-                .min_by(|&a, &b| p.distance(joints[a]).total_cmp(&p.distance(joints[b])))
-                .unwrap_or(0);
+            let nearest = Joint::ALL
+                .into_iter()
+                .min_by(|&a, &b| {
+                    p.distance(joints[a.index()])
+                        .total_cmp(&p.distance(joints[b.index()]))
+                })
+                .unwrap_or(Joint::Pelvis);
             joint_region(nearest)
         })
-        .collect()
+        .collect())
 }
 
 /// Mean vertex-to-vertex error (cm) per region over all frames of `(T, V, 3)` positions, so

@@ -652,18 +652,22 @@ fn the_drift_sequence_replays_its_first_tenth_at_the_end_without_jumps() {
 #[test]
 fn v2v_by_region_groups_vertices_by_their_nearest_joint_and_averages_each_region() {
     use trj::eval::{REGIONS, joint_region, region_v2v, vertex_regions};
+    use trj::motion::skeleton::Joint;
     // Joints one metre apart on a line, a vertex 0.3 m past each: each takes its joint's
     // region.
     let joints: Vec<DVec3> = (0..22).map(|j| DVec3::new(j as f64, 0.0, 0.0)).collect();
     let rest: Vec<DVec3> = (0..22)
         .map(|j| DVec3::new(j as f64 + 0.3, 0.2, 0.0))
         .collect();
-    let regions = vertex_regions(&rest, &joints);
-    let expected: Vec<usize> = (0..22).map(joint_region).collect();
+    let regions = vertex_regions(&rest, &joints).unwrap();
+    let expected: Vec<usize> = Joint::ALL.into_iter().map(joint_region).collect();
     assert_eq!(regions, expected);
-    assert_eq!(REGIONS[joint_region(15)], "head");
-    assert_eq!(REGIONS[joint_region(20)], "arm");
-    assert_eq!(REGIONS[joint_region(10)], "shin_foot");
+    assert_eq!(REGIONS[joint_region(Joint::Head)], "head");
+    assert_eq!(REGIONS[joint_region(Joint::LeftWrist)], "arm");
+    assert_eq!(REGIONS[joint_region(Joint::LeftFoot)], "shin_foot");
+    assert_eq!(REGIONS[joint_region(Joint::RightKnee)], "thigh");
+    // A figure that is not the 22-joint stick figure is refused.
+    assert!(vertex_regions(&rest, &joints[..21]).is_err());
     // Each vertex off by (region + 1) cm, in a direction that turns from frame to frame.
     let (t, v) = (3, rest.len());
     let mut gt = Vec::new();

@@ -98,14 +98,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for (n, entry) in entries.iter().enumerate() {
         let seq = dataset.load(entry)?;
         let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
-        let regions = args.regions.then(|| {
-            let d3 = |p: &[f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            let joints: Vec<_> = seq.rest_joints.iter().map(d3).collect();
-            vertex_regions(
-                &sample.geometry.surface.gather(&seq.rest_positions_f64()),
-                &joints,
-            )
-        });
+        let regions = args
+            .regions
+            .then(|| {
+                let d3 = |p: &[f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                let joints: Vec<_> = seq.rest_joints.iter().map(d3).collect();
+                vertex_regions(
+                    &sample.geometry.surface.gather(&seq.rest_positions_f64()),
+                    &joints,
+                )
+            })
+            .transpose()?;
         for (m, (name, model)) in models.iter().enumerate() {
             let poses = pose_tensor(&seq, &model.config, &device)?;
             let pred = rollout(model, &sample, &poses)?;
