@@ -467,10 +467,10 @@ impl TiledMlp {
                             }
                         }
                         // Every layer's input is a ReLU's output: no gradient where it is 0.
+                        // A select rather than a branch, so that the loop vectorises (the
+                        // branch was a fifth of an NJF training step).
                         for (d, a) in g_prev[..rows * k].iter_mut().zip(a) {
-                            if *a <= 0.0 {
-                                *d = 0.0;
-                            }
+                            *d = if *a <= 0.0 { 0.0 } else { *d };
                         }
                         std::mem::swap(&mut g_cur, &mut g_prev);
                     }
