@@ -152,6 +152,12 @@ pub struct TrainOptions {
     /// seen. `None`: whole sequences.
     #[serde(default)]
     pub crop_frames: Option<usize>,
+    /// TRJ trained jointly: the shared networks ([`PRIMARY_PREFIXES`]) learn at this rate
+    /// while the encoders and the residual learn at `learning_rate`, both under the same
+    /// schedule, so a warm-started `f_P` can go on fitting at the gentle rate of a resumed
+    /// NJF run while the fresh residual learns at a fresh network's. `None`: one rate for all.
+    #[serde(default)]
+    pub primary_learning_rate: Option<f64>,
 }
 
 /// The variables a TRJ model shares with an NJF model: the per-face features, the shape-code
@@ -230,6 +236,7 @@ impl Default for TrainOptions {
             primary_epochs: 0,
             freeze_primary: false,
             crop_frames: None,
+            primary_learning_rate: None,
         }
     }
 }
@@ -265,6 +272,8 @@ pub struct Trainer {
     /// Their variables.
     pub varmap: VarMap,
     optimizer: AdamW,
+    /// The shared networks' own optimiser, with [`TrainOptions::primary_learning_rate`].
+    primary_optimizer: Option<AdamW>,
     options: TrainOptions,
 }
 
@@ -301,25 +310,54 @@ impl Trainer {
             weight_decay: 0.0,
             ..Default::default()
         };
-        let vars = if options.freeze_primary {
+        if options.freeze_primary && options.primary_learning_rate.is_some() {
+            return Err(ModelError::Input(
+                "a held primary network has no learning rate of its own".into(),
+            ));
+        }
+        let is_primary = |name: &str| PRIMARY_PREFIXES.iter().any(|p| name.starts_with(p));
+        // In name order, so the optimisers' state is laid out the same on every run.
+        let group = |primary: bool| -> Result<Vec<candle_core::Var>, ModelError> {
             let data = variables(&varmap)?;
-            let mut trained: Vec<_> = data
+            let mut vars: Vec<_> = data
                 .iter()
-                .filter(|(name, _)| !PRIMARY_PREFIXES.iter().any(|p| name.starts_with(p)))
+                .filter(|(name, _)| is_primary(name) == primary)
                 .collect();
-            // In name order, so the optimiser's state is laid out the same on every run.
-            trained.sort_by(|a, b| a.0.cmp(b.0));
-            trained.into_iter().map(|(_, v)| v.clone()).collect()
-        } else {
-            varmap.all_vars()
+            vars.sort_by(|a, b| a.0.cmp(b.0));
+            Ok(vars.into_iter().map(|(_, v)| v.clone()).collect())
+        };
+        let (vars, primary_optimizer) = match options.primary_learning_rate {
+            _ if options.freeze_primary => (group(false)?, None),
+            Some(lr) => {
+                let primary = AdamW::new(
+                    group(true)?,
+                    ParamsAdamW {
+                        lr,
+                        ..params.clone()
+                    },
+                )?;
+                (group(false)?, Some(primary))
+            }
+            None => (varmap.all_vars(), None),
         };
         let optimizer = AdamW::new(vars, params)?;
         Ok(Self {
             model,
             varmap,
             optimizer,
+            primary_optimizer,
             options,
         })
+    }
+
+    /// One optimiser step of every trained variable on `loss`'s gradient.
+    fn step(&mut self, loss: &Tensor) -> Result<(), ModelError> {
+        let grads = loss.backward()?;
+        self.optimizer.step(&grads)?;
+        if let Some(primary) = &mut self.primary_optimizer {
+            primary.step(&grads)?;
+        }
+        Ok(())
     }
 
     /// The loss of one window and the state after it (no optimiser step).
@@ -434,7 +472,7 @@ impl Trainer {
                     let total = (windows * self.options.epochs).max(1) as f64;
                     let done = (epoch * windows + count) as f64 / total;
                     let cos = 0.5 * (1.0 + (std::f64::consts::PI * done.min(1.0)).cos());
-                    self.optimizer.set_learning_rate(
+                    self.set_learning_rate(
                         self.options.learning_rate * (COSINE_FLOOR + (1.0 - COSINE_FLOOR) * cos),
                     );
                 }
@@ -442,7 +480,7 @@ impl Trainer {
                     self.model.config.kind == ModelKind::Trj && epoch < self.options.primary_epochs;
                 let (loss, terms, next) =
                     self.window_loss_with(sample, start, end, &state, primary_only)?;
-                self.optimizer.backward_step(&loss)?;
+                self.step(&loss)?;
                 state = next;
                 sum.vertex += terms.vertex;
                 sum.jacobian += terms.jacobian;
@@ -469,9 +507,16 @@ impl Trainer {
         self.optimizer.learning_rate()
     }
 
-    /// Changes the learning rate (for a plateau schedule).
+    /// Changes the learning rate (for a plateau schedule); the shared networks' own rate,
+    /// if they have one, keeps its ratio to it.
     pub fn set_learning_rate(&mut self, lr: f64) {
         self.optimizer.set_learning_rate(lr);
+        if let (Some(primary), Some(base)) = (
+            &mut self.primary_optimizer,
+            self.options.primary_learning_rate,
+        ) {
+            primary.set_learning_rate(lr * base / self.options.learning_rate);
+        }
     }
 }
 

@@ -231,6 +231,63 @@ fn a_frozen_primary_stays_as_it_was_while_the_residual_learns() {
     let _ = std::fs::remove_file(path);
 }
 
+/// All variables of `t`, by name.
+fn all_values(t: &Trainer) -> std::collections::BTreeMap<String, Vec<f32>> {
+    let names: Vec<String> = t.varmap.data().lock().unwrap().keys().cloned().collect();
+    names
+        .into_iter()
+        .map(|n| (n.clone(), values(t, &n)))
+        .collect()
+}
+
+#[test]
+fn a_primary_rate_of_its_own_splits_the_step_and_nothing_else() {
+    let s = vec![sample(&config())];
+    let train = |primary_learning_rate: Option<f64>| {
+        let options = TrainOptions {
+            seed: 4,
+            cosine: true,
+            epochs: 4,
+            primary_learning_rate,
+            ..njf_options()
+        };
+        let mut t = Trainer::new(config(), options, &Device::Cpu).unwrap();
+        let before = all_values(&t);
+        for e in 0..4 {
+            t.epoch(&s, e, None, |_| {}).unwrap();
+        }
+        (before, all_values(&t))
+    };
+    // Adam's step is per variable, so two optimisers at the one rate are the one optimiser.
+    let (_, one) = train(None);
+    let (_, same) = train(Some(njf_options().learning_rate));
+    assert_eq!(one, same);
+    // At a rate of 0 the shared networks hold while the encoders and the residual learn.
+    let (before, held) = train(Some(0.0));
+    let mut residual_moved = false;
+    for (name, value) in &held {
+        if PRIMARY_PREFIXES.iter().any(|p| name.starts_with(p)) {
+            assert_eq!(value, &before[name], "{name} learns at the primary rate");
+        } else {
+            residual_moved |= value != &before[name];
+        }
+    }
+    assert!(residual_moved, "the residual learns at its own rate");
+    assert!(
+        Trainer::new(
+            config(),
+            TrainOptions {
+                freeze_primary: true,
+                primary_learning_rate: Some(1e-4),
+                ..njf_options()
+            },
+            &Device::Cpu
+        )
+        .is_err(),
+        "a held primary network has no rate"
+    );
+}
+
 #[test]
 fn a_crop_is_a_seeded_stretch_of_the_asked_length_and_covers_the_clip_over_epochs() {
     use trj::train::crop;

@@ -83,6 +83,11 @@ pub struct Args {
     /// encoders and the residual.
     #[arg(long, requires = "primary_from")]
     pub freeze_primary: bool,
+    /// TRJ: train the shared networks (the per-face features, the shape code and `f_P`)
+    /// at this learning rate, and the encoders and the residual at `--lr`, both under
+    /// `--schedule`: a warm-started `f_P` goes on fitting gently while the residual learns.
+    #[arg(long, conflicts_with_all = ["freeze_primary", "njf", "vertex_ode"])]
+    pub primary_lr: Option<f64>,
     /// TRJ: leak `lambda` of the residual ODE, `dJ^R/dt = f_R - lambda J^R`, per window of
     /// time (0: the paper's ODE, whose state can drift over a long sequence). A fresh model
     /// or `--primary-from` only; resuming keeps the weights' own.
@@ -177,6 +182,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         config.window,
         config.residual_leak
     );
+    anyhow::ensure!(
+        args.primary_lr.is_none() || config.kind == ModelKind::Trj,
+        "--primary-lr is for TRJ, whose residual has a rate of its own; {} has one network",
+        kind_name(config.kind)
+    );
     let started = Instant::now();
     let bar = ProgressBar::new(entries.len() as u64).with_style(ProgressStyle::with_template(
         "preparing {bar:30} {pos}/{len} {msg}",
@@ -203,6 +213,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         primary_epochs: args.primary_epochs,
         freeze_primary: args.freeze_primary,
         crop_frames: args.crop_frames,
+        primary_learning_rate: args.primary_lr,
         ..Default::default()
     };
     let mut trainer = match &args.resume {
