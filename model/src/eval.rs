@@ -56,6 +56,10 @@ pub struct Metrics {
     pub drift_ratio: f64,
     /// Mean number of faces per frame whose normal points against the ground truth's.
     pub inverted_faces: f64,
+    /// [`inverted_faces`](Self::inverted_faces) left when the faces the ground truth itself
+    /// folds ([`geometry::folded_faces`]) are not counted: a prediction that keeps such a
+    /// face smooth points against the ground truth's crease there.
+    pub inverted_unfolded_faces: f64,
     /// Mean number of faces per frame folded over on themselves
     /// ([`geometry::folded_faces`]), which needs no reference.
     pub folded_faces: f64,
@@ -63,6 +67,39 @@ pub struct Metrics {
     pub gt_folded_faces: f64,
     /// Frames measured.
     pub frames: usize,
+}
+
+/// Face-normal errors summed over frames ([`FaceCounts::add_frame`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FaceCounts {
+    /// Sum of the angles between predicted and ground-truth face normals, degrees.
+    pub normal_deg: f64,
+    /// Faces whose normal points against the ground truth's.
+    pub inverted: usize,
+    /// Of those, the ones the ground truth does not fold.
+    pub inverted_unfolded: usize,
+    /// Folded faces of the prediction ([`geometry::folded_faces`]).
+    pub folded: usize,
+    /// Folded faces of the ground truth.
+    pub gt_folded: usize,
+}
+
+impl FaceCounts {
+    /// Adds one frame's face normals, predicted and ground truth, on faces with
+    /// `neighbours` ([`geometry::face_neighbours`]).
+    pub fn add_frame(&mut self, pred: &[DVec3], gt: &[DVec3], neighbours: &[Vec<u32>]) {
+        self.folded += geometry::folded_faces(pred, neighbours);
+        let gt_mask = geometry::folded_mask(gt, neighbours);
+        for ((a, b), gt_fold) in pred.iter().zip(gt).zip(gt_mask) {
+            let c = a.dot(*b).clamp(-1.0, 1.0);
+            self.normal_deg += c.acos().to_degrees();
+            self.gt_folded += usize::from(gt_fold);
+            if c < 0.0 {
+                self.inverted += 1;
+                self.inverted_unfolded += usize::from(!gt_fold);
+            }
+        }
+    }
 }
 
 /// Compares predictions with ground truth `(T, V, 3)` / `(T, F, 9)`.
@@ -95,21 +132,12 @@ pub fn metrics(
                 / v as f64
         })
         .collect();
-    let (mut normal, mut inverted) = (0.0, 0.0);
     let neighbours = geometry::face_neighbours(faces);
-    let (mut folded, mut gt_folded) = (0, 0);
+    let mut counts = FaceCounts::default();
     for k in 0..t {
         let np = geometry::face_normals(&x[k * v..(k + 1) * v], faces);
         let ng = geometry::face_normals(&g[k * v..(k + 1) * v], faces);
-        folded += geometry::folded_faces(&np, &neighbours);
-        gt_folded += geometry::folded_faces(&ng, &neighbours);
-        for (a, b) in np.iter().zip(&ng) {
-            let c = a.dot(*b).clamp(-1.0, 1.0);
-            normal += c.acos().to_degrees();
-            if c < 0.0 {
-                inverted += 1.0;
-            }
-        }
+        counts.add_frame(&np, &ng, &neighbours);
     }
     let (mut jitter, mut acc_gt) = (0.0, 0.0);
     for k in 1..t.saturating_sub(1) {
@@ -131,13 +159,14 @@ pub fn metrics(
     Ok(Metrics {
         v2v_cm: 100.0 * mean(&frame_v2v),
         jacobian_l2: jd,
-        normal_deg: normal / (t * faces.len()) as f64,
+        normal_deg: counts.normal_deg / (t * faces.len()) as f64,
         jitter: 100.0 * jitter / inner,
         gt_acceleration: 100.0 * acc_gt / inner,
         drift_ratio: mean(&frame_v2v[t - tenth..]) / mean(&frame_v2v[..tenth]).max(1e-12),
-        inverted_faces: inverted / t as f64,
-        folded_faces: folded as f64 / t as f64,
-        gt_folded_faces: gt_folded as f64 / t as f64,
+        inverted_faces: counts.inverted as f64 / t as f64,
+        inverted_unfolded_faces: counts.inverted_unfolded as f64 / t as f64,
+        folded_faces: counts.folded as f64 / t as f64,
+        gt_folded_faces: counts.gt_folded as f64 / t as f64,
         frames: t,
     })
 }
@@ -251,4 +280,58 @@ pub fn region_v2v(
             100.0 * sum[r] / count[r] as f64
         }
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inverted_faces_are_counted_apart_where_the_ground_truth_folds() {
+        // A unit square split along its diagonal 0-2, vertex 3 turned 120 degrees about
+        // that diagonal: both faces fold (`geometry::folded_faces`), face 1 flips.
+        let faces = [[0, 1, 2], [0, 2, 3]];
+        let neighbours = geometry::face_neighbours(&faces);
+        let axis = DVec3::new(1.0, 1.0, 0.0).normalize();
+        let turned = glam::DQuat::from_axis_angle(axis, -120f64.to_radians()) * DVec3::Y;
+        let flat = [DVec3::ZERO, DVec3::X, DVec3::new(1.0, 1.0, 0.0), DVec3::Y];
+        let folded = [flat[0], flat[1], flat[2], turned];
+        let flat = geometry::face_normals(&flat, &faces);
+        let folded = geometry::face_normals(&folded, &faces);
+
+        // A smooth prediction of a folded ground truth: face 1 points against it, but the
+        // ground truth folds there, so it is not counted the second time.
+        let mut smooth = FaceCounts::default();
+        smooth.add_frame(&flat, &folded, &neighbours);
+        assert_eq!(
+            (
+                smooth.inverted,
+                smooth.inverted_unfolded,
+                smooth.folded,
+                smooth.gt_folded
+            ),
+            (1, 0, 0, 2)
+        );
+        assert!(
+            (smooth.normal_deg - 120.0).abs() < 1e-9,
+            "{}",
+            smooth.normal_deg
+        );
+        // A prediction that folds what the ground truth keeps smooth counts both times.
+        let mut creased = FaceCounts::default();
+        creased.add_frame(&folded, &flat, &neighbours);
+        assert_eq!(
+            (
+                creased.inverted,
+                creased.inverted_unfolded,
+                creased.folded,
+                creased.gt_folded
+            ),
+            (1, 1, 2, 0)
+        );
+        // Frames add up.
+        creased.add_frame(&flat, &flat, &neighbours);
+        assert_eq!((creased.inverted, creased.gt_folded), (1, 0));
+        assert!((creased.normal_deg - 120.0).abs() < 1e-9);
+    }
 }

@@ -84,14 +84,18 @@ pub fn face_neighbours(faces: &[[u32; 3]]) -> Vec<Vec<u32>> {
 /// or pinched into a crease sharper than a right angle). Needs no reference pose, so it
 /// scores the ground truth the same way as a prediction.
 pub fn folded_faces(normals: &[DVec3], neighbours: &[Vec<u32>]) -> usize {
-    normals
-        .iter()
-        .zip(neighbours)
-        .filter(|(n, around)| {
-            let sum: DVec3 = around.iter().map(|&j| normals[j as usize]).sum();
-            n.dot(sum) < 0.0
-        })
-        .count()
+    folded_mask(normals, neighbours).filter(|&f| f).count()
+}
+
+/// For each face, whether it is folded ([`folded_faces`]).
+pub fn folded_mask<'a>(
+    normals: &'a [DVec3],
+    neighbours: &'a [Vec<u32>],
+) -> impl Iterator<Item = bool> + 'a {
+    normals.iter().zip(neighbours).map(move |(n, around)| {
+        let sum: DVec3 = around.iter().map(|&j| normals[j as usize]).sum();
+        n.dot(sum) < 0.0
+    })
 }
 
 /// Unit normal of each vertex: the area-weighted mean of its faces' normals (zero for a

@@ -121,8 +121,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     .push(per);
             }
             println!(
-                "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}",
-                sample.name, r.v2v_cm, r.normal_deg, r.jitter
+                "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}  \
+                 inverted {:.2} ({:.2} where the GT is not folded)",
+                sample.name,
+                r.v2v_cm,
+                r.normal_deg,
+                r.jitter,
+                r.inverted_faces,
+                r.inverted_unfolded_faces
             );
             table[m].entry(sample.category.clone()).or_default().push(r);
             if n == 0 {
@@ -168,13 +174,16 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mean =
         |v: &[Metrics], f: fn(&Metrics) -> f64| v.iter().map(f).sum::<f64>() / v.len() as f64;
     type Column = (&'static str, fn(&Metrics) -> f64);
-    let columns: [Column; 8] = [
+    let columns: [Column; 9] = [
         ("v2v (cm)", |m| m.v2v_cm),
         ("Jacobian L2", |m| m.jacobian_l2),
         ("normal (deg)", |m| m.normal_deg),
         ("jitter (cm/frame^2)", |m| m.jitter),
         ("GT acceleration (cm/frame^2)", |m| m.gt_acceleration),
         ("inverted faces/frame", |m| m.inverted_faces),
+        ("inverted faces/frame where the GT is not folded", |m| {
+            m.inverted_unfolded_faces
+        }),
         ("folded faces/frame", |m| m.folded_faces),
         ("GT folded faces/frame", |m| m.gt_folded_faces),
     ];
@@ -187,7 +196,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     )?;
     writeln!(
         md,
-        "Inverted faces: normals more than 90 degrees from the ground truth's. Folded faces: \
+        "Inverted faces: normals more than 90 degrees from the ground truth's; the second \
+         count leaves out the faces the ground truth itself folds. Folded faces: \
          normals against the sum of their edge neighbours' (`geometry::folded_faces`), which \
          needs no reference; the ground truth's own count is the last table.\n"
     )?;
