@@ -286,6 +286,10 @@ pub fn region_v2v(
 mod tests {
     use super::*;
 
+    fn counts(c: &FaceCounts) -> (usize, usize, usize, usize) {
+        (c.inverted, c.inverted_unfolded, c.folded, c.gt_folded)
+    }
+
     #[test]
     fn inverted_faces_are_counted_apart_where_the_ground_truth_folds() {
         // A unit square split along its diagonal 0-2, vertex 3 turned 120 degrees about
@@ -303,15 +307,7 @@ mod tests {
         // ground truth folds there, so it is not counted the second time.
         let mut smooth = FaceCounts::default();
         smooth.add_frame(&flat, &folded, &neighbours);
-        assert_eq!(
-            (
-                smooth.inverted,
-                smooth.inverted_unfolded,
-                smooth.folded,
-                smooth.gt_folded
-            ),
-            (1, 0, 0, 2)
-        );
+        assert_eq!(counts(&smooth), (1, 0, 0, 2));
         assert!(
             (smooth.normal_deg - 120.0).abs() < 1e-9,
             "{}",
@@ -320,15 +316,7 @@ mod tests {
         // A prediction that folds what the ground truth keeps smooth counts both times.
         let mut creased = FaceCounts::default();
         creased.add_frame(&folded, &flat, &neighbours);
-        assert_eq!(
-            (
-                creased.inverted,
-                creased.inverted_unfolded,
-                creased.folded,
-                creased.gt_folded
-            ),
-            (1, 1, 2, 0)
-        );
+        assert_eq!(counts(&creased), (1, 1, 2, 0));
         // Frames add up.
         creased.add_frame(&flat, &flat, &neighbours);
         assert_eq!((creased.inverted, creased.gt_folded), (1, 0));
