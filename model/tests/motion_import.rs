@@ -10,7 +10,7 @@ use trj::motion::export::to_bvh_string;
 use trj::motion::retarget::{
     Family, ImportError, ImportOptions, Imported, import_bvh_file, import_bvh_str,
 };
-use trj::motion::{JOINT_COUNT, Joint, Motion, PARENTS};
+use trj::motion::{JOINT_COUNT, JOINT_NAMES, Joint, Motion, PARENTS};
 
 fn import(path: &Path) -> Imported {
     let name = path.file_name().unwrap().to_string_lossy().into_owned();
@@ -323,6 +323,55 @@ fn export_round_trip_without_shared_data() {
             assert!(fa.rotations[j].angle_between(fb.rotations[j]) < 1e-5);
         }
     }
+}
+
+#[test]
+fn a_joint_turned_away_for_one_frame_is_a_pop_and_a_fast_turn_is_not() {
+    use glam::DQuat;
+    use trj::motion::{Frame, Pop, Skeleton};
+    let sk = Skeleton::with_height(1.7).unwrap();
+    let frames: Vec<Frame> = (0..30)
+        .map(|i| {
+            let mut f = Frame::rest(&sk);
+            // A steady 70 degrees a frame: fast, but always the same way.
+            f.rotations[3] = DQuat::from_rotation_y((70.0 * i as f64).to_radians());
+            f.rotations[4] = DQuat::from_rotation_x((2.0 * i as f64).to_radians());
+            if i == 12 {
+                f.rotations[4] = DQuat::from_rotation_z(150f64.to_radians()) * f.rotations[4];
+            }
+            f
+        })
+        .collect();
+    let pops = Motion::new(30.0, sk, frames).unwrap().pops(60.0);
+    assert_eq!(pops.len(), 1, "{pops:?}");
+    let Pop {
+        frame,
+        joint,
+        degrees,
+    } = pops[0];
+    assert_eq!((frame, joint), (12, 4));
+    assert!(
+        degrees.iter().all(|d| (140.0..160.0).contains(d)),
+        "{degrees:?}"
+    );
+}
+
+#[test]
+fn of_the_shared_clips_only_the_modern_dance_capture_pops() {
+    let Some(data) = shared_data() else { return };
+    let mut found = Vec::new();
+    for file in mocap_files(&data) {
+        let name = file.file_stem().unwrap().to_string_lossy().into_owned();
+        for p in import(&file).motion.pops(60.0) {
+            found.push((name.clone(), p.frame, JOINT_NAMES[p.joint]));
+        }
+    }
+    // The MotionBuilder file holds its left thigh another way round for frames 677-679 of
+    // 120 fps (frame 169 at 30 fps once the reference frame 0 is dropped).
+    assert_eq!(
+        found,
+        [("cmu_05_20_modern_dance_mb".to_string(), 169, "left_hip")]
+    );
 }
 
 const UNKNOWN: &str = "HIERARCHY

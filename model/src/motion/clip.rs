@@ -156,6 +156,17 @@ impl Default for LoopOptions {
     }
 }
 
+/// A joint that turns away for one frame and back ([`Motion::pops`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pop {
+    /// The frame.
+    pub frame: usize,
+    /// The joint, in [`JOINT_NAMES`](super::JOINT_NAMES) order (0: the root orientation).
+    pub joint: usize,
+    /// Its turn from the frame before and to the frame after, degrees.
+    pub degrees: [f64; 2],
+}
+
 /// A motion on the stick figure: frames at a fixed rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Motion {
@@ -386,6 +397,32 @@ impl Motion {
             l.advance = r * l.advance;
         }
         out
+    }
+
+    /// Frames where a joint turns more than `min_degrees` away from the frame before and
+    /// again to the frame after, while those two frames lie within half the smaller turn
+    /// of each other: a capture glitch (another solution held for a frame) rather than a
+    /// fast motion, which goes on turning the same way. Joint 0 is the root orientation.
+    pub fn pops(&self, min_degrees: f64) -> Vec<Pop> {
+        let mut pops = Vec::new();
+        for (k, w) in self.frames.windows(3).enumerate() {
+            for j in 0..JOINT_COUNT {
+                let [a, b, c] = [w[0].rotations[j], w[1].rotations[j], w[2].rotations[j]];
+                let degrees = [
+                    a.angle_between(b).to_degrees(),
+                    b.angle_between(c).to_degrees(),
+                ];
+                let smaller = degrees[0].min(degrees[1]);
+                if smaller > min_degrees && a.angle_between(c).to_degrees() < 0.5 * smaller {
+                    pops.push(Pop {
+                        frame: k + 1,
+                        joint: j,
+                        degrees,
+                    });
+                }
+            }
+        }
+        pops
     }
 
     /// Total horizontal distance travelled by the root (sum of per-frame steps), metres.

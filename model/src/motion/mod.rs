@@ -23,7 +23,7 @@ pub mod retarget;
 pub mod skeleton;
 
 pub use bvh::{Bvh, BvhError, BvhLimits};
-pub use clip::{CANONICAL_FPS, Frame, LoopInfo, LoopOptions, Motion};
+pub use clip::{CANONICAL_FPS, Frame, LoopInfo, LoopOptions, Motion, Pop};
 pub use features::{RootTransform, RotationEncoding};
 pub use library::{Clip, Library, LibraryOptions};
 pub use retarget::{Family, ImportError, ImportOptions, ImportReport, Imported};

@@ -7,7 +7,10 @@ use clap::Args as ClapArgs;
 use glam::DVec3;
 use tiny_skia::{Color, LineCap, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 use trj::motion::retarget::{ImportOptions, import_bvh_file};
-use trj::motion::{JOINT_COUNT, Joint, Motion, PARENTS, export};
+use trj::motion::{JOINT_COUNT, JOINT_NAMES, Joint, Motion, PARENTS, export};
+
+/// A joint turning further than this for one frame and back is reported as a pop.
+const POP_DEGREES: f64 = 60.0;
 
 /// Arguments of `trj motion`.
 #[derive(Debug, ClapArgs)]
@@ -106,6 +109,22 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     for w in &r.warnings {
         println!("warning:         {w}");
+    }
+    let pops = m.pops(POP_DEGREES);
+    if pops.is_empty() {
+        println!(
+            "pops:            none (no joint turns over {POP_DEGREES} degrees for one frame and back)"
+        );
+    }
+    for p in &pops {
+        println!(
+            "pop:             frame {} ({:.2} s): {} turns {:.0} degrees away and {:.0} back",
+            p.frame,
+            p.frame as f64 / m.fps(),
+            JOINT_NAMES[p.joint],
+            p.degrees[0],
+            p.degrees[1]
+        );
     }
     let trimmed;
     let m = match args.trim.as_deref() {
