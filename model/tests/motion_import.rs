@@ -342,7 +342,8 @@ fn a_joint_turned_away_for_one_frame_is_a_pop_and_a_fast_turn_is_not() {
             f
         })
         .collect();
-    let pops = Motion::new(30.0, sk, frames).unwrap().pops(60.0);
+    let motion = Motion::new(30.0, sk, frames).unwrap();
+    let pops = motion.pops(60.0);
     assert_eq!(pops.len(), 1, "{pops:?}");
     let Pop {
         frame,
@@ -354,6 +355,41 @@ fn a_joint_turned_away_for_one_frame_is_a_pop_and_a_fast_turn_is_not() {
         degrees.iter().all(|d| (140.0..160.0).contains(d)),
         "{degrees:?}"
     );
+
+    // Mended, the frame holds the halfway turn of its neighbours and nothing else moves.
+    let mended = motion.without_pops(60.0);
+    assert!(mended.pops(60.0).is_empty());
+    for (k, (a, b)) in motion.frames().iter().zip(mended.frames()).enumerate() {
+        for j in 0..JOINT_COUNT {
+            if (k, j) == (12, 4) {
+                let halfway = DQuat::from_rotation_x(24f64.to_radians());
+                assert!(b.rotations[j].angle_between(halfway) < 1e-9);
+            } else {
+                assert_eq!(a.rotations[j], b.rotations[j], "frame {k}, joint {j}");
+            }
+        }
+    }
+    // Through the import: warned of as captured, or mended when asked.
+    let text = to_bvh_string(&motion);
+    let options = |repair_pops| ImportOptions {
+        ground: false,
+        repair_pops,
+        ..ImportOptions::default()
+    };
+    let kept = import_bvh_str(&text, &options(None)).unwrap();
+    assert_eq!(kept.motion.pops(60.0).len(), 1);
+    assert!(
+        kept.report
+            .warnings
+            .iter()
+            .any(|w| w.contains("frame 12") && w.contains("kept")),
+        "{:?}",
+        kept.report.warnings
+    );
+    let fixed = import_bvh_str(&text, &options(Some(60.0))).unwrap();
+    assert!(fixed.motion.pops(60.0).is_empty());
+    assert!(fixed.report.warnings.iter().any(|w| w.contains("mended")));
+    assert!(import_bvh_str(&text, &options(Some(f64::NAN))).is_err());
 }
 
 #[test]

@@ -7,7 +7,7 @@ use bevy::prelude::*;
 use candle_core::Device;
 use std::sync::Arc;
 use trj::model::{TrjModel, WeightsMetadata};
-use trj::motion::retarget::{ImportReport, import_bvh_str};
+use trj::motion::retarget::{ImportReport, POP_DEGREES, import_bvh_str};
 use trj::motion::{ImportOptions, Motion};
 
 /// Trained TRJ (or NJF) weights, shared by every character that uses them.
@@ -118,13 +118,17 @@ pub struct MotionClip {
 }
 
 impl MotionClip {
-    /// Imports BVH text; `name` says where it came from in errors.
+    /// Imports BVH text; `name` says where it came from in errors. One-frame pops of the
+    /// capture are mended ([`ImportOptions::repair_pops`]) and named in the report.
     pub fn from_bvh(text: &str, name: &str) -> Result<Self, TrjAssetError> {
-        let imported =
-            import_bvh_str(text, &ImportOptions::default()).map_err(|e| TrjAssetError::Motion {
-                path: name.to_string(),
-                reason: e.to_string(),
-            })?;
+        let options = ImportOptions {
+            repair_pops: Some(POP_DEGREES),
+            ..ImportOptions::default()
+        };
+        let imported = import_bvh_str(text, &options).map_err(|e| TrjAssetError::Motion {
+            path: name.to_string(),
+            reason: e.to_string(),
+        })?;
         Ok(Self {
             motion: Arc::new(imported.motion),
             report: Some(Arc::new(imported.report)),

@@ -7,7 +7,7 @@ use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_trj::prelude::*;
 use bevy_trj::{TemporalJacobianSettings, mesh_from_trimesh, timeline_frame};
-use glam::DVec3;
+use glam::{DQuat, DVec3};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -740,4 +740,34 @@ fn clips_and_weights_load_through_the_asset_server() {
         .unwrap()
         .clone();
     assert_eq!(w.metadata.config.kind, trj::model::ModelKind::Njf);
+}
+
+#[test]
+fn a_clip_loads_with_the_captures_one_frame_pops_mended() {
+    use trj::motion::{Frame, Motion, Skeleton};
+    let sk = Skeleton::with_height(1.7).unwrap();
+    let frames: Vec<Frame> = (0..20)
+        .map(|i| {
+            let mut f = Frame::rest(&sk);
+            f.rotations[1] = DQuat::from_rotation_x((3.0 * i as f64).to_radians());
+            if i == 9 {
+                f.rotations[1] = DQuat::from_rotation_y(140f64.to_radians()) * f.rotations[1];
+            }
+            f
+        })
+        .collect();
+    let captured = Motion::new(30.0, sk, frames).unwrap();
+    assert_eq!(captured.pops(60.0).len(), 1);
+    let text = trj::motion::export::to_bvh_string(&captured);
+    let clip = MotionClip::from_bvh(&text, "popping").unwrap();
+    assert!(clip.motion.pops(60.0).is_empty());
+    let report = clip.report.unwrap();
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.contains("frame 9") && w.contains("mended")),
+        "{:?}",
+        report.warnings
+    );
 }

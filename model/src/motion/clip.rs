@@ -425,6 +425,20 @@ impl Motion {
         pops
     }
 
+    /// The motion with every pop of [`pops`](Self::pops) mended: the joint's rotation on
+    /// that frame becomes the halfway slerp of its rotations on the frames either side.
+    pub fn without_pops(&self, min_degrees: f64) -> Motion {
+        let mut out = self.clone();
+        for p in self.pops(min_degrees) {
+            let (a, b) = (
+                self.frames[p.frame - 1].rotations[p.joint],
+                self.frames[p.frame + 1].rotations[p.joint],
+            );
+            out.frames[p.frame].rotations[p.joint] = a.slerp(b, 0.5);
+        }
+        out
+    }
+
     /// Total horizontal distance travelled by the root (sum of per-frame steps), metres.
     pub fn root_travel(&self) -> f64 {
         self.frames

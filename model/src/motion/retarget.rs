@@ -246,9 +246,17 @@ pub struct ImportOptions {
     pub recenter: bool,
     /// Turn the clip about the vertical so its first frame's pelvis faces +Z.
     pub face_forward: bool,
+    /// Mend one-frame pops over this many degrees ([`Motion::without_pops`], after
+    /// resampling), each named in the report's warnings; `None` keeps the capture as it is
+    /// and only warns. The synthetic dataset keeps its clips as captured; a game that plays
+    /// a clip wants the glitch gone.
+    pub repair_pops: Option<f64>,
     /// Parser limits.
     pub limits: BvhLimits,
 }
+
+/// A joint turning further than this for one frame and back is warned of as a pop.
+pub const POP_DEGREES: f64 = 60.0;
 
 impl Default for ImportOptions {
     fn default() -> Self {
@@ -260,6 +268,7 @@ impl Default for ImportOptions {
             ground: true,
             recenter: true,
             face_forward: true,
+            repair_pops: None,
             limits: BvhLimits::default(),
         }
     }
@@ -447,6 +456,7 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
         ("output fps", options.output_fps),
         ("source fps", options.source_fps),
         ("metres per unit", options.metres_per_unit),
+        ("the pops' turn", options.repair_pops),
     ] {
         if let Some(v) = v
             && !(v.is_finite() && v > 0.0)
@@ -864,7 +874,26 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
         motion = motion.translated(DVec3::new(0.0, ground_lift, 0.0));
     }
     let output_fps = options.output_fps.unwrap_or(source_fps);
-    let motion = motion.resample(output_fps)?;
+    let mut motion = motion.resample(output_fps)?;
+    let threshold = options.repair_pops.unwrap_or(POP_DEGREES);
+    for p in motion.pops(threshold) {
+        warnings.push(format!(
+            "frame {} ({:.2} s): {} turns {:.0} degrees away for one frame and {:.0} back, {}",
+            p.frame,
+            p.frame as f64 / output_fps,
+            JOINT_NAMES[p.joint],
+            p.degrees[0],
+            p.degrees[1],
+            if options.repair_pops.is_some() {
+                "mended to the frames either side"
+            } else {
+                "kept as captured"
+            }
+        ));
+    }
+    if options.repair_pops.is_some() {
+        motion = motion.without_pops(threshold);
+    }
 
     // Report.
     let used: Vec<usize> = driver.iter().flatten().copied().collect();

@@ -7,10 +7,7 @@ use clap::Args as ClapArgs;
 use glam::DVec3;
 use tiny_skia::{Color, LineCap, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 use trj::motion::retarget::{ImportOptions, import_bvh_file};
-use trj::motion::{JOINT_COUNT, JOINT_NAMES, Joint, Motion, PARENTS, export};
-
-/// A joint turning further than this for one frame and back is reported as a pop.
-const POP_DEGREES: f64 = 60.0;
+use trj::motion::{JOINT_COUNT, Joint, Motion, PARENTS, export};
 
 /// Arguments of `trj motion`.
 #[derive(Debug, ClapArgs)]
@@ -35,6 +32,10 @@ pub struct Args {
     /// Write the imported motion as BVH on the 22-joint skeleton.
     #[arg(long, value_name = "OUT.bvh")]
     pub export: Option<PathBuf>,
+    /// Mend joints that turn away for one frame and back (capture glitches) by more than
+    /// this many degrees; without it they are only warned of (over 60 degrees).
+    #[arg(long, value_name = "DEGREES")]
+    pub repair_pops: Option<f64>,
     /// Keep only the part between two times (seconds) for the export and the strip.
     #[arg(long, num_args = 2, value_names = ["START", "END"])]
     pub trim: Option<Vec<f64>>,
@@ -46,6 +47,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         output_fps: Some(args.fps),
         source_fps: args.source_fps,
         metres_per_unit: args.units,
+        repair_pops: args.repair_pops,
         ..ImportOptions::default()
     };
     let imported = import_bvh_file(&args.file, &options)
@@ -109,22 +111,6 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     for w in &r.warnings {
         println!("warning:         {w}");
-    }
-    let pops = m.pops(POP_DEGREES);
-    if pops.is_empty() {
-        println!(
-            "pops:            none (no joint turns over {POP_DEGREES} degrees for one frame and back)"
-        );
-    }
-    for p in &pops {
-        println!(
-            "pop:             frame {} ({:.2} s): {} turns {:.0} degrees away and {:.0} back",
-            p.frame,
-            p.frame as f64 / m.fps(),
-            JOINT_NAMES[p.joint],
-            p.degrees[0],
-            p.degrees[1]
-        );
     }
     let trimmed;
     let m = match args.trim.as_deref() {
