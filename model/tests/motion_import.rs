@@ -357,7 +357,7 @@ fn a_joint_turned_away_for_one_frame_is_a_pop_and_a_fast_turn_is_not() {
     );
 
     // Mended, the frame holds the halfway turn of its neighbours and nothing else moves.
-    let mended = motion.without_pops(60.0);
+    let mended = motion.without_pops(&pops);
     assert!(mended.pops(60.0).is_empty());
     for (k, (a, b)) in motion.frames().iter().zip(mended.frames()).enumerate() {
         for j in 0..JOINT_COUNT {
@@ -369,6 +369,18 @@ fn a_joint_turned_away_for_one_frame_is_a_pop_and_a_fast_turn_is_not() {
             }
         }
     }
+    // Pops that name no frame inside the clip, or no joint, change nothing.
+    let outside = [0, motion.len() - 1, motion.len() + 5].map(|frame| Pop {
+        frame,
+        joint: 4,
+        degrees: [90.0; 2],
+    });
+    assert_eq!(motion.without_pops(&outside), motion);
+    let no_joint = Pop {
+        joint: JOINT_COUNT,
+        ..pops[0]
+    };
+    assert_eq!(motion.without_pops(&[no_joint]), motion);
     // Through the import: warned of as captured, or mended when asked.
     let text = to_bvh_string(&motion);
     let options = |repair_pops| ImportOptions {

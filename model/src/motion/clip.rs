@@ -425,11 +425,13 @@ impl Motion {
         pops
     }
 
-    /// The motion with every pop of [`pops`](Self::pops) mended: the joint's rotation on
-    /// that frame becomes the halfway slerp of its rotations on the frames either side.
-    pub fn without_pops(&self, min_degrees: f64) -> Motion {
+    /// The motion with `pops` (of [`pops`](Self::pops)) mended: each joint's rotation on its
+    /// frame becomes the halfway slerp of its rotations on the frames either side.
+    pub fn without_pops(&self, pops: &[Pop]) -> Motion {
         let mut out = self.clone();
-        for p in self.pops(min_degrees) {
+        // Only pops inside the clip: the frames either side must exist.
+        let inside = |p: &&Pop| p.frame > 0 && p.frame + 1 < self.len() && p.joint < JOINT_COUNT;
+        for p in pops.iter().filter(inside) {
             let (a, b) = (
                 self.frames[p.frame - 1].rotations[p.joint],
                 self.frames[p.frame + 1].rotations[p.joint],

@@ -875,8 +875,8 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
     }
     let output_fps = options.output_fps.unwrap_or(source_fps);
     let mut motion = motion.resample(output_fps)?;
-    let threshold = options.repair_pops.unwrap_or(POP_DEGREES);
-    for p in motion.pops(threshold) {
+    let pops = motion.pops(options.repair_pops.unwrap_or(POP_DEGREES));
+    for p in &pops {
         warnings.push(format!(
             "frame {} ({:.2} s): {} turns {:.0} degrees away for one frame and {:.0} back, {}",
             p.frame,
@@ -892,7 +892,7 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
         ));
     }
     if options.repair_pops.is_some() {
-        motion = motion.without_pops(threshold);
+        motion = motion.without_pops(&pops);
     }
 
     // Report.
