@@ -519,3 +519,82 @@ fn perturbed_joints_turn_smoothly_by_the_asked_spread_and_keep_the_root() {
         );
     }
 }
+
+#[test]
+fn mending_the_pops_changes_only_the_glitched_frames_on() {
+    // Of the shared clips only 05_20 (MotionBuilder) pops: its left thigh at frame 169.
+    let root = temp_dir("pops");
+    let clips = root.join("clips");
+    if !copy_clips(
+        &clips,
+        &[
+            "dance/cmu_05_20_modern_dance_mb.bvh",
+            "dance/cmu_05_02_modern_dance_mb.bvh",
+        ],
+    ) {
+        eprintln!("skipped: the shared mocap clips are absent");
+        return;
+    }
+    let options = |out: &str, repair_pops| DatasetOptions {
+        clips: clips.clone(),
+        out: root.join(out),
+        bodies: 2,
+        variants: 0,
+        seed: 5,
+        faces: 600,
+        max_clip_seconds: 6.0,
+        check_frames: 2,
+        repair_pops,
+        ..DatasetOptions::default()
+    };
+    let captured = dataset::build(&options("captured", None)).unwrap();
+    let mended = dataset::build(&options("mended", Some(60.0))).unwrap();
+    assert_eq!(captured.repair_pops_degrees, None);
+    assert_eq!(mended.repair_pops_degrees, Some(60.0));
+    // Both list the pop; only the mended one drove the bodies without it.
+    assert_eq!(captured.pops, mended.pops);
+    assert_eq!(captured.pops.len(), 1, "{:?}", captured.pops);
+    assert!(
+        captured.pops[0].starts_with("dance/cmu_05_20_modern_dance_mb.bvh: frame 169 ")
+            && captured.pops[0].contains("left_hip"),
+        "{}",
+        captured.pops[0]
+    );
+    assert_eq!(captured.sequences.len(), mended.sequences.len());
+    assert!(matches!(
+        dataset::build(&options("nan", Some(f64::NAN))),
+        Err(SynthError::InvalidOption(_))
+    ));
+
+    let (a, b) = (
+        Dataset::open(root.join("captured")).unwrap(),
+        Dataset::open(root.join("mended")).unwrap(),
+    );
+    let mut glitched = 0;
+    for (s, t) in captured.sequences.iter().zip(&mended.sequences) {
+        assert_eq!((&s.file, s.frames), (&t.file, t.frames));
+        let bytes = |d: &str| std::fs::read(root.join(d).join(&s.file)).unwrap();
+        if s.clip != "cmu_05_20_modern_dance_mb" {
+            assert_eq!(bytes("captured"), bytes("mended"), "{}", s.file);
+            continue;
+        }
+        glitched += 1;
+        let (x, y) = (a.load(s).unwrap(), b.load(t).unwrap());
+        for f in 0..169 {
+            assert_eq!(x.frame_positions(f), y.frame_positions(f), "{} {f}", s.file);
+        }
+        // The thigh's surface moves back by centimetres on the glitched frame.
+        let moved = x
+            .frame_positions(169)
+            .iter()
+            .zip(y.frame_positions(169))
+            .map(|(p, q)| {
+                let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+            .fold(0.0f32, f32::max);
+        assert!(moved > 0.02, "{}: {moved} m", s.file);
+    }
+    assert_eq!(glitched, 1);
+    let _ = std::fs::remove_dir_all(root);
+}

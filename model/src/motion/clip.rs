@@ -167,6 +167,20 @@ pub struct Pop {
     pub degrees: [f64; 2],
 }
 
+impl Pop {
+    /// The pop in words, for a motion at `fps`: frame, time, joint and both turns.
+    pub fn describe(&self, fps: f64) -> String {
+        format!(
+            "frame {} ({:.2} s): {} turns {:.0} degrees away for one frame and {:.0} back",
+            self.frame,
+            self.frame as f64 / fps,
+            super::JOINT_NAMES[self.joint],
+            self.degrees[0],
+            self.degrees[1],
+        )
+    }
+}
+
 /// A motion on the stick figure: frames at a fixed rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Motion {

@@ -28,7 +28,7 @@ use glam::{DMat3, DQuat, DVec3};
 
 use super::MotionError;
 use super::bvh::{Bvh, BvhError, BvhLimits};
-use super::clip::{CANONICAL_FPS, Frame, Motion, heading};
+use super::clip::{CANONICAL_FPS, Frame, Motion, Pop, heading};
 use super::skeleton::{
     CANONICAL_HEIGHT, JOINT_COUNT, JOINT_NAMES, Joint, PARENTS, PRIMARY_CHILD, Skeleton,
 };
@@ -248,8 +248,8 @@ pub struct ImportOptions {
     pub face_forward: bool,
     /// Mend one-frame pops over this many degrees ([`Motion::without_pops`], after
     /// resampling), each named in the report's warnings; `None` keeps the capture as it is
-    /// and only warns. The synthetic dataset keeps its clips as captured; a game that plays
-    /// a clip wants the glitch gone.
+    /// and only warns. A game that plays a clip wants the glitch gone, and so does a dataset
+    /// whose ground truth should not twist a limb for one frame (`trj synth --repair-pops`).
     pub repair_pops: Option<f64>,
     /// Parser limits.
     pub limits: BvhLimits,
@@ -329,8 +329,11 @@ pub struct ImportReport {
     pub dropped: Vec<String>,
     /// Source joints not known to the family (ignored).
     pub unrecognised: Vec<String>,
-    /// Things a person should know (partial mapping, guessed units...).
+    /// Things a person should know (partial mapping, guessed units, pops...).
     pub warnings: Vec<String>,
+    /// Joints that turned away for one frame and back ([`Motion::pops`], frames of the
+    /// imported motion): mended when [`ImportOptions::repair_pops`] is set, else kept.
+    pub pops: Vec<Pop>,
     /// Frames in the file.
     pub source_frames: usize,
     /// Frame rate declared by the header.
@@ -878,12 +881,8 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
     let pops = motion.pops(options.repair_pops.unwrap_or(POP_DEGREES));
     for p in &pops {
         warnings.push(format!(
-            "frame {} ({:.2} s): {} turns {:.0} degrees away for one frame and {:.0} back, {}",
-            p.frame,
-            p.frame as f64 / output_fps,
-            JOINT_NAMES[p.joint],
-            p.degrees[0],
-            p.degrees[1],
+            "{}, {}",
+            p.describe(output_fps),
             if options.repair_pops.is_some() {
                 "mended to the frames either side"
             } else {
@@ -949,6 +948,7 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
             dropped,
             unrecognised,
             warnings,
+            pops,
             source_frames: bvh.frame_count,
             header_fps,
             source_fps,

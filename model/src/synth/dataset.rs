@@ -103,6 +103,10 @@ pub struct DatasetOptions {
     /// clip: the bodies that share a clip then see different poses. 0: the clips as
     /// captured. Held-out sequences are never perturbed.
     pub pose_noise_degrees: f64,
+    /// Mend the clips' one-frame pops over this many degrees before driving any body
+    /// ([`ImportOptions::repair_pops`](crate::motion::ImportOptions::repair_pops)); `None`:
+    /// the clips as captured, their pops only listed in [`Manifest::pops`].
+    pub repair_pops: Option<f64>,
 }
 
 impl Default for DatasetOptions {
@@ -121,6 +125,7 @@ impl Default for DatasetOptions {
             rigged: Vec::new(),
             mirror: false,
             pose_noise_degrees: 0.0,
+            repair_pops: None,
         }
     }
 }
@@ -240,6 +245,14 @@ pub struct Manifest {
     /// ([`DatasetOptions::pose_noise_degrees`]); 0 for clips as captured.
     #[serde(default)]
     pub pose_noise_degrees: f64,
+    /// The threshold the clips' pops were mended at ([`DatasetOptions::repair_pops`]);
+    /// `None` for clips as captured.
+    #[serde(default)]
+    pub repair_pops_degrees: Option<f64>,
+    /// The pops the import found in the clips, `source: description`, mended or kept as
+    /// [`Manifest::repair_pops_degrees`] says (absent from datasets made before the field).
+    #[serde(default)]
+    pub pops: Vec<String>,
 }
 
 /// A planned body: index, id, variant, split and shape.
@@ -528,8 +541,17 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     }
     options.soft.check(CANONICAL_FPS)?;
     check_pose_noise(options.pose_noise_degrees)?;
+    if let Some(d) = options.repair_pops
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(SynthError::InvalidOption(format!(
+            "the pops' turn takes a positive number of degrees, not {d}"
+        )));
+    }
     let mut plans = plan_bodies(options.seed, options.bodies, options.variants)?;
-    let library = Library::load(&options.clips, &library_options())?;
+    let mut import = library_options();
+    import.import.repair_pops = options.repair_pops;
+    let library = Library::load(&options.clips, &import)?;
     if library.clips.is_empty() {
         return Err(SynthError::InvalidOption(format!(
             "no clip could be imported from {}",
@@ -655,6 +677,17 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         soft: options.soft,
         mirror: options.mirror,
         pose_noise_degrees: options.pose_noise_degrees,
+        repair_pops_degrees: options.repair_pops,
+        pops: library
+            .clips
+            .iter()
+            .flat_map(|c| {
+                c.report
+                    .pops
+                    .iter()
+                    .map(|p| format!("{}: {}", c.source, p.describe(c.fps())))
+            })
+            .collect(),
         faces: options.faces,
         fps: CANONICAL_FPS,
         bodies: plans

@@ -69,6 +69,11 @@ pub struct Args {
     /// held-out sequences are never perturbed). 0: the clips as captured.
     #[arg(long, default_value_t = 0.0)]
     pub pose_noise: f64,
+    /// Mend the clips' joints that turn away for one frame and back (capture glitches) by
+    /// more than this many degrees, before any body is driven; without it the clips are
+    /// kept as captured and their pops (over 60 degrees) are only listed.
+    #[arg(long, value_name = "DEGREES")]
+    pub repair_pops: Option<f64>,
 }
 
 /// Runs `trj synth`.
@@ -91,6 +96,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         rigged: args.rigged.clone(),
         mirror: args.mirror,
         pose_noise_degrees: args.pose_noise,
+        repair_pops: args.repair_pops,
         soft: SoftParams {
             soft_hz: args.soft_hz,
             firm_hz: args.firm_hz,
@@ -138,6 +144,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         );
         for f in &manifest.failures {
             println!("  {f}");
+        }
+        let fate = if manifest.repair_pops_degrees.is_some() {
+            "mended"
+        } else {
+            "kept as captured (--repair-pops mends them)"
+        };
+        for p in &manifest.pops {
+            println!("  pop, {fate}: {p}");
         }
     }
     if args.preview || args.preview_only {
