@@ -598,3 +598,178 @@ fn mending_the_pops_changes_only_the_glitched_frames_on() {
     assert_eq!(glitched, 1);
     let _ = std::fs::remove_dir_all(root);
 }
+
+/// The world a mesh sequence made elsewhere lives in: OBJ frames of `seq`'s body moving
+/// with its root, and the BVH of `motion`, written to `dir`.
+fn write_mesh_sequence(dir: &Path, b: &Body, seq: &Sequence, motion: &Motion) {
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for t in 0..seq.frames() {
+        let mesh = trj::mesh::TriMesh {
+            positions: seq.world_positions(t),
+            triangles: b.mesh.triangles.clone(),
+        };
+        // Unpadded numbers: the order must be by value (f2 before f10).
+        std::fs::write(frames.join(format!("f{t}.obj")), mesh.to_obj()).unwrap();
+    }
+    std::fs::write(dir.join("rest.obj"), b.mesh.to_obj()).unwrap();
+    std::fs::write(
+        dir.join("motion.bvh"),
+        trj::motion::export::to_bvh_string(motion),
+    )
+    .unwrap();
+}
+
+/// Each frame's vertices less their mean: what the metrics compare.
+fn centred(seq: &Sequence, t: usize) -> Vec<DVec3> {
+    let x = seq.frame_positions_f64(t);
+    let c = x.iter().copied().sum::<DVec3>() / x.len() as f64;
+    x.iter().map(|p| *p - c).collect()
+}
+
+#[test]
+fn a_mesh_sequence_made_elsewhere_is_brought_in_place_like_the_generated_ones() {
+    // A generated body's world frames and its motion, as another tool would hand them over;
+    // brought back in place through the motion's own root they are the ground truth again
+    // (up to a translation per frame, which the metrics remove: the body's pelvis is not
+    // the motion's).
+    let b = body(17, Variant::Human);
+    let motion = procedural(40);
+    let seq = Sequence::simulate(
+        &b,
+        &motion,
+        ids(),
+        &SequenceOptions {
+            soft_tissue: false,
+            ..SequenceOptions::default()
+        },
+    )
+    .unwrap();
+    let frames: Vec<Vec<DVec3>> = (0..seq.frames()).map(|t| seq.world_positions(t)).collect();
+    // The motion may run on past the last mesh frame.
+    let longer = procedural(50);
+    let made = Sequence::from_mesh_frames(&b.mesh, &frames, &longer, ids()).unwrap();
+    assert_eq!(made.frames(), seq.frames());
+    assert_eq!(made.faces, seq.faces);
+    assert_eq!(made.rest_positions, seq.rest_positions);
+    assert_eq!(made.joint_rotations, seq.joint_rotations);
+    assert_eq!(made.pose_features, seq.pose_features);
+    for t in 0..seq.frames() {
+        for (p, q) in centred(&made, t).iter().zip(centred(&seq, t)) {
+            assert!(p.distance(q) < 1e-5, "frame {t}: {p} against {q}");
+        }
+        // In place, the stick figure's pelvis stays at its rest position.
+        let pelvis = made.frame_joints(t)[0];
+        let rest = motion.skeleton().rest_root();
+        assert!(
+            DVec3::new(pelvis[0] as f64, pelvis[1] as f64, pelvis[2] as f64).distance(rest) < 1e-5
+        );
+    }
+    // Bad input is refused with the reason.
+    let err = |frames: &[Vec<DVec3>], motion: &Motion| match Sequence::from_mesh_frames(
+        &b.mesh,
+        frames,
+        motion,
+        ids(),
+    ) {
+        Err(SynthError::InvalidOption(m)) => m,
+        other => panic!("{other:?}"),
+    };
+    assert!(err(&frames, &procedural(30)).contains("the motion has 30 frames"));
+    let mut short = frames.clone();
+    short[3].pop();
+    assert!(err(&short, &motion).contains("mesh frame 3 has"));
+    let mut nan = frames.clone();
+    nan[5][0].x = f64::NAN;
+    assert!(err(&nan, &motion).contains("mesh frame 5"));
+    assert!(err(&[], &motion).contains("at least one frame"));
+}
+
+#[test]
+fn trj_sequence_and_eval_measure_a_mesh_sequence_from_files() {
+    let dir = temp_dir("mesh_sequence");
+    let b = body(18, Variant::Human);
+    let motion = procedural(36);
+    let seq = Sequence::simulate(&b, &motion, ids(), &SequenceOptions::default()).unwrap();
+    write_mesh_sequence(&dir, &b, &seq, &motion);
+    let trj = || std::process::Command::new(env!("CARGO_BIN_EXE_trj"));
+    let out = trj()
+        .arg("sequence")
+        .arg("--rest")
+        .arg(dir.join("rest.obj"))
+        .arg("--frames")
+        .arg(dir.join("frames"))
+        .arg("--motion")
+        .arg(dir.join("motion.bvh"))
+        .args(["--category", "walk", "--out"])
+        .arg(dir.join("made.safetensors"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("36 frames of"), "{text}");
+    let made = Sequence::load(&dir.join("made.safetensors")).unwrap();
+    assert_eq!(made.ids.category, "walk");
+    assert_eq!(made.frames(), 36);
+    // Through OBJ text and a BVH round trip (rotations as Euler angles in text).
+    for t in 0..seq.frames() {
+        for (p, q) in centred(&made, t).iter().zip(centred(&seq, t)) {
+            assert!(p.distance(q) < 1e-4, "frame {t}: {p} against {q}");
+        }
+    }
+
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/trj.safetensors");
+    let out = trj()
+        .arg("eval")
+        .arg("--sequences")
+        .arg(dir.join("made.safetensors"))
+        .arg("--models")
+        .arg(format!("TRJ={}", weights.display()))
+        .args(["--no-rest", "--drift-frames", "64", "--out"])
+        .arg(dir.join("eval"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = std::fs::read_to_string(dir.join("eval/eval_sequences.md")).unwrap();
+    assert!(md.starts_with("# Evaluation on sequence files"), "{md}");
+    let v2v: f64 = md
+        .lines()
+        .skip_while(|l| !l.starts_with("## v2v"))
+        .find(|l| l.starts_with("| walk |"))
+        .and_then(|l| l.split('|').nth(2))
+        .and_then(|c| c.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no walk row in\n{md}"));
+    println!("v2v {v2v} cm");
+    // A walk on a body like the training ones: the shipped weights are near their test score.
+    assert!(v2v < 3.0, "v2v {v2v} cm");
+
+    // Frames of another mesh are refused, naming the file.
+    let other = body(19, Variant::Human);
+    std::fs::write(dir.join("frames/f7.obj"), other.mesh.to_obj()).unwrap();
+    let out = trj()
+        .arg("sequence")
+        .arg("--rest")
+        .arg(dir.join("rest.obj"))
+        .arg("--frames")
+        .arg(dir.join("frames"))
+        .arg("--motion")
+        .arg(dir.join("motion.bvh"))
+        .arg("--out")
+        .arg(dir.join("bad.safetensors"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("f7.obj"), "{err}");
+    assert!(!dir.join("bad.safetensors").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -283,6 +283,98 @@ impl Sequence {
         })
     }
 
+    /// A mesh sequence made elsewhere (a skinned export, a capture, another tool) as ground
+    /// truth: `rest` in its rest pose facing +Z (the stick figure's T-pose), `frames` its
+    /// vertices per frame in the world of `motion`, which moves it frame for frame at the
+    /// motion's rate (extra motion frames past the last mesh frame are left out). The frames
+    /// are brought in place with the motion's own root, `p = q0^-1 (x - root) + rest_root`,
+    /// so the networks see them as they see the generated bodies. Shape parameters are
+    /// unknown: the average body's at the rest mesh's height, as for a rigged character.
+    pub fn from_mesh_frames(
+        rest: &TriMesh,
+        frames: &[Vec<DVec3>],
+        motion: &Motion,
+        ids: SequenceIds,
+    ) -> Result<Sequence, SynthError> {
+        let n = rest.positions.len();
+        let bad = |what: String| Err(SynthError::InvalidOption(what));
+        if frames.is_empty() {
+            return bad("a mesh sequence needs at least one frame".into());
+        }
+        if motion.len() < frames.len() {
+            return bad(format!(
+                "the motion has {} frames at {} fps for {} mesh frames: a frame rate or a \
+                 range that does not match",
+                motion.len(),
+                motion.fps(),
+                frames.len()
+            ));
+        }
+        rest.validate()
+            .map_err(|e| SynthError::InvalidOption(format!("the rest mesh: {e}")))?;
+        let finite = |p: &DVec3| p.is_finite();
+        for (t, f) in frames.iter().enumerate() {
+            if f.len() != n {
+                return bad(format!(
+                    "mesh frame {t} has {} vertices where the rest mesh has {n}",
+                    f.len()
+                ));
+            }
+            if !f.iter().all(finite) {
+                return bad(format!(
+                    "mesh frame {t} has a vertex that is not a finite number"
+                ));
+            }
+        }
+        let motion = motion.trim_frames(0, frames.len())?;
+        let skeleton = motion.skeleton();
+        let rest_root = skeleton.rest_root();
+        let t_count = frames.len();
+        let mut positions = Vec::with_capacity(t_count * n);
+        let mut joint_positions = Vec::with_capacity(t_count * JOINT_COUNT);
+        let mut joint_rotations = Vec::with_capacity(t_count * JOINT_COUNT);
+        let mut root_translation = Vec::with_capacity(t_count);
+        let mut root_orientation = Vec::with_capacity(t_count);
+        for (f, x) in motion.frames().iter().zip(frames) {
+            let q0 = f.rotations[0];
+            let unturn = q0.inverse();
+            positions.extend(x.iter().map(|&xi| f3(rest_root + unturn * (xi - f.root))));
+            let pose = skeleton.forward_kinematics(f);
+            for j in 0..JOINT_COUNT {
+                joint_positions.push(f3(rest_root + unturn * (pose.positions[j] - f.root)));
+                joint_rotations.push(q4(f.rotations[j]));
+            }
+            root_translation.push(f3(f.root));
+            root_orientation.push(q4(q0));
+        }
+        let (lo, hi) = crate::mesh::bounds(&rest.positions)
+            .ok_or_else(|| SynthError::InvalidOption("the rest mesh has no vertex".into()))?;
+        let height = hi.y - lo.y;
+        let beta = Beta {
+            height,
+            ..Beta::default()
+        };
+        Ok(Sequence {
+            ids,
+            variant: "mesh".to_string(),
+            fps: motion.fps(),
+            height,
+            rest_positions: rest.positions.iter().map(|&p| f3(p)).collect(),
+            faces: rest.triangles.clone(),
+            positions,
+            joint_positions,
+            rest_joints: skeleton.rest_positions().iter().map(|&p| f3(p)).collect(),
+            joint_rotations,
+            pose_features: features::motion_features(&motion, RotationEncoding::Euler),
+            root_translation,
+            root_orientation,
+            rest_root: f3(rest_root),
+            beta: beta.to_array().map(|b| b as f32),
+            beta_normalized: beta.normalized().map(|b| b as f32),
+            max_soft_offset: 0.0,
+        })
+    }
+
     /// Number of frames `T`.
     pub fn frames(&self) -> usize {
         self.root_translation.len()

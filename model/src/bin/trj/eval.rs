@@ -11,7 +11,8 @@ use trj::eval::{
     Metrics, REGIONS, Rollout, drift_sequence, metrics, region_v2v, rollout, vertex_regions,
 };
 use trj::model::{ModelKind, TrjModel};
-use trj::synth::{Dataset, Split};
+use trj::synth::dataset::SequenceEntry;
+use trj::synth::{Dataset, Sequence, Split};
 use trj::train::{Sample, pose_tensor};
 
 /// Arguments of `trj eval`.
@@ -52,19 +53,67 @@ pub struct Args {
     /// vertex goes with its nearest rest joint), one table per model.
     #[arg(long)]
     pub regions: bool,
+    /// Measure these ground-truth sequence files instead of a dataset's split: mesh sequences
+    /// made elsewhere (`trj sequence`) or any file in the dataset's format. The table is
+    /// `eval_sequences.md`, by the category each file names.
+    #[arg(long, num_args = 1.., conflicts_with_all = ["data", "split"])]
+    pub sequences: Vec<PathBuf>,
+}
+
+/// Where the measured sequences come from.
+enum Source {
+    /// A dataset's split.
+    Split(Box<Dataset>, Vec<SequenceEntry>),
+    /// Sequence files given one by one.
+    Files(Vec<PathBuf>),
+}
+
+impl Source {
+    fn len(&self) -> usize {
+        match self {
+            Source::Split(_, entries) => entries.len(),
+            Source::Files(files) => files.len(),
+        }
+    }
+
+    fn truncate(&mut self, n: usize) {
+        match self {
+            Source::Split(_, entries) => entries.truncate(n),
+            Source::Files(files) => files.truncate(n),
+        }
+    }
+
+    fn load(&self, i: usize) -> anyhow::Result<Sequence> {
+        Ok(match self {
+            Source::Split(dataset, entries) => dataset.load(&entries[i])?,
+            Source::Files(files) => Sequence::load(&files[i])?,
+        })
+    }
 }
 
 /// Runs `trj eval`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
-    let dataset =
-        Dataset::open(&args.data).with_context(|| format!("opening {}", args.data.display()))?;
-    let split = Split::from_name(&args.split).with_context(|| {
-        format!(
-            "unknown split {:?} (test, test_variant, test_rigged or train)",
-            args.split
+    let (label, mut source) = if args.sequences.is_empty() {
+        let dataset = Dataset::open(&args.data)
+            .with_context(|| format!("opening {}", args.data.display()))?;
+        let split = Split::from_name(&args.split).with_context(|| {
+            format!(
+                "unknown split {:?} (test, test_variant, test_rigged or train)",
+                args.split
+            )
+        })?;
+        let entries = dataset.sequences(split).cloned().collect();
+        (
+            args.split.clone(),
+            Source::Split(Box::new(dataset), entries),
         )
-    })?;
+    } else {
+        (
+            "sequences".to_string(),
+            Source::Files(args.sequences.clone()),
+        )
+    };
     let mut models = Vec::new();
     for spec in &args.models {
         let (name, path) = spec
@@ -84,19 +133,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             Err(e) => eprintln!("skipping {name}: {e}"),
         }
     }
-    let mut entries: Vec<_> = dataset.sequences(split).cloned().collect();
     if let Some(n) = args.max_sequences {
-        entries.truncate(n);
+        source.truncate(n);
     }
-    anyhow::ensure!(!entries.is_empty(), "no sequences in split {}", args.split);
+    anyhow::ensure!(source.len() > 0, "no sequences in split {label}");
     // Per model (and the rest pose last), per category: the metrics of each sequence.
     let columns_n = models.len() + usize::from(!args.no_rest);
     let mut table: Vec<BTreeMap<String, Vec<Metrics>>> = vec![BTreeMap::new(); columns_n];
     let mut drift: Vec<f64> = vec![f64::NAN; models.len()];
     type RegionTable = BTreeMap<String, Vec<[f64; REGIONS.len()]>>;
     let mut by_region: Vec<RegionTable> = vec![BTreeMap::new(); models.len()];
-    for (n, entry) in entries.iter().enumerate() {
-        let seq = dataset.load(entry)?;
+    for n in 0..source.len() {
+        let seq = source.load(n)?;
         let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
         let regions = args
             .regions
@@ -188,7 +236,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ("GT folded faces/frame", |m| m.gt_folded_faces),
     ];
     let mut md = String::new();
-    writeln!(md, "# Evaluation on split `{}`\n", args.split)?;
+    if args.sequences.is_empty() {
+        writeln!(md, "# Evaluation on split `{label}`\n")?;
+    } else {
+        writeln!(md, "# Evaluation on sequence files\n")?;
+    }
     writeln!(
         md,
         "Produced by `{}`.\n",
@@ -234,7 +286,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for (m, name) in names.iter().take(models.len()).enumerate() {
         writeln!(md, "- {name}: {:.3}", drift[m])?;
     }
-    let md_path = args.out.join(format!("eval_{}.md", args.split));
+    let md_path = args.out.join(format!("eval_{label}.md"));
     std::fs::write(&md_path, md)?;
     for (title, f) in &columns[..4] {
         let values: Vec<Vec<f64>> = (0..names.len())
@@ -247,12 +299,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .collect();
         let slug: String = title.split(' ').next().unwrap_or("metric").to_lowercase();
         crate::plot::grouped_bars(
-            &format!("{title} per category ({})", args.split),
+            &format!("{title} per category ({label})"),
             title,
             &categories,
             &names,
             &values,
-            &args.out.join(format!("eval_{}_{slug}.png", args.split)),
+            &args.out.join(format!("eval_{label}_{slug}.png")),
         )?;
     }
     println!("wrote {} and charts", md_path.display());

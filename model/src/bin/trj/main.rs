@@ -8,6 +8,7 @@ mod peer;
 mod plot;
 mod proxy;
 mod scaling;
+mod sequence;
 mod simplify;
 mod synth;
 mod train;
@@ -40,6 +41,9 @@ enum Command {
     Train(train::Args),
     /// Measure trained models against ground truth on held-out bodies and clips.
     Eval(eval::Args),
+    /// Turn a mesh sequence made elsewhere (OBJ frames and their BVH) into a ground-truth
+    /// sequence file for `trj eval --sequences`.
+    Sequence(sequence::Args),
     /// Animate any mesh with a clip into a glTF with morph-target animation and a PNG strip.
     Bake(bake::Args),
     /// Decimate an OBJ to a face budget, keeping its texture coordinates.
@@ -62,6 +66,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => synth::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Sequence(args) => sequence::run(args),
         Command::Bake(args) => bake::run(args),
         Command::Simplify(args) => simplify::run(args),
         Command::Proxy(args) => proxy::run(args),
