@@ -4,7 +4,7 @@
 
 use crate::mesh::Surface;
 use crate::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
-use crate::motion::RootTransform;
+use crate::motion::{RestPose, RootTransform};
 use crate::proxy::Proxy;
 use candle_core::Tensor;
 use glam::DVec3;
@@ -19,6 +19,7 @@ pub struct Animator {
     tensors: CharacterTensors,
     state: WindowState,
     rest_centroid: DVec3,
+    rest_pose: RestPose,
     full: Option<Box<FullSurface>>,
 }
 
@@ -31,7 +32,10 @@ struct FullSurface {
 
 impl Animator {
     /// Prepares a surface (operators, factorisation, features): the expensive step, done once.
+    /// The pose the mesh was modelled in is measured from its arms ([`RestPose::estimate`]);
+    /// [`set_rest_pose`](Self::set_rest_pose) overrides it.
     pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
+        let rest_pose = RestPose::estimate(&surface.positions);
         let geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
         let tensors = model.character(&geometry)?;
         let state = model.start_state(&geometry)?;
@@ -42,6 +46,7 @@ impl Animator {
             tensors,
             state,
             rest_centroid,
+            rest_pose,
             full: None,
         })
     }
@@ -93,9 +98,24 @@ impl Animator {
         self.model.config.pose_dim
     }
 
-    /// `M_t` of one motion frame, in the encoding these weights were trained with.
+    /// `M_t` of one motion frame, in the encoding these weights were trained with, the frame
+    /// first rewritten for the mesh's rest pose ([`RestPose::retarget`]).
     pub fn pose_features(&self, frame: &crate::motion::Frame) -> Vec<f32> {
-        self.model.config.pose_features(frame)
+        self.model
+            .config
+            .pose_features(&self.rest_pose.retarget(frame))
+    }
+
+    /// The pose the mesh is taken to be modelled in (measured when prepared, or set).
+    pub fn rest_pose(&self) -> &RestPose {
+        &self.rest_pose
+    }
+
+    /// Takes the mesh to be modelled in `rest_pose` from now on ([`RestPose::T_POSE`]: pass
+    /// the motion unchanged). Only the pose features change, so a window already computed
+    /// keeps the pose it was computed with.
+    pub fn set_rest_pose(&mut self, rest_pose: RestPose) {
+        self.rest_pose = rest_pose;
     }
 
     /// Forgets the residual state (a new sequence or a motion switch starts from the pose

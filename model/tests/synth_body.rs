@@ -1,6 +1,6 @@
 //! Generated bodies: clean closed surfaces for many seeds, the requested size and height,
 //! their own topology each, typed errors for bad parameters; and the checks themselves
-//! catch broken meshes.
+//! catch broken meshes. The rest pose a body is modelled in is measured from its arms.
 
 use glam::DVec3;
 use trj::mesh::{TriMesh, shapes};
@@ -234,5 +234,76 @@ fn torus(nu: u32, nv: u32, big: f64, small: f64) -> TriMesh {
     TriMesh {
         positions,
         triangles,
+    }
+}
+
+#[test]
+fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
+    use glam::DQuat;
+    use trj::mesh::{PrepareOptions, Surface};
+    use trj::motion::skeleton::Joint;
+    use trj::motion::{Frame, RestPose, Skeleton};
+    // Bodies skinned by their own rigs into A-poses, then prepared as the engine prepares a
+    // mesh (scaled to the canonical height, feet on the ground).
+    for seed in [3, 8, 21] {
+        let body = Body::generate(&BodyOptions {
+            beta: sample_beta(seed, 0),
+            variant: Variant::Human,
+            faces: 1500,
+        })
+        .unwrap();
+        for degrees in [0.0f64, 30.0, 50.0] {
+            let mut frame = Frame::rest(&Skeleton::canonical());
+            let a = degrees.to_radians();
+            frame.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-a);
+            frame.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(a);
+            let pose = body.rig.pose(&frame, body.rig.rest_root());
+            let mesh = TriMesh {
+                positions: trj::synth::skin::linear_blend(
+                    &body.mesh.positions,
+                    &body.weights,
+                    &body.rig,
+                    &pose,
+                ),
+                triangles: body.mesh.triangles.clone(),
+            };
+            let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
+            let measured = RestPose::estimate(&surface.positions);
+            if degrees == 0.0 {
+                assert!(
+                    measured.is_t_pose(),
+                    "seed {seed}: {:?}",
+                    measured.arm_degrees()
+                );
+            }
+            for d in measured.arm_degrees() {
+                assert!((d - degrees).abs() < 4.0, "seed {seed}, {degrees}: {d}");
+            }
+        }
+    }
+    // What is not a human with its arms down keeps the T-pose: a duck, a cow, a fox. The
+    // artist's CesiumMan is modelled with its arms some 23 degrees down.
+    let assets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/avatars");
+    for (file, down) in [
+        ("bob.obj", None),
+        ("spot.obj", None),
+        ("Fox.glb", None),
+        ("CesiumMan.glb", Some(23.0)),
+    ] {
+        let imported = trj::mesh::load(assets.join(file)).unwrap();
+        let options = PrepareOptions {
+            convention: imported.convention,
+            ..PrepareOptions::default()
+        };
+        let surface = Surface::prepare(&imported.mesh, &options).unwrap();
+        let measured = RestPose::estimate(&surface.positions);
+        match down {
+            None => assert!(measured.is_t_pose(), "{file}: {:?}", measured.arm_degrees()),
+            Some(expected) => {
+                for d in measured.arm_degrees() {
+                    assert!((d - expected).abs() < 3.0, "{file}: {d}");
+                }
+            }
+        }
     }
 }

@@ -17,6 +17,7 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use trj::mesh::{AxisConvention, CANONICAL_HEIGHT, PrepareOptions};
+use trj::motion::RestPose;
 
 /// Makes the mesh (or every mesh of the glTF scene) on this entity follow a stick-figure
 /// motion: add it next to `Mesh3d`, or on a glTF scene root (`WorldAssetRoot`).
@@ -35,6 +36,11 @@ pub struct TemporalJacobianAnimator {
     pub axes: AxisConvention,
     /// Motion frames over which a switch of motion (or a seek) blends from the pose shown.
     pub blend_frames: f32,
+    /// The pose the mesh was modelled in. `None` measures it from the mesh's arms
+    /// ([`RestPose::estimate`]: an A-pose's arms are then turned so that the motion's
+    /// bones end where it puts them); `Some(RestPose::T_POSE)` passes the motion as it is.
+    #[reflect(ignore)]
+    pub rest_pose: Option<RestPose>,
 }
 
 impl TemporalJacobianAnimator {
@@ -46,6 +52,7 @@ impl TemporalJacobianAnimator {
             root_motion: RootMotion::Full,
             axes: AxisConvention::default(),
             blend_frames: 6.0,
+            rest_pose: None,
         }
     }
 }
@@ -80,6 +87,8 @@ pub struct AnimatorReady {
     pub surface_faces: usize,
     /// Time the preparation took on its worker.
     pub prepare_time: Duration,
+    /// The pose the mesh is taken to be modelled in (measured or as given).
+    pub rest_pose: RestPose,
 }
 
 /// Sent when a character stops for good; the rest of the app carries on.
@@ -375,6 +384,7 @@ pub(crate) fn prepare_characters(
                     },
                     face_budget: settings.face_budget,
                     targets: gathered.targets.into_iter().map(|t| t.space).collect(),
+                    rest_pose: animator.rest_pose,
                 });
                 runtime.phase = Phase::Preparing;
                 *status = AnimatorStatus::Preparing;
@@ -418,6 +428,7 @@ pub(crate) fn collect_results(
                     runtime.stats.surface_faces = character.surface_faces();
                     runtime.window = character.window() as u64;
                     runtime.stats.prepare_time = elapsed;
+                    let rest_pose = *character.rest_pose();
                     runtime.character = Some(character);
                     runtime.phase = Phase::Ready;
                     *status = AnimatorStatus::Ready;
@@ -427,6 +438,7 @@ pub(crate) fn collect_results(
                         faces: runtime.stats.faces,
                         surface_faces: runtime.stats.surface_faces,
                         prepare_time: elapsed,
+                        rest_pose,
                     });
                 }
                 Err(reason) => runtime.fail(

@@ -15,7 +15,7 @@ use trj::geometry::vertex_normals;
 use trj::inference::Animator;
 use trj::mesh::{PrepareOptions, Surface, TriMesh};
 use trj::model::TrjModel;
-use trj::motion::RootTransform;
+use trj::motion::{RestPose, RootTransform};
 
 /// One deformed frame of a character, in the local space of each of its meshes,
 /// concatenated in target order.
@@ -49,10 +49,14 @@ impl Character {
         options: &PrepareOptions,
         face_budget: usize,
         targets: Vec<TargetSpace>,
+        rest_pose: Option<RestPose>,
     ) -> Result<Self, String> {
         let surface = Surface::prepare(mesh, options).map_err(|e| e.to_string())?;
-        let animator =
+        let mut animator =
             Animator::with_face_budget(model, surface, face_budget).map_err(|e| e.to_string())?;
+        if let Some(pose) = rest_pose {
+            animator.set_rest_pose(pose);
+        }
         let normal_maps = targets
             .iter()
             .map(|t| t.root_to_local.matrix3.inverse().transpose())
@@ -67,6 +71,11 @@ impl Character {
     /// Faces of the surface the model sees (the proxy's, above the face budget).
     pub fn faces(&self) -> usize {
         self.animator.geometry().face_count()
+    }
+
+    /// The pose the mesh is taken to be modelled in.
+    pub fn rest_pose(&self) -> &RestPose {
+        self.animator.rest_pose()
     }
 
     /// Faces of the character's whole welded surface.
@@ -153,6 +162,7 @@ pub(crate) enum Job {
         options: PrepareOptions,
         face_budget: usize,
         targets: Vec<TargetSpace>,
+        rest_pose: Option<RestPose>,
     },
     Window {
         id: u64,
@@ -201,9 +211,10 @@ fn run(job: Job) -> Outcome {
             options,
             face_budget,
             targets,
+            rest_pose,
         } => {
             let result = catch_unwind(AssertUnwindSafe(|| {
-                Character::prepare(model, &mesh, &options, face_budget, targets)
+                Character::prepare(model, &mesh, &options, face_budget, targets, rest_pose)
             }))
             .unwrap_or_else(|p| Err(panic_message(p)))
             .map(Box::new);
@@ -313,6 +324,7 @@ mod tests {
             options: PrepareOptions::default(),
             face_budget: 5_000,
             targets,
+            rest_pose: None,
         };
         let space = |range| TargetSpace {
             range,

@@ -125,3 +125,100 @@ fn a_real_character_animates_through_the_inference_api() {
     assert_eq!(buffer.len(), imported.mesh.positions.len());
     assert!(buffer.iter().all(|p| p.is_finite()));
 }
+
+/// Mean distance in cm between the animator's frames and the ground truth, each frame
+/// centred (the animator places its output at the rest centroid).
+fn centred_v2v_cm(animator: &Animator, seq: &Sequence, frames: &[Vec<glam::DVec3>]) -> f64 {
+    let centre = |x: &[glam::DVec3]| x.iter().copied().sum::<glam::DVec3>() / x.len() as f64;
+    let mut sum = 0.0;
+    for (t, pred) in frames.iter().enumerate() {
+        let gt = animator.surface().gather(&seq.frame_positions_f64(t));
+        let (cp, cg) = (centre(pred), centre(&gt));
+        sum += pred
+            .iter()
+            .zip(&gt)
+            .map(|(p, g)| (*p - cp).distance(*g - cg))
+            .sum::<f64>()
+            / gt.len() as f64;
+    }
+    100.0 * sum / frames.len() as f64
+}
+
+#[test]
+fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
+    use glam::DQuat;
+    use trj::motion::skeleton::Joint;
+    use trj::motion::{Frame, RestPose, Skeleton};
+    let (model, _) = shipped("trj.safetensors");
+    let model = Arc::new(model);
+    let body = Body::generate(&BodyOptions {
+        beta: sample_beta(4243, 0),
+        variant: Variant::Human,
+        faces: 1500,
+    })
+    .unwrap();
+    // The same body modelled with its arms 45 degrees down, skinned by its own rig.
+    let mut a_pose = Frame::rest(&Skeleton::canonical());
+    let down = 45f64.to_radians();
+    a_pose.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-down);
+    a_pose.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(down);
+    let pose = body.rig.pose(&a_pose, body.rig.rest_root());
+    let modelled = mesh::TriMesh {
+        positions: trj::synth::skin::linear_blend(
+            &body.mesh.positions,
+            &body.weights,
+            &body.rig,
+            &pose,
+        ),
+        triangles: body.mesh.triangles.clone(),
+    };
+    let clip = root().join("assets/motions/jumping_jacks/cmu_jumping_jacks.bvh");
+    let motion = import_bvh_file(&clip, &ImportOptions::default())
+        .expect("shipped clip imports")
+        .motion;
+    let motion = motion.trim_frames(0, motion.len().min(96)).unwrap();
+    let ids = SequenceIds {
+        body: "a_pose".into(),
+        clip: "jumping_jacks".into(),
+        category: "jumping_jacks".into(),
+        split: "test".into(),
+    };
+    // The ground truth of the T-posed body: the same skin, so the same poses.
+    let seq = Sequence::simulate(&body, &motion, ids, &SequenceOptions::default()).unwrap();
+    let run = |rest_pose: Option<RestPose>| {
+        let options = PrepareOptions {
+            height: None,
+            ..PrepareOptions::default()
+        };
+        let surface = Surface::prepare(&modelled, &options).unwrap();
+        let mut animator = Animator::new(model.clone(), surface).unwrap();
+        if let Some(p) = rest_pose {
+            animator.set_rest_pose(p);
+        }
+        let poses: Vec<Vec<f32>> = motion
+            .frames()
+            .iter()
+            .map(|f| animator.pose_features(f))
+            .collect();
+        let mut frames = Vec::new();
+        for chunk in poses.chunks(animator.window()) {
+            frames.extend(animator.next_window(chunk).unwrap());
+        }
+        let v2v = centred_v2v_cm(&animator, &seq, &frames);
+        (v2v, *animator.rest_pose())
+    };
+    let (measured, rest_pose) = run(None);
+    let (as_t_pose, _) = run(Some(RestPose::T_POSE));
+    eprintln!(
+        "A-posed body, jumping jacks: {measured:.2} cm from the measured rest pose (arms {:?} \
+         degrees down), {as_t_pose:.2} cm taken as the T-pose",
+        rest_pose.arm_degrees()
+    );
+    for d in rest_pose.arm_degrees() {
+        assert!((d - 45.0).abs() < 4.0, "arm measured {d} degrees down");
+    }
+    assert!(
+        measured < 0.7 * as_t_pose,
+        "{measured:.2} cm against {as_t_pose:.2} taken as the T-pose"
+    );
+}

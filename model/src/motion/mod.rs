@@ -9,7 +9,9 @@
 //! - [`bvh`]: a robust BVH reader and writer;
 //! - [`retarget`]: mapping BVH skeletons of the known families onto the stick figure;
 //! - [`export`]: writing a [`Motion`] as BVH on the 22-joint skeleton (opens in Blender);
-//! - [`library`]: a folder of clips sorted into categories by subfolder.
+//! - [`library`]: a folder of clips sorted into categories by subfolder;
+//! - [`rest_pose`]: the pose a mesh was modelled in (an A-pose, say), measured without a
+//!   rig, and frames rewritten for it.
 //!
 //! Everything is `f64` (glam's `DQuat`/`DVec3`): imports chain many rotations, and double
 //! precision keeps export-then-import exact. Convert to `f32` at the network boundary.
@@ -19,6 +21,7 @@ pub mod clip;
 pub mod export;
 pub mod features;
 pub mod library;
+pub mod rest_pose;
 pub mod retarget;
 pub mod skeleton;
 
@@ -26,6 +29,7 @@ pub use bvh::{Bvh, BvhError, BvhLimits};
 pub use clip::{CANONICAL_FPS, Frame, LoopInfo, LoopOptions, Motion, Pop};
 pub use features::{RootTransform, RotationEncoding};
 pub use library::{Clip, Library, LibraryOptions};
+pub use rest_pose::RestPose;
 pub use retarget::{Family, ImportError, ImportOptions, ImportReport, Imported};
 pub use skeleton::{JOINT_COUNT, JOINT_NAMES, Joint, PARENTS, Pose, Skeleton};
 
@@ -65,4 +69,7 @@ pub enum MotionError {
     /// The clip does not allow a seamless loop.
     #[error("cannot loop this clip: {0}")]
     NoLoop(String),
+    /// A rest pose that cannot be: a non-finite rotation or an arm out of range.
+    #[error("invalid rest pose: {0}")]
+    InvalidRestPose(String),
 }

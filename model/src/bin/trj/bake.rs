@@ -9,9 +9,9 @@ use std::sync::Arc;
 use trj::inference::Animator;
 use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
 use trj::model::TrjModel;
-use trj::motion::ImportOptions;
 use trj::motion::features::root_transform;
 use trj::motion::retarget::import_bvh_file;
+use trj::motion::{ImportOptions, RestPose};
 use trj::synth::preview::{View, mesh_strip, save_png};
 
 /// Arguments of `trj bake`.
@@ -47,6 +47,24 @@ pub struct Args {
     /// Apply the clip's root motion (travel and turns), not just the body's pose.
     #[arg(long)]
     pub root_motion: bool,
+    /// The pose the mesh was modelled in: `auto` measures its arms, `t` takes the T-pose
+    /// (the motion as it is), a number an A-pose with the arms that many degrees down.
+    #[arg(long, default_value = "auto")]
+    pub rest_pose: String,
+}
+
+/// The rest pose `--rest-pose` names; `None` for `auto`.
+fn rest_pose_choice(text: &str) -> anyhow::Result<Option<RestPose>> {
+    Ok(match text {
+        "auto" => None,
+        "t" | "T" => Some(RestPose::T_POSE),
+        degrees => {
+            let d: f64 = degrees.parse().with_context(|| {
+                format!("--rest-pose takes auto, t or a number of degrees, not {degrees:?}")
+            })?;
+            Some(RestPose::arms_down(d)?)
+        }
+    })
 }
 
 /// Runs `trj bake`.
@@ -71,7 +89,22 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         .motion;
     let count = args.frames.unwrap_or(motion.len()).min(motion.len());
     anyhow::ensure!(count > 0, "the clip has no frames");
+    let rest_pose = rest_pose_choice(&args.rest_pose)?;
     let mut animator = Animator::new(Arc::new(model), surface)?;
+    if let Some(pose) = rest_pose {
+        animator.set_rest_pose(pose);
+    }
+    let [left, right] = animator.rest_pose().arm_degrees();
+    let how = if rest_pose.is_some() {
+        "as given"
+    } else {
+        "measured"
+    };
+    if animator.rest_pose().is_t_pose() {
+        println!("rest pose: the T-pose ({how})");
+    } else {
+        println!("rest pose: arms {left:.0} and {right:.0} degrees down ({how})");
+    }
     let poses: Vec<Vec<f32>> = motion.frames()[..count]
         .iter()
         .map(|f| animator.pose_features(f))

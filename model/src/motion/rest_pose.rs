@@ -1,0 +1,291 @@
+//! The pose a character's mesh was modelled in, against the stick figure's T-pose.
+//!
+//! The networks were trained on bodies modelled in the T-pose: a frame's joint rotations
+//! say how far each bone turns *from the T-pose*. Many characters are modelled otherwise,
+//! most often in an A-pose with the arms some 45 degrees down, and given such a mesh the
+//! networks turn its arms from where they are, so jumping jacks raise them only halfway.
+//! [`RestPose::retarget`] rewrites a frame for a mesh in another rest pose: each bone's
+//! world rotation `G_j` becomes `G_j A_j^-1`, `A_j` the bone's world rotation in the mesh's
+//! rest pose, so the bone ends where the motion puts it. [`RestPose::estimate`] measures the
+//! arms of a mesh in the canonical frame, with no rig.
+
+use glam::{DQuat, DVec3};
+
+use super::MotionError;
+use super::clip::Frame;
+use super::skeleton::{JOINT_COUNT, Joint, PARENTS, Skeleton};
+
+/// Below this turn an estimated arm counts as the T-pose's: the estimate's own error on
+/// T-posed bodies is a few degrees, and retargeting by it would only add noise.
+pub const MIN_ARM_DEGREES: f64 = 8.0;
+
+/// A rest pose as each joint's world rotation from the T-pose (the identity for all of them
+/// is the T-pose itself).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RestPose {
+    world: [DQuat; JOINT_COUNT],
+}
+
+impl Default for RestPose {
+    fn default() -> Self {
+        Self::T_POSE
+    }
+}
+
+impl RestPose {
+    /// The stick figure's own rest pose: frames pass unchanged.
+    pub const T_POSE: Self = Self {
+        world: [DQuat::IDENTITY; JOINT_COUNT],
+    };
+
+    /// The rest pose of `frame`'s local rotations (its root orientation and position are
+    /// ignored: a rest pose says how the limbs are held, not where the body faces).
+    pub fn from_frame(frame: &Frame) -> Result<Self, MotionError> {
+        if frame.rotations.iter().any(|q| !q.is_finite()) {
+            return Err(MotionError::InvalidRestPose(
+                "a joint rotation is not finite".into(),
+            ));
+        }
+        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
+        for j in 1..JOINT_COUNT {
+            let parent = PARENTS[j].map_or(DQuat::IDENTITY, |p| world[p]);
+            world[j] = (parent * frame.rotations[j]).normalize();
+        }
+        Ok(Self { world })
+    }
+
+    /// The A-pose: both arms turned down from the horizontal by `degrees` at the shoulder,
+    /// in the body's frontal plane.
+    pub fn arms_down(degrees: f64) -> Result<Self, MotionError> {
+        if !(degrees.is_finite() && (-90.0..=90.0).contains(&degrees)) {
+            return Err(MotionError::InvalidRestPose(format!(
+                "an arm angle takes -90 to 90 degrees, not {degrees}"
+            )));
+        }
+        let a = degrees.to_radians();
+        Self::with_arms(
+            DVec3::new(a.cos(), -a.sin(), 0.0),
+            DVec3::new(-a.cos(), -a.sin(), 0.0),
+        )
+    }
+
+    /// The rest pose whose left and right arms point along `left` and `right` (body frame:
+    /// Y up, facing +Z, the left arm along +X in the T-pose), turned at the shoulder by the
+    /// shortest arc.
+    fn with_arms(left: DVec3, right: DVec3) -> Result<Self, MotionError> {
+        let mut frame = Frame::rest(&Skeleton::canonical());
+        for (joint, t_pose, d) in [
+            (Joint::LeftShoulder, DVec3::X, left),
+            (Joint::RightShoulder, DVec3::NEG_X, right),
+        ] {
+            let d = d.try_normalize().ok_or_else(|| {
+                MotionError::InvalidRestPose(format!("an arm direction {d} has no length"))
+            })?;
+            frame.rotations[joint as usize] = DQuat::from_rotation_arc(t_pose, d);
+        }
+        Self::from_frame(&frame)
+    }
+
+    /// Whether this is the T-pose (frames pass unchanged).
+    pub fn is_t_pose(&self) -> bool {
+        self.world
+            .iter()
+            .all(|q| q.angle_between(DQuat::IDENTITY) < 1e-12)
+    }
+
+    /// How far each arm hangs below the horizontal, degrees: `[left, right]`.
+    pub fn arm_degrees(&self) -> [f64; 2] {
+        [
+            (Joint::LeftShoulder, DVec3::X),
+            (Joint::RightShoulder, DVec3::NEG_X),
+        ]
+        .map(|(j, t_pose)| {
+            let d = self.world[j as usize] * t_pose;
+            // (+ 0.0: the T-pose's arms are at 0, not -0.)
+            (-d.y).atan2(d.x.hypot(d.z)).to_degrees() + 0.0
+        })
+    }
+
+    /// Joint `j`'s world rotation from the T-pose in this rest pose.
+    pub fn world_rotation(&self, joint: Joint) -> DQuat {
+        self.world[joint as usize]
+    }
+
+    /// `frame` rewritten for a mesh in this rest pose: every bone's world rotation is the
+    /// one `frame` gives it, taken from this pose instead of the T-pose. The root's
+    /// position and orientation are kept.
+    pub fn retarget(&self, frame: &Frame) -> Frame {
+        if self.is_t_pose() {
+            return *frame;
+        }
+        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
+        let mut out = *frame;
+        for j in 0..JOINT_COUNT {
+            let g = match PARENTS[j] {
+                None => frame.rotations[j],
+                Some(p) => (world[p] * frame.rotations[j]).normalize(),
+            };
+            world[j] = g;
+        }
+        // The rewritten world rotations, then back to local ones.
+        let rewritten: Vec<DQuat> = (0..JOINT_COUNT)
+            .map(|j| (world[j] * self.world[j].inverse()).normalize())
+            .collect();
+        for j in 0..JOINT_COUNT {
+            out.rotations[j] = match PARENTS[j] {
+                None => rewritten[j],
+                Some(p) => (rewritten[p].inverse() * rewritten[j]).normalize(),
+            };
+        }
+        out
+    }
+
+    /// Measures the arms of a character in the canonical frame (Y up, facing +Z, feet on
+    /// `y = 0`, centred; what [`Surface`](crate::mesh::Surface) prepares) and returns the
+    /// rest pose they are held in: the T-pose unless both arms are found, hanging between
+    /// [`MIN_ARM_DEGREES`] and 80 degrees down, within 20 degrees of each other. An arm is
+    /// the vertices further out than the stick figure's shoulder (scaled to the mesh), above
+    /// its hips; its direction runs from the inner quarter of them to the outer quarter, and
+    /// it must be long and thin. Anything else (a creature, a mesh with no arms, arms
+    /// already out) keeps the T-pose, so the motion passes unchanged.
+    pub fn estimate(positions: &[DVec3]) -> Self {
+        Self::estimate_arms(positions)
+            .and_then(|[l, r]| Self::with_arms(l, r).ok())
+            .unwrap_or(Self::T_POSE)
+    }
+
+    /// The two arm directions of [`estimate`](Self::estimate), if it finds arms held down.
+    fn estimate_arms(positions: &[DVec3]) -> Option<[DVec3; 2]> {
+        let (lo, hi) = crate::mesh::bounds(positions)?;
+        let height = hi.y - lo.y;
+        let skeleton = Skeleton::with_height(height).ok()?;
+        let rest = skeleton.rest_positions();
+        let margin = 0.04 * height;
+        let hips = rest[Joint::Pelvis as usize].y;
+        let mut arms = [DVec3::ZERO; 2];
+        for (arm, (joint, side)) in arms
+            .iter_mut()
+            .zip([(Joint::LeftShoulder, 1.0), (Joint::RightShoulder, -1.0)])
+        {
+            let shoulder = rest[joint as usize];
+            let mut out: Vec<DVec3> = positions
+                .iter()
+                .copied()
+                .filter(|p| side * p.x > side * shoulder.x + margin && p.y > hips)
+                .collect();
+            if out.len() < 20.max(positions.len() / 100) {
+                return None;
+            }
+            out.sort_by(|a, b| (side * a.x).total_cmp(&(side * b.x)));
+            let quarter = out.len() / 4;
+            let mean = |v: &[DVec3]| v.iter().copied().sum::<DVec3>() / v.len() as f64;
+            let inner = mean(&out[..quarter]);
+            let d = mean(&out[out.len() - quarter..]) - inner;
+            let length = d.length();
+            if length < 0.12 * height {
+                return None;
+            }
+            let axis = d / length;
+            let spread = (out
+                .iter()
+                .map(|p| (*p - inner).reject_from_normalized(axis).length_squared())
+                .sum::<f64>()
+                / out.len() as f64)
+                .sqrt();
+            let down = (-axis.y).atan2(axis.x.abs()).to_degrees();
+            let forward = axis.z.atan2(axis.x.abs()).to_degrees();
+            if spread > 0.3 * length || !(-20.0..=80.0).contains(&down) || forward.abs() > 60.0 {
+                return None;
+            }
+            *arm = axis;
+        }
+        let turn = |d: DVec3, t_pose: DVec3| d.angle_between(t_pose).to_degrees();
+        let [l, r] = [turn(arms[0], DVec3::X), turn(arms[1], DVec3::NEG_X)];
+        let down = |d: DVec3| (-d.y).atan2(d.x.abs()).to_degrees();
+        let held_down = down(arms[0]).min(down(arms[1])) >= MIN_ARM_DEGREES;
+        (held_down && l.max(r) <= 80.0 && (l - r).abs() <= 20.0).then_some(arms)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// World rotations of a frame's joints (the root's included).
+    fn world(frame: &Frame) -> [DQuat; JOINT_COUNT] {
+        let mut w = [DQuat::IDENTITY; JOINT_COUNT];
+        for j in 0..JOINT_COUNT {
+            w[j] = PARENTS[j].map_or(DQuat::IDENTITY, |p| w[p]) * frame.rotations[j];
+        }
+        w
+    }
+
+    fn busy_frame() -> Frame {
+        let mut f = Frame::rest(&Skeleton::canonical());
+        for (j, q) in f.rotations.iter_mut().enumerate() {
+            let a = 0.3 + 0.17 * j as f64;
+            *q = DQuat::from_euler(glam::EulerRot::ZYX, a, -0.5 * a, 0.2 * a.sin());
+        }
+        f.root = DVec3::new(0.3, 0.9, -1.2);
+        f
+    }
+
+    #[test]
+    fn a_retargeted_frame_puts_every_bone_where_the_motion_does() {
+        let frame = busy_frame();
+        let rest = RestPose::arms_down(40.0).unwrap();
+        let out = rest.retarget(&frame);
+        assert_eq!(out.root, frame.root);
+        let (g, w) = (world(&frame), world(&out));
+        for j in 0..JOINT_COUNT {
+            // Turned from the mesh's rest, each bone ends as the motion turns it from the
+            // T-pose.
+            let e = (w[j] * rest.world[j]).angle_between(g[j]);
+            assert!(e < 1e-7, "joint {j}: {e}");
+        }
+        // Only the arms are held otherwise, so only they change.
+        let arm = |j: usize| {
+            [
+                Joint::LeftShoulder,
+                Joint::RightShoulder,
+                Joint::LeftElbow,
+                Joint::RightElbow,
+                Joint::LeftWrist,
+                Joint::RightWrist,
+            ]
+            .iter()
+            .any(|a| *a as usize == j)
+        };
+        for j in (0..JOINT_COUNT).filter(|&j| !arm(j)) {
+            assert!(out.rotations[j].angle_between(frame.rotations[j]) < 1e-7);
+        }
+        assert_eq!(RestPose::T_POSE.retarget(&frame), frame);
+    }
+
+    #[test]
+    fn arms_down_says_its_angle_and_refuses_nonsense() {
+        let p = RestPose::arms_down(35.0).unwrap();
+        for d in p.arm_degrees() {
+            assert!((d - 35.0).abs() < 1e-9, "{d}");
+        }
+        assert!(!p.is_t_pose());
+        assert!(RestPose::arms_down(0.0).unwrap().is_t_pose());
+        assert!(RestPose::default().is_t_pose());
+        for bad in [f64::NAN, 91.0, -120.0] {
+            assert!(matches!(
+                RestPose::arms_down(bad),
+                Err(MotionError::InvalidRestPose(_))
+            ));
+        }
+        let mut f = Frame::rest(&Skeleton::canonical());
+        f.rotations[3] = DQuat::from_xyzw(f64::NAN, 0.0, 0.0, 1.0);
+        assert!(RestPose::from_frame(&f).is_err());
+    }
+
+    #[test]
+    fn a_mesh_without_arms_keeps_the_t_pose() {
+        let ball = crate::mesh::shapes::icosphere(3, 0.8);
+        assert!(RestPose::estimate(&ball.positions).is_t_pose());
+        assert!(RestPose::estimate(&[]).is_t_pose());
+    }
+}
