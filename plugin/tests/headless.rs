@@ -771,3 +771,53 @@ fn a_clip_loads_with_the_captures_one_frame_pops_mended() {
         report.warnings
     );
 }
+
+#[test]
+fn a_character_modelled_in_an_a_pose_is_measured_unless_its_pose_is_given() {
+    use trj::motion::skeleton::Joint;
+    use trj::motion::{Frame, Skeleton};
+    use trj::synth::{Body, BodyOptions, Variant, body::sample_beta, skin};
+    let body = Body::generate(&BodyOptions {
+        beta: sample_beta(77, 0),
+        variant: Variant::Human,
+        faces: 900,
+    })
+    .unwrap();
+    let mut a_pose = Frame::rest(&Skeleton::canonical());
+    let down = 45f64.to_radians();
+    a_pose.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-down);
+    a_pose.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(down);
+    let pose = body.rig.pose(&a_pose, body.rig.rest_root());
+    let mesh = TriMesh {
+        positions: skin::linear_blend(&body.mesh.positions, &body.weights, &body.rig, &pose),
+        triangles: body.mesh.triangles.clone(),
+    };
+    let mut app = app(2, 64);
+    let (player, _) = spawn_player(&mut app, clip("jumping_jacks"), false);
+    let measured = spawn_character(&mut app, &mesh, player, Vec3::ZERO);
+    let given = spawn_character(&mut app, &mesh, player, Vec3::X);
+    app.world_mut()
+        .get_mut::<TemporalJacobianAnimator>(given)
+        .unwrap()
+        .rest_pose = Some(RestPose::T_POSE);
+    let mut cursor = app
+        .world()
+        .resource::<Messages<AnimatorReady>>()
+        .get_cursor();
+    let mut ready = Vec::new();
+    run_until(&mut app, Duration::from_secs(120), "both to move", |app| {
+        let messages = app.world().resource::<Messages<AnimatorReady>>();
+        ready.extend(cursor.read(messages).map(|m| (m.entity, m.rest_pose)));
+        [measured, given]
+            .iter()
+            .all(|&e| stats(app, e).windows_computed >= 2)
+    });
+    let pose_of = |e: Entity| ready.iter().find(|r| r.0 == e).unwrap().1;
+    for d in pose_of(measured).arm_degrees() {
+        assert!((d - 45.0).abs() < 4.0, "measured arms {d} degrees down");
+    }
+    assert!(pose_of(given).is_t_pose());
+    // The same mesh and frame, arms turned from different rests: the buffers differ.
+    let apart = max_distance(&positions(&app, measured), &positions(&app, given));
+    assert!(apart > 0.05, "{apart} m");
+}
