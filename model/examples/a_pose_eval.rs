@@ -9,12 +9,12 @@
 //! truth (the T-posed body's, the same skin).
 
 use candle_core::Device;
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 use trj::eval::{metrics, rollout};
 use trj::model::TrjModel;
-use trj::motion::skeleton::{JOINT_COUNT, Joint};
-use trj::motion::{Frame, RestPose, Skeleton};
-use trj::synth::{Body, BodyOptions, Dataset, RiggedCharacter, Sequence, Split, skin};
+use trj::motion::skeleton::JOINT_COUNT;
+use trj::motion::{RestPose, Skeleton};
+use trj::synth::{Body, BodyOptions, Dataset, RiggedCharacter, Sequence, Split};
 use trj::train::{Sample, pose_tensor};
 
 fn main() -> anyhow::Result<()> {
@@ -24,6 +24,7 @@ fn main() -> anyhow::Result<()> {
     let device = Device::Cpu;
     let (model, _) = TrjModel::load("model/weights/trj.safetensors".as_ref(), &device)?;
     let dataset = Dataset::open(&data)?;
+    let a_pose = RestPose::arms_down(degrees)?;
     let cesium = RiggedCharacter::load("assets/avatars/CesiumMan.glb", None)?;
     let measure = |seq: &Sequence| -> anyhow::Result<(f64, f64)> {
         let sample = Sample::from_sequence(seq, &model.config, &device)?;
@@ -59,12 +60,8 @@ fn main() -> anyhow::Result<()> {
                     "{}: the regenerated body is not the dataset's",
                     entry.body
                 );
-                let mut a_pose = Frame::rest(&Skeleton::canonical());
-                let a = degrees.to_radians();
-                a_pose.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-a);
-                a_pose.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(a);
-                let pose = body.rig.pose(&a_pose, body.rig.rest_root());
-                skin::linear_blend(&body.mesh.positions, &body.weights, &body.rig, &pose)
+                body.posed(&a_pose.to_frame(&Skeleton::canonical()))
+                    .positions
             };
             let rest_pose = RestPose::estimate(&rest);
             let mut modelled = seq.clone();

@@ -239,10 +239,8 @@ fn torus(nu: u32, nv: u32, big: f64, small: f64) -> TriMesh {
 
 #[test]
 fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
-    use glam::DQuat;
     use trj::mesh::{PrepareOptions, Surface};
-    use trj::motion::skeleton::Joint;
-    use trj::motion::{Frame, RestPose, Skeleton};
+    use trj::motion::{RestPose, Skeleton};
     // Bodies skinned by their own rigs into A-poses, then prepared as the engine prepares a
     // mesh (scaled to the canonical height, feet on the ground).
     for seed in [3, 8, 21] {
@@ -253,20 +251,8 @@ fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
         })
         .unwrap();
         for degrees in [0.0f64, 30.0, 50.0] {
-            let mut frame = Frame::rest(&Skeleton::canonical());
-            let a = degrees.to_radians();
-            frame.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-a);
-            frame.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(a);
-            let pose = body.rig.pose(&frame, body.rig.rest_root());
-            let mesh = TriMesh {
-                positions: trj::synth::skin::linear_blend(
-                    &body.mesh.positions,
-                    &body.weights,
-                    &body.rig,
-                    &pose,
-                ),
-                triangles: body.mesh.triangles.clone(),
-            };
+            let a_pose = RestPose::arms_down(degrees).unwrap();
+            let mesh = body.posed(&a_pose.to_frame(&Skeleton::canonical()));
             let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
             let measured = RestPose::estimate(&surface.positions);
             if degrees == 0.0 {

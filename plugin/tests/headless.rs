@@ -774,24 +774,19 @@ fn a_clip_loads_with_the_captures_one_frame_pops_mended() {
 
 #[test]
 fn a_character_modelled_in_an_a_pose_is_measured_unless_its_pose_is_given() {
-    use trj::motion::skeleton::Joint;
-    use trj::motion::{Frame, Skeleton};
-    use trj::synth::{Body, BodyOptions, Variant, body::sample_beta, skin};
+    use trj::motion::Skeleton;
+    use trj::synth::{Body, BodyOptions, Variant, body::sample_beta};
     let body = Body::generate(&BodyOptions {
         beta: sample_beta(77, 0),
         variant: Variant::Human,
         faces: 900,
     })
     .unwrap();
-    let mut a_pose = Frame::rest(&Skeleton::canonical());
-    let down = 45f64.to_radians();
-    a_pose.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-down);
-    a_pose.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(down);
-    let pose = body.rig.pose(&a_pose, body.rig.rest_root());
-    let mesh = TriMesh {
-        positions: skin::linear_blend(&body.mesh.positions, &body.weights, &body.rig, &pose),
-        triangles: body.mesh.triangles.clone(),
-    };
+    let mesh = body.posed(
+        &RestPose::arms_down(45.0)
+            .unwrap()
+            .to_frame(&Skeleton::canonical()),
+    );
     let mut app = app(2, 64);
     let (player, _) = spawn_player(&mut app, clip("jumping_jacks"), false);
     let measured = spawn_character(&mut app, &mesh, player, Vec3::ZERO);

@@ -146,9 +146,7 @@ fn centred_v2v_cm(animator: &Animator, seq: &Sequence, frames: &[Vec<glam::DVec3
 
 #[test]
 fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
-    use glam::DQuat;
-    use trj::motion::skeleton::Joint;
-    use trj::motion::{Frame, RestPose, Skeleton};
+    use trj::motion::{RestPose, Skeleton};
     let (model, _) = shipped("trj.safetensors");
     let model = Arc::new(model);
     let body = Body::generate(&BodyOptions {
@@ -158,20 +156,8 @@ fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
     })
     .unwrap();
     // The same body modelled with its arms 45 degrees down, skinned by its own rig.
-    let mut a_pose = Frame::rest(&Skeleton::canonical());
-    let down = 45f64.to_radians();
-    a_pose.rotations[Joint::LeftShoulder as usize] = DQuat::from_rotation_z(-down);
-    a_pose.rotations[Joint::RightShoulder as usize] = DQuat::from_rotation_z(down);
-    let pose = body.rig.pose(&a_pose, body.rig.rest_root());
-    let modelled = mesh::TriMesh {
-        positions: trj::synth::skin::linear_blend(
-            &body.mesh.positions,
-            &body.weights,
-            &body.rig,
-            &pose,
-        ),
-        triangles: body.mesh.triangles.clone(),
-    };
+    let a_pose = RestPose::arms_down(45.0).unwrap();
+    let modelled = body.posed(&a_pose.to_frame(&Skeleton::canonical()));
     let clip = root().join("assets/motions/jumping_jacks/cmu_jumping_jacks.bvh");
     let motion = import_bvh_file(&clip, &ImportOptions::default())
         .expect("shipped clip imports")

@@ -86,6 +86,17 @@ impl RestPose {
         Self::from_frame(&frame)
     }
 
+    /// The frame that holds this pose on `skeleton`: the local rotations of its world ones,
+    /// the root unturned at its rest position.
+    pub fn to_frame(&self, skeleton: &Skeleton) -> Frame {
+        let mut frame = Frame::rest(skeleton);
+        for j in 1..JOINT_COUNT {
+            let parent = PARENTS[j].map_or(DQuat::IDENTITY, |p| self.world[p]);
+            frame.rotations[j] = (parent.inverse() * self.world[j]).normalize();
+        }
+        frame
+    }
+
     /// Whether this is the T-pose (frames pass unchanged).
     pub fn is_t_pose(&self) -> bool {
         self.world
@@ -260,6 +271,23 @@ mod tests {
             assert!(out.rotations[j].angle_between(frame.rotations[j]) < 1e-7);
         }
         assert_eq!(RestPose::T_POSE.retarget(&frame), frame);
+    }
+
+    #[test]
+    fn a_pose_and_its_frame_are_one() {
+        let p = RestPose::arms_down(50.0).unwrap();
+        let frame = p.to_frame(&Skeleton::canonical());
+        let back = RestPose::from_frame(&frame).unwrap();
+        for j in 0..JOINT_COUNT {
+            assert!(back.world[j].angle_between(p.world[j]) < 1e-7, "joint {j}");
+        }
+        // The left arm turned down about the forward axis, the right one the other way.
+        let left = frame.rotations[Joint::LeftShoulder as usize];
+        assert!(left.angle_between(DQuat::from_rotation_z(-50f64.to_radians())) < 1e-7);
+        assert_eq!(
+            RestPose::T_POSE.to_frame(&Skeleton::canonical()),
+            Frame::rest(&Skeleton::canonical())
+        );
     }
 
     #[test]

@@ -448,6 +448,16 @@ pub struct Body {
 }
 
 impl Body {
+    /// The body skinned by its own rig into `frame`'s pose, its pelvis where it rests: the
+    /// same body modelled in another rest pose (an A-pose, say), vertex for vertex.
+    pub fn posed(&self, frame: &Frame) -> TriMesh {
+        let pose = self.rig.pose(frame, self.rig.rest_root());
+        TriMesh {
+            positions: skin::linear_blend(&self.mesh.positions, &self.weights, &self.rig, &pose),
+            triangles: self.mesh.triangles.clone(),
+        }
+    }
+
     /// Generates a body. Errors on invalid parameters ([`SynthError::InvalidBeta`],
     /// [`SynthError::InvalidFaces`]) or if no clean surface could be made.
     pub fn generate(options: &BodyOptions) -> Result<Body, SynthError> {
