@@ -25,6 +25,16 @@ fn shipped(name: &str) -> (TrjModel, PathBuf) {
     (model, path)
 }
 
+/// Names of a test sequence whose category is its clip's.
+fn ids(body: &str, clip: &str) -> SequenceIds {
+    SequenceIds {
+        body: body.into(),
+        clip: clip.into(),
+        category: clip.into(),
+        split: "test".into(),
+    }
+}
+
 fn walk() -> trj::motion::Motion {
     let clip = root().join("assets/motions/walk/cmu_02_01_walk.bvh");
     import_bvh_file(&clip, &ImportOptions::default())
@@ -43,13 +53,13 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     .unwrap();
     let mut motion = walk();
     motion = motion.trim_frames(0, motion.len().min(96)).unwrap();
-    let ids = SequenceIds {
-        body: "unseen".into(),
-        clip: "walk".into(),
-        category: "walk".into(),
-        split: "test".into(),
-    };
-    let seq = Sequence::simulate(&body, &motion, ids, &SequenceOptions::default()).unwrap();
+    let seq = Sequence::simulate(
+        &body,
+        &motion,
+        ids("unseen", "walk"),
+        &SequenceOptions::default(),
+    )
+    .unwrap();
     let sample = Sample::from_sequence(&seq, &trj_model.config, &Device::Cpu).unwrap();
     let pred = rollout(&trj_model, &sample, &sample.poses).unwrap();
     let m = metrics(&sample, &sample.positions, &sample.jacobians, &pred).unwrap();
@@ -163,13 +173,8 @@ fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
         .expect("shipped clip imports")
         .motion;
     let motion = motion.trim_frames(0, motion.len().min(96)).unwrap();
-    let ids = SequenceIds {
-        body: "a_pose".into(),
-        clip: "jumping_jacks".into(),
-        category: "jumping_jacks".into(),
-        split: "test".into(),
-    };
     // The ground truth of the T-posed body: the same skin, so the same poses.
+    let ids = ids("a_pose", "jumping_jacks");
     let seq = Sequence::simulate(&body, &motion, ids, &SequenceOptions::default()).unwrap();
     let run = |rest_pose: Option<RestPose>| {
         let options = PrepareOptions {

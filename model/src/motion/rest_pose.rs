@@ -254,20 +254,12 @@ mod tests {
             let e = (w[j] * rest.world[j]).angle_between(g[j]);
             assert!(e < 1e-7, "joint {j}: {e}");
         }
-        // Only the arms are held otherwise, so only they change.
-        let arm = |j: usize| {
-            [
-                Joint::LeftShoulder,
-                Joint::RightShoulder,
-                Joint::LeftElbow,
-                Joint::RightElbow,
-                Joint::LeftWrist,
-                Joint::RightWrist,
-            ]
-            .iter()
-            .any(|a| *a as usize == j)
-        };
-        for j in (0..JOINT_COUNT).filter(|&j| !arm(j)) {
+        // Only the arms (shoulder, elbow, wrist) are held otherwise, so only they change.
+        let held: Vec<usize> = (0..JOINT_COUNT)
+            .filter(|&j| rest.world[j].angle_between(DQuat::IDENTITY) > 1e-9)
+            .collect();
+        assert_eq!(held.len(), 6, "{held:?}");
+        for j in (0..JOINT_COUNT).filter(|j| !held.contains(j)) {
             assert!(out.rotations[j].angle_between(frame.rotations[j]) < 1e-7);
         }
         assert_eq!(RestPose::T_POSE.retarget(&frame), frame);
