@@ -125,6 +125,21 @@ impl Animator {
         Ok(())
     }
 
+    /// Every frame of `frames`, window after window from the state carried so far: their
+    /// pose features ([`pose_features`](Self::pose_features)) through
+    /// [`next_window`](Self::next_window), one set of positions per frame.
+    pub fn animate(
+        &mut self,
+        frames: &[crate::motion::Frame],
+    ) -> Result<Vec<Vec<DVec3>>, ModelError> {
+        let poses: Vec<Vec<f32>> = frames.iter().map(|f| self.pose_features(f)).collect();
+        let mut out = Vec::with_capacity(frames.len());
+        for chunk in poses.chunks(self.window()) {
+            out.extend(self.next_window(chunk)?);
+        }
+        Ok(out)
+    }
+
     /// The next window: `poses` holds `T <= window` frames of pose features (each
     /// `pose_dim` long). Returns, per frame, the positions of [`surface`](Self::surface) in
     /// the canonical frame, in place (the root transform not applied), placed at the rest

@@ -116,14 +116,7 @@ fn a_real_character_animates_through_the_inference_api() {
     let surface = Surface::prepare(&imported.mesh, &PrepareOptions::default()).unwrap();
     let mut animator = Animator::new(Arc::new(model), surface).unwrap();
     let motion = walk();
-    let poses: Vec<Vec<f32>> = motion.frames()[..64]
-        .iter()
-        .map(|f| animator.pose_features(f))
-        .collect();
-    let mut frames = Vec::new();
-    for chunk in poses.chunks(animator.window()) {
-        frames.extend(animator.next_window(chunk).unwrap());
-    }
+    let frames = animator.animate(&motion.frames()[..64]).unwrap();
     assert_eq!(frames.len(), 64);
     let moved = frames[0]
         .iter()
@@ -186,15 +179,7 @@ fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
         if let Some(p) = rest_pose {
             animator.set_rest_pose(p);
         }
-        let poses: Vec<Vec<f32>> = motion
-            .frames()
-            .iter()
-            .map(|f| animator.pose_features(f))
-            .collect();
-        let mut frames = Vec::new();
-        for chunk in poses.chunks(animator.window()) {
-            frames.extend(animator.next_window(chunk).unwrap());
-        }
+        let frames = animator.animate(motion.frames()).unwrap();
         let v2v = centred_v2v_cm(&animator, &seq, &frames);
         (v2v, *animator.rest_pose())
     };

@@ -105,14 +105,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     } else {
         println!("rest pose: arms {left:.0} and {right:.0} degrees down ({how})");
     }
-    let poses: Vec<Vec<f32>> = motion.frames()[..count]
-        .iter()
-        .map(|f| animator.pose_features(f))
-        .collect();
-    let mut canonical = Vec::with_capacity(count);
-    for chunk in poses.chunks(animator.window()) {
-        canonical.extend(animator.next_window(chunk)?);
-    }
+    let canonical = animator.animate(&motion.frames()[..count])?;
     let height = mesh::CANONICAL_HEIGHT;
     let frames: Vec<_> = canonical
         .iter()
