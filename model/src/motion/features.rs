@@ -174,6 +174,11 @@ impl RootTransform {
     pub fn apply(&self, p: DVec3) -> DVec3 {
         self.orientation * (p - self.rest_translation) + self.translation
     }
+
+    /// Brings a world point back in place: the inverse of [`apply`](Self::apply).
+    pub fn unapply(&self, p: DVec3) -> DVec3 {
+        self.rest_translation + self.orientation.inverse() * (p - self.translation)
+    }
 }
 
 /// Root transform of frame `i` (clamped to the last frame), scaled from the motion's body

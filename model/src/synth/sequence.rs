@@ -235,9 +235,11 @@ impl Sequence {
         let mut offsets = Vec::with_capacity(n);
         for f in frames {
             let (pose, x) = skinned(f);
-            let root = body_root(f);
-            let q0 = f.rotations[0];
-            let unturn = q0.inverse();
+            let root = RootTransform {
+                translation: body_root(f),
+                orientation: f.rotations[0],
+                rest_translation: rest_root,
+            };
             if soft_tissue {
                 for i in 0..n {
                     accel[i] = (x[i] - prev1[i] * 2.0 + prev2[i]) / (dt * dt);
@@ -250,14 +252,14 @@ impl Sequence {
             }
             for (xi, oi) in x.iter().zip(&offsets) {
                 max_soft_offset = max_soft_offset.max(oi.length());
-                positions.push(f3(rest_root + unturn * (*xi + *oi - root)));
+                positions.push(f3(root.unapply(*xi + *oi)));
             }
             for j in 0..JOINT_COUNT {
-                joint_positions.push(f3(rest_root + unturn * (pose.heads[j] - root)));
+                joint_positions.push(f3(root.unapply(pose.heads[j])));
                 joint_rotations.push(q4(f.rotations[j]));
             }
-            root_translation.push(f3(root));
-            root_orientation.push(q4(q0));
+            root_translation.push(f3(root.translation));
+            root_orientation.push(q4(root.orientation));
             prev2 = std::mem::replace(&mut prev1, x);
         }
         let beta = body.beta.to_array();
@@ -336,16 +338,19 @@ impl Sequence {
         let mut root_translation = Vec::with_capacity(t_count);
         let mut root_orientation = Vec::with_capacity(t_count);
         for (f, x) in motion.frames().iter().zip(frames) {
-            let q0 = f.rotations[0];
-            let unturn = q0.inverse();
-            positions.extend(x.iter().map(|&xi| f3(rest_root + unturn * (xi - f.root))));
+            let root = RootTransform {
+                translation: f.root,
+                orientation: f.rotations[0],
+                rest_translation: rest_root,
+            };
+            positions.extend(x.iter().map(|&xi| f3(root.unapply(xi))));
             let pose = skeleton.forward_kinematics(f);
             for j in 0..JOINT_COUNT {
-                joint_positions.push(f3(rest_root + unturn * (pose.positions[j] - f.root)));
+                joint_positions.push(f3(root.unapply(pose.positions[j])));
                 joint_rotations.push(q4(f.rotations[j]));
             }
             root_translation.push(f3(f.root));
-            root_orientation.push(q4(q0));
+            root_orientation.push(q4(root.orientation));
         }
         let (lo, hi) = crate::mesh::bounds(&rest.positions)
             .ok_or_else(|| SynthError::InvalidOption("the rest mesh has no vertex".into()))?;
