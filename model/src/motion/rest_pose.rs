@@ -46,12 +46,11 @@ impl RestPose {
                 "a joint rotation is not finite".into(),
             ));
         }
-        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
-        for j in 1..JOINT_COUNT {
-            let parent = PARENTS[j].map_or(DQuat::IDENTITY, |p| world[p]);
-            world[j] = (parent * frame.rotations[j]).normalize();
-        }
-        Ok(Self { world })
+        let mut unturned = *frame;
+        unturned.rotations[0] = DQuat::IDENTITY;
+        Ok(Self {
+            world: world_rotations(&unturned),
+        })
     }
 
     /// The A-pose: both arms turned down from the horizontal by `degrees` at the shoulder,
@@ -89,12 +88,11 @@ impl RestPose {
     /// The frame that holds this pose on `skeleton`: the local rotations of its world ones,
     /// the root unturned at its rest position.
     pub fn to_frame(&self, skeleton: &Skeleton) -> Frame {
-        let mut frame = Frame::rest(skeleton);
-        for j in 1..JOINT_COUNT {
-            let parent = PARENTS[j].map_or(DQuat::IDENTITY, |p| self.world[p]);
-            frame.rotations[j] = (parent.inverse() * self.world[j]).normalize();
+        // (The root's world rotation is the identity: see `from_frame`.)
+        Frame {
+            rotations: local_rotations(&self.world),
+            ..Frame::rest(skeleton)
         }
-        frame
     }
 
     /// Whether this is the T-pose (frames pass unchanged).
@@ -129,26 +127,13 @@ impl RestPose {
         if self.is_t_pose() {
             return *frame;
         }
-        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
-        let mut out = *frame;
-        for j in 0..JOINT_COUNT {
-            let g = match PARENTS[j] {
-                None => frame.rotations[j],
-                Some(p) => (world[p] * frame.rotations[j]).normalize(),
-            };
-            world[j] = g;
+        let world = world_rotations(frame);
+        let rewritten: [DQuat; JOINT_COUNT] =
+            std::array::from_fn(|j| (world[j] * self.world[j].inverse()).normalize());
+        Frame {
+            rotations: local_rotations(&rewritten),
+            ..*frame
         }
-        // The rewritten world rotations, then back to local ones.
-        let rewritten: Vec<DQuat> = (0..JOINT_COUNT)
-            .map(|j| (world[j] * self.world[j].inverse()).normalize())
-            .collect();
-        for j in 0..JOINT_COUNT {
-            out.rotations[j] = match PARENTS[j] {
-                None => rewritten[j],
-                Some(p) => (rewritten[p].inverse() * rewritten[j]).normalize(),
-            };
-        }
-        out
     }
 
     /// Measures the arms of a character in the canonical frame (Y up, facing +Z, feet on
@@ -173,6 +158,8 @@ impl RestPose {
         let rest = skeleton.rest_positions();
         let margin = 0.04 * height;
         let hips = rest[Joint::Pelvis as usize].y;
+        // Degrees below the horizontal, in the frontal plane.
+        let down = |d: DVec3| (-d.y).atan2(d.x.abs()).to_degrees();
         let mut arms = [DVec3::ZERO; 2];
         for (arm, (joint, side)) in arms
             .iter_mut()
@@ -203,33 +190,40 @@ impl RestPose {
                 .sum::<f64>()
                 / out.len() as f64)
                 .sqrt();
-            let down = (-axis.y).atan2(axis.x.abs()).to_degrees();
             let forward = axis.z.atan2(axis.x.abs()).to_degrees();
-            if spread > 0.3 * length || !(-20.0..=80.0).contains(&down) || forward.abs() > 60.0 {
+            if spread > 0.3 * length
+                || !(-20.0..=80.0).contains(&down(axis))
+                || forward.abs() > 60.0
+            {
                 return None;
             }
             *arm = axis;
         }
         let turn = |d: DVec3, t_pose: DVec3| d.angle_between(t_pose).to_degrees();
         let [l, r] = [turn(arms[0], DVec3::X), turn(arms[1], DVec3::NEG_X)];
-        let down = |d: DVec3| (-d.y).atan2(d.x.abs()).to_degrees();
         let held_down = down(arms[0]).min(down(arms[1])) >= MIN_ARM_DEGREES;
         (held_down && l.max(r) <= 80.0 && (l - r).abs() <= 20.0).then_some(arms)
     }
 }
 
+/// Every joint's world rotation in `frame` (the rotations of forward kinematics, which do
+/// not depend on the skeleton's size).
+fn world_rotations(frame: &Frame) -> [DQuat; JOINT_COUNT] {
+    Skeleton::canonical().forward_kinematics(frame).rotations
+}
+
+/// Local rotations from world ones (the root's as it is): the inverse of
+/// [`world_rotations`].
+fn local_rotations(world: &[DQuat; JOINT_COUNT]) -> [DQuat; JOINT_COUNT] {
+    std::array::from_fn(|j| match PARENTS[j] {
+        None => world[j],
+        Some(p) => (world[p].inverse() * world[j]).normalize(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// World rotations of a frame's joints (the root's included).
-    fn world(frame: &Frame) -> [DQuat; JOINT_COUNT] {
-        let mut w = [DQuat::IDENTITY; JOINT_COUNT];
-        for j in 0..JOINT_COUNT {
-            w[j] = PARENTS[j].map_or(DQuat::IDENTITY, |p| w[p]) * frame.rotations[j];
-        }
-        w
-    }
 
     fn busy_frame() -> Frame {
         let mut f = Frame::rest(&Skeleton::canonical());
@@ -247,7 +241,7 @@ mod tests {
         let rest = RestPose::arms_down(40.0).unwrap();
         let out = rest.retarget(&frame);
         assert_eq!(out.root, frame.root);
-        let (g, w) = (world(&frame), world(&out));
+        let (g, w) = (world_rotations(&frame), world_rotations(&out));
         for j in 0..JOINT_COUNT {
             // Turned from the mesh's rest, each bone ends as the motion turns it from the
             // T-pose.
