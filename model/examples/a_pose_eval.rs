@@ -1,7 +1,9 @@
 //! The shipped TRJ on the held-out bodies of a dataset modelled in an A-pose, and on
-//! CesiumMan in its own bind pose, with and without the measured rest pose
-//! ([`RestPose`]): what a character not modelled in the T-pose costs, and how much of it
-//! retargeting the motion wins back.
+//! CesiumMan in its own bind pose: what a character not modelled in the T-pose costs, and
+//! how much of it the measured rest pose ([`RestPose`]) wins back, taken out of the
+//! networks' inputs (the faces turned back to the T-pose, what [`trj::inference::Animator`]
+//! does) or put into the motion ([`RestPose::retarget`]). The last column gives the
+//! networks the true T-posed mesh's inputs: the most that turning the faces back can win.
 //!
 //! `cargo run --release -p trj --example a_pose_eval -- [DATA] [DEGREES]` (defaults
 //! `data/noise8` and 45): each test body is skinned by its own rig into an A-pose with
@@ -26,18 +28,29 @@ fn main() -> anyhow::Result<()> {
     let dataset = Dataset::open(&data)?;
     let a_pose = RestPose::arms_down(degrees)?;
     let cesium = RiggedCharacter::load("assets/avatars/CesiumMan.glb", None)?;
-    let measure = |seq: &Sequence| -> anyhow::Result<(f64, f64)> {
-        let sample = Sample::from_sequence(seq, &model.config, &device)?;
+    // `inputs`: the per-face inputs the networks read, if not the sequence's own mesh's.
+    let measure = |seq: &Sequence, inputs: Inputs| -> anyhow::Result<(f64, f64)> {
+        let mut sample = Sample::from_sequence(seq, &model.config, &device)?;
+        match inputs {
+            Inputs::Own => {}
+            Inputs::TurnedBack(pose) => sample.geometry.set_rest_pose(&pose)?,
+            Inputs::Of(other) => {
+                let other = Sample::from_sequence(other, &model.config, &device)?;
+                sample.geometry.points = other.geometry.points;
+                sample.geometry.j0 = other.geometry.j0;
+            }
+        }
         let poses = pose_tensor(seq, &model.config, &device)?;
         let pred = rollout(&model, &sample, &poses)?;
         let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
         Ok((r.v2v_cm, r.inverted_faces))
     };
     println!(
-        "v2v cm (inverted faces/frame): T-posed | modelled pose, motion as is | modelled pose, measured rest pose"
+        "v2v cm (inverted faces/frame): T-posed | modelled pose: as is | motion retargeted | \
+         faces turned back | true T-pose inputs"
     );
     for split in [Split::Test, Split::TestRigged] {
-        let mut sums = [0.0; 6];
+        let mut sums = [(0.0, 0.0); 5];
         let mut count = 0.0;
         for entry in dataset.sequences(split) {
             let seq = dataset.load(entry)?;
@@ -76,28 +89,47 @@ fn main() -> anyhow::Result<()> {
                     retargeted.joint_rotations[t * JOINT_COUNT + j] = q.as_quat().to_array();
                 }
             }
-            let (a, b, c) = (measure(&seq)?, measure(&modelled)?, measure(&retargeted)?);
-            for (s, x) in sums.iter_mut().zip([a.0, b.0, c.0, a.1, b.1, c.1]) {
-                *s += x;
+            let own = Inputs::Own;
+            let runs = [
+                measure(&seq, own)?,
+                measure(&modelled, own)?,
+                measure(&retargeted, own)?,
+                measure(&modelled, Inputs::TurnedBack(rest_pose))?,
+                measure(&modelled, Inputs::Of(&seq))?,
+            ];
+            for (s, r) in sums.iter_mut().zip(&runs) {
+                s.0 += r.0;
+                s.1 += r.1;
             }
             count += 1.0;
             let [l, r] = rest_pose.arm_degrees();
             println!(
-                "{:<48} arms {l:4.1} {r:4.1}  {:.3} ({:.2}) | {:.3} ({:.2}) | {:.3} ({:.2})",
-                entry.file, a.0, a.1, b.0, b.1, c.0, c.1
+                "{:<48} arms {l:4.1} {r:4.1}  {}",
+                entry.file,
+                columns(&runs, 2)
             );
         }
-        let m = sums.map(|s| s / count);
-        println!(
-            "{}: {:.3} ({:.3}) | {:.3} ({:.3}) | {:.3} ({:.3})",
-            split.name(),
-            m[0],
-            m[3],
-            m[1],
-            m[4],
-            m[2],
-            m[5]
-        );
+        let means = sums.map(|(v, f)| (v / count, f / count));
+        println!("{}: {}", split.name(), columns(&means, 3));
     }
     Ok(())
+}
+
+/// Which per-face inputs the networks read.
+#[derive(Clone, Copy)]
+enum Inputs<'a> {
+    /// The mesh's own.
+    Own,
+    /// The mesh's faces turned back from this rest pose to the T-pose.
+    TurnedBack(RestPose),
+    /// Another mesh's of the same connectivity.
+    Of(&'a Sequence),
+}
+
+/// `v2v (inverted)` runs, `|`-separated.
+fn columns(runs: &[(f64, f64)], digits: usize) -> String {
+    runs.iter()
+        .map(|(v, f)| format!("{v:.3} ({f:.digits$})"))
+        .collect::<Vec<_>>()
+        .join(" | ")
 }

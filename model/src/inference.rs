@@ -32,11 +32,14 @@ struct FullSurface {
 
 impl Animator {
     /// Prepares a surface (operators, factorisation, features): the expensive step, done once.
-    /// The pose the mesh was modelled in is measured from its arms ([`RestPose::estimate`]);
-    /// [`set_rest_pose`](Self::set_rest_pose) overrides it.
+    /// The pose the mesh was modelled in is measured from its arms ([`RestPose::estimate`])
+    /// and the networks read the mesh turned back to the T-pose
+    /// ([`CharacterGeometry::set_rest_pose`]); [`set_rest_pose`](Self::set_rest_pose)
+    /// overrides it.
     pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
         let rest_pose = RestPose::estimate(&surface.positions);
-        let geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
+        let mut geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
+        geometry.set_rest_pose(&rest_pose)?;
         let tensors = model.character(&geometry)?;
         let state = model.start_state(&geometry)?;
         let rest_centroid = geometry.solver.centroid(&geometry.surface.positions);
@@ -98,12 +101,11 @@ impl Animator {
         self.model.config.pose_dim
     }
 
-    /// `M_t` of one motion frame, in the encoding these weights were trained with, the frame
-    /// first rewritten for the mesh's rest pose ([`RestPose::retarget`]).
+    /// `M_t` of one motion frame, in the encoding these weights were trained with. The
+    /// frame is the motion's as it is, turning bones from the T-pose: the mesh's own rest
+    /// pose is taken out of the networks' inputs instead (see [`Animator::new`]).
     pub fn pose_features(&self, frame: &crate::motion::Frame) -> Vec<f32> {
-        self.model
-            .config
-            .pose_features(&self.rest_pose.retarget(frame))
+        self.model.config.pose_features(frame)
     }
 
     /// The pose the mesh is taken to be modelled in (measured when prepared, or set).
@@ -111,11 +113,15 @@ impl Animator {
         &self.rest_pose
     }
 
-    /// Takes the mesh to be modelled in `rest_pose` from now on ([`RestPose::T_POSE`]: pass
-    /// the motion unchanged). Only the pose features change, so a window already computed
-    /// keeps the pose it was computed with.
-    pub fn set_rest_pose(&mut self, rest_pose: RestPose) {
+    /// Takes the mesh to be modelled in `rest_pose` from now on ([`RestPose::T_POSE`]: read
+    /// the mesh as it is). The per-face inputs and the weight-dependent tensors are made
+    /// again (cheap: the factorisation stays); a window already computed keeps the pose it
+    /// was computed with.
+    pub fn set_rest_pose(&mut self, rest_pose: RestPose) -> Result<(), ModelError> {
+        self.geometry.set_rest_pose(&rest_pose)?;
+        self.tensors = self.model.character(&self.geometry)?;
         self.rest_pose = rest_pose;
+        Ok(())
     }
 
     /// Forgets the residual state (a new sequence or a motion switch starts from the pose

@@ -12,6 +12,7 @@ use crate::jacobians::JacobianOperator;
 use crate::mesh::{MeshError, Surface};
 use crate::motion::Frame;
 use crate::motion::features::{RotationEncoding, pose_features};
+use crate::motion::rest_pose::{RestPose, Turn};
 use crate::pointnet::{BetaPredictor, PointNet, face_features};
 use crate::poisson::{PoissonOp, PoissonSolver, mat3_to_row_major};
 use crate::primary::{PrimaryNet, PrimaryOutput};
@@ -254,12 +255,8 @@ impl CharacterGeometry {
         let (pos, faces) = (&surface.positions, &surface.faces);
         let jacobians = JacobianOperator::new(pos, faces);
         let solver = Arc::new(PoissonSolver::new(pos, faces, &surface.components)?);
-        let normals = geometry::face_normals(pos, faces);
-        let mut points = Vec::with_capacity(faces.len() * 6);
-        for (f, n) in faces.iter().zip(&normals) {
-            let c = geometry::corners(pos, *f).iter().sum::<glam::DVec3>() / 3.0;
-            points.extend([c.x, c.y, c.z, n.x, n.y, n.z].map(|x| x as f32));
-        }
+        let turns = vec![Turn::IDENTITY; faces.len()];
+        let (points, j0) = face_inputs(&surface, &jacobians, &turns, device)?;
         let k = config
             .wks_eigenpairs
             .min(pos.len().saturating_sub(surface.components.count() + 1));
@@ -272,11 +269,6 @@ impl CharacterGeometry {
         let wks_flat: Vec<f32> = (0..w.nrows())
             .flat_map(|i| (0..w.ncols()).map(move |e| (i, e)))
             .map(|(i, e)| w[(i, e)] as f32)
-            .collect();
-        let j0: Vec<f32> = jacobians
-            .rest()
-            .iter()
-            .flat_map(mat3_to_row_major)
             .collect();
         let f = faces.len();
         let v = pos.len();
@@ -306,9 +298,9 @@ impl CharacterGeometry {
             rest: Tensor::from_vec(rest, (v, 3), device)?,
             vertex_face: Tensor::from_vec(vertex_face, v, device)?,
             centroid_weights: Tensor::from_vec(centroid_weights, (1, v), device)?,
-            points: Tensor::from_vec(points, (f, 6), device)?,
+            points,
             wks: Tensor::from_vec(wks_flat, (f, config.wks_energies), device)?,
-            j0: Tensor::from_vec(j0, (f, 9), device)?,
+            j0,
             surface,
             jacobians,
             solver,
@@ -319,6 +311,47 @@ impl CharacterGeometry {
     pub fn face_count(&self) -> usize {
         self.surface.faces.len()
     }
+
+    /// Takes the mesh to be modelled in `rest_pose`: the networks' per-face inputs (the
+    /// centroids and normals of [`points`](Self::points), the rest frames
+    /// [`j0`](Self::j0)) become those of the faces turned back to the T-pose
+    /// ([`RestPose::face_turns`]), the pose the networks were trained in, while the
+    /// operators keep the mesh's own shape. A predicted Jacobian says where a face's own
+    /// axes go, so the Poisson solve then puts each arm where the motion does without
+    /// reshaping the mesh. [`RestPose::T_POSE`] gives back the mesh's own inputs; the
+    /// WKS, intrinsic, does not change.
+    pub fn set_rest_pose(&mut self, rest_pose: &RestPose) -> Result<(), ModelError> {
+        let turns = rest_pose.face_turns(&self.surface.positions, &self.surface.faces);
+        let device = self.j0.device().clone();
+        (self.points, self.j0) = face_inputs(&self.surface, &self.jacobians, &turns, &device)?;
+        Ok(())
+    }
+}
+
+/// Each face's centroid and normal `(F, 6)` and rest frame `(F, 9)`, turned by `turns`.
+fn face_inputs(
+    surface: &Surface,
+    jacobians: &JacobianOperator,
+    turns: &[Turn],
+    device: &Device,
+) -> Result<(Tensor, Tensor), ModelError> {
+    let (pos, faces) = (&surface.positions, &surface.faces);
+    let normals = geometry::face_normals(pos, faces);
+    let mut points = Vec::with_capacity(faces.len() * 6);
+    let mut j0 = Vec::with_capacity(faces.len() * 9);
+    for (((f, n), frame), turn) in faces.iter().zip(&normals).zip(jacobians.rest()).zip(turns) {
+        let c = turn.apply(geometry::corners(pos, *f).iter().sum::<glam::DVec3>() / 3.0);
+        let n = turn.rotation * *n;
+        points.extend([c.x, c.y, c.z, n.x, n.y, n.z].map(|x| x as f32));
+        j0.extend(mat3_to_row_major(
+            &(glam::DMat3::from_quat(turn.rotation) * *frame),
+        ));
+    }
+    let f = faces.len();
+    Ok((
+        Tensor::from_vec(points, (f, 6), device)?,
+        Tensor::from_vec(j0, (f, 9), device)?,
+    ))
 }
 
 /// Weight-dependent per-character tensors, computed once per character.

@@ -293,3 +293,85 @@ fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
         }
     }
 }
+
+#[test]
+fn an_a_posed_body_turned_back_face_by_face_lands_on_its_t_pose() {
+    use candle_core::Device;
+    use trj::mesh::{PrepareOptions, Surface};
+    use trj::model::{CharacterGeometry, ModelConfig};
+    use trj::motion::{RestPose, Skeleton};
+    let body = Body::generate(&BodyOptions {
+        beta: sample_beta(5, 0),
+        variant: Variant::Human,
+        faces: 1500,
+    })
+    .unwrap();
+    let faces = &body.mesh.triangles;
+    let centroids = |p: &[DVec3]| -> Vec<DVec3> {
+        faces
+            .iter()
+            .map(|f| f.iter().map(|&k| p[k as usize]).sum::<DVec3>() / 3.0)
+            .collect()
+    };
+    let t_pose = centroids(&body.mesh.positions);
+    for degrees in [30.0, 45.0, 60.0] {
+        let a_pose = RestPose::arms_down(degrees).unwrap();
+        let posed = body
+            .posed(&a_pose.to_frame(&Skeleton::canonical()))
+            .positions;
+        let turns = a_pose.face_turns(&posed, faces);
+        let (mut moved, mut before, mut after) = (0, 0.0, 0.0);
+        for ((c, t), turn) in centroids(&posed).iter().zip(&t_pose).zip(&turns) {
+            let (b, a) = (c.distance(*t), turn.apply(*c).distance(*t));
+            if b > 0.02 {
+                moved += 1;
+                before += b;
+                after += a;
+            } else {
+                // What the A-pose leaves in place stays there.
+                assert!(a < b + 0.01, "{degrees}: a still face moved {a} m");
+            }
+        }
+        let (before, after) = (before / moved as f64, after / moved as f64);
+        eprintln!("{degrees} degrees: {moved} faces moved {before:.3} m, turned back {after:.3} m");
+        assert!(moved > 100, "{moved}");
+        assert!(after < 0.15 * before, "{degrees}: {after} against {before}");
+    }
+    // The T-pose turns nothing, and nor does an empty mesh.
+    let still = RestPose::T_POSE.face_turns(&body.mesh.positions, faces);
+    assert!(still.iter().all(|t| t.apply(DVec3::ONE) == DVec3::ONE));
+    assert!(
+        RestPose::arms_down(40.0)
+            .unwrap()
+            .face_turns(&[], &[])
+            .is_empty()
+    );
+
+    // The networks' inputs: turned back, then the T-pose again gives the mesh's own.
+    let config = ModelConfig::default();
+    let options = PrepareOptions {
+        height: None,
+        ..PrepareOptions::default()
+    };
+    let a_pose = RestPose::arms_down(45.0).unwrap();
+    let posed = body.posed(&a_pose.to_frame(&Skeleton::canonical()));
+    let surface = Surface::prepare(&posed, &options).unwrap();
+    let mut geometry = CharacterGeometry::new(surface, &config, &Device::Cpu).unwrap();
+    let own = |g: &CharacterGeometry| {
+        let p: Vec<f32> = g.points.flatten_all().unwrap().to_vec1().unwrap();
+        let j: Vec<f32> = g.j0.flatten_all().unwrap().to_vec1().unwrap();
+        (p, j)
+    };
+    let original = own(&geometry);
+    geometry.set_rest_pose(&a_pose).unwrap();
+    let turned = own(&geometry);
+    assert_ne!(turned.1, original.1);
+    // Every rest frame is still a rotation.
+    for m in turned.1.chunks(9) {
+        let m = glam::DMat3::from_cols_array(&std::array::from_fn(|i| m[i] as f64));
+        let e = (m * m.transpose() - glam::DMat3::IDENTITY).to_cols_array();
+        assert!(e.iter().all(|x| x.abs() < 1e-5), "{m}");
+    }
+    geometry.set_rest_pose(&RestPose::T_POSE).unwrap();
+    assert_eq!(own(&geometry), original);
+}

@@ -37,8 +37,9 @@ pub struct TemporalJacobianAnimator {
     /// Motion frames over which a switch of motion (or a seek) blends from the pose shown.
     pub blend_frames: f32,
     /// The pose the mesh was modelled in. `None` measures it from the mesh's arms
-    /// ([`RestPose::estimate`]: an A-pose's arms are then turned so that the motion's
-    /// bones end where it puts them); `Some(RestPose::T_POSE)` passes the motion as it is.
+    /// ([`RestPose::estimate`]: the networks then read an A-pose's arms turned back to the
+    /// T-pose they were trained in, so the motion's bones end where it puts them);
+    /// `Some(RestPose::T_POSE)` reads the mesh as it is.
     #[reflect(ignore)]
     pub rest_pose: Option<RestPose>,
 }

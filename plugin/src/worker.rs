@@ -55,7 +55,7 @@ impl Character {
         let mut animator =
             Animator::with_face_budget(model, surface, face_budget).map_err(|e| e.to_string())?;
         if let Some(pose) = rest_pose {
-            animator.set_rest_pose(pose);
+            animator.set_rest_pose(pose).map_err(|e| e.to_string())?;
         }
         let normal_maps = targets
             .iter()

@@ -177,7 +177,7 @@ fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
         let surface = Surface::prepare(&modelled, &options).unwrap();
         let mut animator = Animator::new(model.clone(), surface).unwrap();
         if let Some(p) = rest_pose {
-            animator.set_rest_pose(p);
+            animator.set_rest_pose(p).unwrap();
         }
         let frames = animator.animate(motion.frames()).unwrap();
         let v2v = centred_v2v_cm(&animator, &seq, &frames);
@@ -186,15 +186,16 @@ fn a_body_modelled_in_an_a_pose_is_animated_from_that_pose() {
     let (measured, rest_pose) = run(None);
     let (as_t_pose, _) = run(Some(RestPose::T_POSE));
     eprintln!(
-        "A-posed body, jumping jacks: {measured:.2} cm from the measured rest pose (arms {:?} \
-         degrees down), {as_t_pose:.2} cm taken as the T-pose",
+        "A-posed body, jumping jacks: {measured:.2} cm with its faces turned back from the \
+         measured rest pose (arms {:?} degrees down), {as_t_pose:.2} cm taken as the T-pose",
         rest_pose.arm_degrees()
     );
     for d in rest_pose.arm_degrees() {
         assert!((d - 45.0).abs() < 4.0, "arm measured {d} degrees down");
     }
+    // (Rewriting the motion for the pose instead, as before, gave 2.82 cm.)
     assert!(
-        measured < 0.7 * as_t_pose,
+        measured < 2.5 && measured < 0.4 * as_t_pose,
         "{measured:.2} cm against {as_t_pose:.2} taken as the T-pose"
     );
 }

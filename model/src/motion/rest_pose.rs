@@ -1,13 +1,18 @@
 //! The pose a character's mesh was modelled in, against the stick figure's T-pose.
 //!
 //! The networks were trained on bodies modelled in the T-pose: a frame's joint rotations
-//! say how far each bone turns *from the T-pose*. Many characters are modelled otherwise,
+//! say how far each bone turns *from the T-pose*, and the per-face inputs (centroids,
+//! normals, rest frames `J_0`) are a T-posed body's. Many characters are modelled otherwise,
 //! most often in an A-pose with the arms some 45 degrees down, and given such a mesh the
 //! networks turn its arms from where they are, so jumping jacks raise them only halfway.
-//! [`RestPose::retarget`] rewrites a frame for a mesh in another rest pose: each bone's
-//! world rotation `G_j` becomes `G_j A_j^-1`, `A_j` the bone's world rotation in the mesh's
-//! rest pose, so the bone ends where the motion puts it. [`RestPose::estimate`] measures the
-//! arms of a mesh in the canonical frame, with no rig.
+//! [`RestPose::estimate`] measures the arms of a mesh in the canonical frame, with no rig,
+//! and [`RestPose::face_turns`] gives each face the rigid turn that takes it back to the
+//! T-pose: the networks read the faces so turned, while the Poisson solve keeps the mesh's
+//! own shape (see
+//! [`CharacterGeometry::set_rest_pose`](crate::model::CharacterGeometry::set_rest_pose)).
+//! [`RestPose::retarget`] is the other way round, for a rig held in that pose: each bone's
+//! world rotation `G_j` becomes `G_j A_j^-1`, `A_j` the bone's world rotation in the rest
+//! pose, so the bone ends where the motion puts it.
 
 use glam::{DQuat, DVec3};
 
@@ -16,8 +21,30 @@ use super::clip::Frame;
 use super::skeleton::{JOINT_COUNT, Joint, PARENTS, Skeleton};
 
 /// Below this turn an estimated arm counts as the T-pose's: the estimate's own error on
-/// T-posed bodies is a few degrees, and retargeting by it would only add noise.
+/// T-posed bodies is a few degrees, and turning the arms back by it would only add noise.
 pub const MIN_ARM_DEGREES: f64 = 8.0;
+
+/// A rigid turn about a point: `p -> pivot + rotation (p - pivot)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Turn {
+    /// The point that stays.
+    pub pivot: DVec3,
+    /// The rotation about it.
+    pub rotation: DQuat,
+}
+
+impl Turn {
+    /// No turn at all.
+    pub const IDENTITY: Self = Self {
+        pivot: DVec3::ZERO,
+        rotation: DQuat::IDENTITY,
+    };
+
+    /// `point` turned.
+    pub fn apply(&self, point: DVec3) -> DVec3 {
+        self.pivot + self.rotation * (point - self.pivot)
+    }
+}
 
 /// A rest pose as each joint's world rotation from the T-pose (the identity for all of them
 /// is the T-pose itself).
@@ -134,6 +161,46 @@ impl RestPose {
             rotations: local_rotations(&rewritten),
             ..*frame
         }
+    }
+
+    /// For each face of a mesh in the canonical frame modelled in this pose, the turn that
+    /// takes it back to the T-pose: an arm's faces turn about the stick figure's shoulder
+    /// (scaled to the mesh's height) by the inverse of the arm's rest rotation, every other
+    /// face stays. An arm's faces are those whose vertices lie further out than the
+    /// shoulder and above the hips, or, for hands hanging lower, within a tenth of the
+    /// height of the arm's line; a face with only some of its vertices there turns that
+    /// fraction of the way. The whole arm turns with the shoulder: a rest pose's bent elbow
+    /// is not turned back. In the T-pose, or for an empty mesh, every turn is the identity.
+    pub fn face_turns(&self, positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<Turn> {
+        let bounds = crate::mesh::bounds(positions);
+        let skeleton = bounds.and_then(|(lo, hi)| Skeleton::with_height(hi.y - lo.y).ok());
+        let (Some((lo, hi)), Some(skeleton), false) = (bounds, skeleton, self.is_t_pose()) else {
+            return vec![Turn::IDENTITY; faces.len()];
+        };
+        let height = hi.y - lo.y;
+        let rest = skeleton.rest_positions();
+        let hips = rest[Joint::Pelvis as usize].y;
+        let arms = [(Joint::LeftShoulder, 1.0), (Joint::RightShoulder, -1.0)].map(|(j, side)| {
+            let rotation = self.world[j as usize];
+            let axis = rotation * DVec3::new(side, 0.0, 0.0);
+            (rest[j as usize], side, axis, rotation.inverse())
+        });
+        let on_arm = |p: DVec3, (pivot, side, axis, _): (DVec3, f64, DVec3, DQuat)| {
+            side * p.x > side * pivot.x
+                && (p.y > hips || (p - pivot).reject_from_normalized(axis).length() < 0.1 * height)
+        };
+        faces
+            .iter()
+            .map(|face| {
+                let corners = face.map(|k| positions.get(k as usize).copied().unwrap_or_default());
+                let arm = arms[usize::from(corners.iter().sum::<DVec3>().x < 0.0)];
+                let share = corners.iter().filter(|&&p| on_arm(p, arm)).count() as f64 / 3.0;
+                Turn {
+                    pivot: arm.0,
+                    rotation: DQuat::IDENTITY.slerp(arm.3, share).normalize(),
+                }
+            })
+            .collect()
     }
 
     /// Measures the arms of a character in the canonical frame (Y up, facing +Z, feet on

@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long)]
     pub root_motion: bool,
     /// The pose the mesh was modelled in: `auto` measures its arms, `t` takes the T-pose
-    /// (the motion as it is), a number an A-pose with the arms that many degrees down.
+    /// (the mesh read as it is), a number an A-pose with the arms that many degrees down.
     #[arg(long, default_value = "auto")]
     pub rest_pose: String,
 }
@@ -92,7 +92,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let rest_pose = rest_pose_choice(&args.rest_pose)?;
     let mut animator = Animator::new(Arc::new(model), surface)?;
     if let Some(pose) = rest_pose {
-        animator.set_rest_pose(pose);
+        animator.set_rest_pose(pose)?;
     }
     let [left, right] = animator.rest_pose().arm_degrees();
     let how = if rest_pose.is_some() {
