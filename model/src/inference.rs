@@ -39,7 +39,9 @@ impl Animator {
     pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
         let rest_pose = RestPose::estimate(&surface.positions);
         let mut geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
-        geometry.set_rest_pose(&rest_pose)?;
+        if !rest_pose.is_t_pose() {
+            geometry.set_rest_pose(&rest_pose)?;
+        }
         let tensors = model.character(&geometry)?;
         let state = model.start_state(&geometry)?;
         let rest_centroid = geometry.solver.centroid(&geometry.surface.positions);

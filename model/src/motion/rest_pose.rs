@@ -172,14 +172,11 @@ impl RestPose {
     /// fraction of the way. The whole arm turns with the shoulder: a rest pose's bent elbow
     /// is not turned back. In the T-pose, or for an empty mesh, every turn is the identity.
     pub fn face_turns(&self, positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<Turn> {
-        let bounds = crate::mesh::bounds(positions);
-        let skeleton = bounds.and_then(|(lo, hi)| Skeleton::with_height(hi.y - lo.y).ok());
-        let (Some((lo, hi)), Some(skeleton), false) = (bounds, skeleton, self.is_t_pose()) else {
+        let Some(StickFigure { height, rest, hips }) =
+            StickFigure::fit(positions).filter(|_| !self.is_t_pose())
+        else {
             return vec![Turn::IDENTITY; faces.len()];
         };
-        let height = hi.y - lo.y;
-        let rest = skeleton.rest_positions();
-        let hips = rest[Joint::Pelvis as usize].y;
         let arms = [(Joint::LeftShoulder, 1.0), (Joint::RightShoulder, -1.0)].map(|(j, side)| {
             let rotation = self.world[j as usize];
             let axis = rotation * DVec3::new(side, 0.0, 0.0);
@@ -219,12 +216,8 @@ impl RestPose {
 
     /// The two arm directions of [`estimate`](Self::estimate), if it finds arms held down.
     fn estimate_arms(positions: &[DVec3]) -> Option<[DVec3; 2]> {
-        let (lo, hi) = crate::mesh::bounds(positions)?;
-        let height = hi.y - lo.y;
-        let skeleton = Skeleton::with_height(height).ok()?;
-        let rest = skeleton.rest_positions();
+        let StickFigure { height, rest, hips } = StickFigure::fit(positions)?;
         let margin = 0.04 * height;
-        let hips = rest[Joint::Pelvis as usize].y;
         // Degrees below the horizontal, in the frontal plane.
         let down = |d: DVec3| (-d.y).atan2(d.x.abs()).to_degrees();
         let mut arms = [DVec3::ZERO; 2];
@@ -270,6 +263,28 @@ impl RestPose {
         let [l, r] = [turn(arms[0], DVec3::X), turn(arms[1], DVec3::NEG_X)];
         let held_down = down(arms[0]).min(down(arms[1])) >= MIN_ARM_DEGREES;
         (held_down && l.max(r) <= 80.0 && (l - r).abs() <= 20.0).then_some(arms)
+    }
+}
+
+/// The stick figure in its T-pose, scaled to a mesh in the canonical frame: where the
+/// estimate looks for arms and where they turn.
+struct StickFigure {
+    /// The mesh's height.
+    height: f64,
+    /// The joints' rest positions.
+    rest: [DVec3; JOINT_COUNT],
+    /// The height of the hips.
+    hips: f64,
+}
+
+impl StickFigure {
+    /// `None` for an empty mesh or one with no height.
+    fn fit(positions: &[DVec3]) -> Option<Self> {
+        let (lo, hi) = crate::mesh::bounds(positions)?;
+        let height = hi.y - lo.y;
+        let rest = Skeleton::with_height(height).ok()?.rest_positions();
+        let hips = rest[Joint::Pelvis as usize].y;
+        Some(Self { height, rest, hips })
     }
 }
 
