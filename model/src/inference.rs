@@ -118,8 +118,13 @@ impl Animator {
     /// Takes the mesh to be modelled in `rest_pose` from now on ([`RestPose::T_POSE`]: read
     /// the mesh as it is). The per-face inputs and the weight-dependent tensors are made
     /// again (cheap: the factorisation stays); a window already computed keeps the pose it
-    /// was computed with.
+    /// was computed with. The pose it already holds changes nothing.
     pub fn set_rest_pose(&mut self, rest_pose: RestPose) -> Result<(), ModelError> {
+        // (The plugin and `trj bake` pass an override after `new` measured one; a T-posed
+        // mesh given the T-pose need not make its inputs again.)
+        if rest_pose == self.rest_pose {
+            return Ok(());
+        }
         self.geometry.set_rest_pose(&rest_pose)?;
         self.tensors = self.model.character(&self.geometry)?;
         self.rest_pose = rest_pose;
