@@ -171,6 +171,149 @@ pub fn metrics(
     })
 }
 
+/// Mean v2v the method must stay under on held-out data, cm.
+pub const V2V_TARGET_CM: f64 = 2.0;
+/// How far the jitter may exceed the ground truth's own acceleration: at most this many
+/// times it.
+pub const JITTER_TARGET: f64 = 1.5;
+/// The most the drift ratio (the last tenth's v2v over the first's) may reach.
+pub const DRIFT_TARGET: f64 = 1.3;
+
+/// A model's metrics over a whole split: the mean of each over the sequences, and the drift
+/// of the long sequence.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Summary {
+    /// Mean of [`Metrics::v2v_cm`].
+    pub v2v_cm: f64,
+    /// Mean of [`Metrics::jacobian_l2`].
+    pub jacobian_l2: f64,
+    /// Mean of [`Metrics::normal_deg`].
+    pub normal_deg: f64,
+    /// Mean of [`Metrics::jitter`].
+    pub jitter: f64,
+    /// Mean of [`Metrics::gt_acceleration`].
+    pub gt_acceleration: f64,
+    /// Mean of [`Metrics::inverted_faces`].
+    pub inverted_faces: f64,
+    /// Mean of [`Metrics::inverted_unfolded_faces`].
+    pub inverted_unfolded_faces: f64,
+    /// The drift ratio of the long sequence ([`drift_sequence`]).
+    pub drift_ratio: f64,
+}
+
+impl Summary {
+    /// The means of `per_sequence` (all NaN when it is empty), with the long sequence's
+    /// `drift_ratio`.
+    pub fn of(per_sequence: &[Metrics], drift_ratio: f64) -> Self {
+        let mean = |f: fn(&Metrics) -> f64| {
+            per_sequence.iter().map(f).sum::<f64>() / per_sequence.len() as f64
+        };
+        Self {
+            v2v_cm: mean(|m| m.v2v_cm),
+            jacobian_l2: mean(|m| m.jacobian_l2),
+            normal_deg: mean(|m| m.normal_deg),
+            jitter: mean(|m| m.jitter),
+            gt_acceleration: mean(|m| m.gt_acceleration),
+            inverted_faces: mean(|m| m.inverted_faces),
+            inverted_unfolded_faces: mean(|m| m.inverted_unfolded_faces),
+            drift_ratio,
+        }
+    }
+
+    /// The metrics a method must beat its baselines on, lower being better in each:
+    /// `(name, value)`.
+    pub fn compared(&self) -> [(&'static str, f64); 6] {
+        [
+            ("v2v", self.v2v_cm),
+            ("Jacobian L2", self.jacobian_l2),
+            ("normal", self.normal_deg),
+            ("jitter", self.jitter),
+            ("inverted faces", self.inverted_faces),
+            ("drift", self.drift_ratio),
+        ]
+    }
+}
+
+/// One target on held-out data, measured.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TargetCheck {
+    /// What is asked.
+    pub target: String,
+    /// What was measured, in words and numbers.
+    pub measured: String,
+    /// Whether the measurement meets it.
+    pub met: bool,
+}
+
+/// The targets the method is held to on held-out data, measured on `method`'s summary
+/// against each of `baselines`: lower than every baseline on every metric of
+/// [`Summary::compared`] (the paper's claim), mean v2v under [`V2V_TARGET_CM`], jitter under
+/// [`JITTER_TARGET`] times the ground truth's own acceleration, drift at most
+/// [`DRIFT_TARGET`], and no inverted faces. A NaN never meets a target.
+pub fn check_targets(method: &Summary, baselines: &[(&str, Summary)]) -> Vec<TargetCheck> {
+    let mut checks: Vec<TargetCheck> = baselines
+        .iter()
+        .map(|(name, baseline)| {
+            let (ahead, behind): (Vec<_>, Vec<_>) = method
+                .compared()
+                .into_iter()
+                .zip(baseline.compared())
+                .partition(|((_, a), (_, b))| a < b);
+            let measured = if behind.is_empty() {
+                "ahead on every metric".to_string()
+            } else {
+                let behind: Vec<String> = behind
+                    .iter()
+                    .map(|((metric, a), (_, b))| format!("{metric} ({a:.3} against {b:.3})"))
+                    .collect();
+                let ahead: Vec<&str> = ahead.iter().map(|((metric, _), _)| *metric).collect();
+                let ahead = match ahead.is_empty() {
+                    true => String::new(),
+                    false => format!("; ahead on {}", ahead.join(", ")),
+                };
+                format!("not ahead on {}{ahead}", behind.join(", "))
+            };
+            TargetCheck {
+                target: format!("better than {name} on every metric"),
+                measured,
+                met: behind.is_empty(),
+            }
+        })
+        .collect();
+    let jitter_bound = JITTER_TARGET * method.gt_acceleration;
+    checks.extend([
+        TargetCheck {
+            target: format!("mean v2v under {V2V_TARGET_CM} cm"),
+            measured: format!("{:.3} cm", method.v2v_cm),
+            met: method.v2v_cm < V2V_TARGET_CM,
+        },
+        TargetCheck {
+            target: format!("jitter under {JITTER_TARGET}x the ground truth's acceleration"),
+            measured: format!(
+                "{:.3} against {JITTER_TARGET} x {:.3} = {jitter_bound:.3} cm/frame^2",
+                method.jitter, method.gt_acceleration
+            ),
+            met: method.jitter < jitter_bound,
+        },
+        TargetCheck {
+            target: format!(
+                "drift (last / first 10 % of the long sequence) at most {DRIFT_TARGET}"
+            ),
+            measured: format!("{:.3}", method.drift_ratio),
+            met: method.drift_ratio <= DRIFT_TARGET,
+        },
+        TargetCheck {
+            target: "no inverted faces".into(),
+            measured: format!(
+                "{:.3} per frame ({:.3} where the ground truth does not fold)",
+                method.inverted_faces, method.inverted_unfolded_faces
+            ),
+            met: method.inverted_faces == 0.0,
+        },
+    ]);
+    checks
+}
+
 /// Frame indices of the drift sequence of `length` frames from a clip of `frames`: the
 /// clip's first frames played forwards and backwards ([`ping_pong`]), as many of them as let
 /// the last tenth of the sequence replay exactly the frames of the first tenth (the turn's
@@ -285,6 +428,86 @@ pub fn region_v2v(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn summary(v2v_cm: f64, inverted_faces: f64, drift_ratio: f64) -> Summary {
+        Summary {
+            v2v_cm,
+            jacobian_l2: 0.25,
+            normal_deg: 6.0,
+            jitter: 0.5,
+            gt_acceleration: 1.0,
+            inverted_faces,
+            inverted_unfolded_faces: inverted_faces / 2.0,
+            drift_ratio,
+        }
+    }
+
+    #[test]
+    fn targets_are_met_only_where_the_numbers_meet_them() {
+        let met = |checks: &[TargetCheck]| checks.iter().map(|c| c.met).collect::<Vec<_>>();
+        // Ahead of the baseline on everything, under every bound.
+        let good = Summary {
+            jacobian_l2: 0.2,
+            normal_deg: 5.0,
+            jitter: 0.4,
+            ..summary(1.5, 0.0, 1.0)
+        };
+        let baseline = summary(1.6, 0.5, 1.01);
+        let checks = check_targets(&good, &[("NJF", baseline)]);
+        assert_eq!(met(&checks), [true; 5]);
+        assert_eq!(checks[0].target, "better than NJF on every metric");
+        assert_eq!(checks[0].measured, "ahead on every metric");
+
+        // Level on one metric is not ahead; each bound is checked on its own number.
+        let level = Summary {
+            normal_deg: 6.0,
+            ..good
+        };
+        let worse = Summary {
+            normal_deg: 7.0,
+            ..summary(2.1, 0.25, 1.31)
+        };
+        let checks = check_targets(&level, &[("NJF", baseline), ("VertexODE", worse)]);
+        assert_eq!(met(&checks), [false, true, true, true, true, true]);
+        assert_eq!(
+            checks[0].measured,
+            "not ahead on normal (6.000 against 6.000); \
+             ahead on v2v, Jacobian L2, jitter, inverted faces, drift"
+        );
+        let checks = check_targets(&worse, &[]);
+        assert_eq!(met(&checks), [false, true, false, false]);
+        assert_eq!(
+            checks[1].measured,
+            "0.500 against 1.5 x 1.000 = 1.500 cm/frame^2"
+        );
+        assert_eq!(
+            checks[3].measured,
+            "0.250 per frame (0.125 where the ground truth does not fold)"
+        );
+        // Jitter at the bound does not meet it; a NaN meets nothing.
+        let loud = Summary {
+            jitter: 1.5,
+            ..good
+        };
+        assert!(!check_targets(&loud, &[])[1].met);
+        let nan = Summary::of(&[], f64::NAN);
+        assert!(nan.v2v_cm.is_nan() && nan.gt_acceleration.is_nan());
+        assert_eq!(met(&check_targets(&nan, &[("NJF", baseline)])), [false; 5]);
+        // The summary is the mean over sequences, with the long sequence's drift.
+        let per = [
+            Metrics {
+                v2v_cm: 1.0,
+                inverted_faces: 2.0,
+                ..Metrics::default()
+            },
+            Metrics {
+                v2v_cm: 3.0,
+                ..Metrics::default()
+            },
+        ];
+        let s = Summary::of(&per, 1.2);
+        assert_eq!((s.v2v_cm, s.inverted_faces, s.drift_ratio), (2.0, 1.0, 1.2));
+    }
 
     fn counts(c: &FaceCounts) -> (usize, usize, usize, usize) {
         (c.inverted, c.inverted_unfolded, c.folded, c.gt_folded)

@@ -751,6 +751,11 @@ fn trj_sequence_and_eval_measure_a_mesh_sequence_from_files() {
     println!("v2v {v2v} cm");
     // A walk on a body like the training ones: the shipped weights are near their test score.
     assert!(v2v < 3.0, "v2v {v2v} cm");
+    // The targets read the same numbers; with one model there is nothing to compare with.
+    let met = if v2v < 2.0 { "yes" } else { "**no**" };
+    let target = format!("| mean v2v under 2 cm | {v2v:.3} cm | {met} |");
+    assert!(md.lines().any(|l| l == target), "no {target:?} in\n{md}");
+    assert!(!md.contains("better than"), "{md}");
 
     // Frames of another mesh are refused, naming the file.
     let other = body(19, Variant::Human);

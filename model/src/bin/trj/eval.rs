@@ -8,7 +8,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use trj::eval::{
-    Metrics, REGIONS, Rollout, drift_sequence, metrics, region_v2v, rollout, vertex_regions,
+    Metrics, REGIONS, Rollout, Summary, check_targets, drift_sequence, metrics, region_v2v,
+    rollout, vertex_regions,
 };
 use trj::model::{ModelKind, TrjModel};
 use trj::synth::dataset::SequenceEntry;
@@ -253,6 +254,27 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
          normals against the sum of their edge neighbours' (`geometry::folded_faces`), which \
          needs no reference; the ground truth's own count is the last table.\n"
     )?;
+    // The targets: the method against the models named after it (not its own ablation).
+    let summary = |m: usize| Summary::of(&category_rows(&table[m], "all"), drift[m]);
+    let first_baseline = 1 + usize::from(args.ablate_residual);
+    let baselines: Vec<(&str, Summary)> = (first_baseline..models.len())
+        .map(|m| (names[m], summary(m)))
+        .collect();
+    writeln!(
+        md,
+        "## Targets\n\n{} on this data, from the tables below (the inverted faces are the issue's \
+         count; the drift is the long sequence's).\n\n| target | measured | met |\n|---|---|---|",
+        names[0]
+    )?;
+    for check in check_targets(&summary(0), &baselines) {
+        let (met, said) = match check.met {
+            true => ("yes", "met"),
+            false => ("**no**", "not met"),
+        };
+        writeln!(md, "| {} | {} | {met} |", check.target, check.measured)?;
+        println!("target {said}: {} ({})", check.target, check.measured);
+    }
+    writeln!(md)?;
     for (title, f) in &columns {
         writeln!(
             md,
