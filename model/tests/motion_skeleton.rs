@@ -284,6 +284,66 @@ fn loops_wrap_seamlessly_and_advance() {
 }
 
 #[test]
+fn a_whole_clip_played_as_a_loop_carries_on_past_its_end_without_a_jump() {
+    // 1.25 s of a 1 s cycle: the last frame is a quarter-cycle from the first pose (the
+    // hips at their widest), so wrapping back to frame 0 jumps.
+    let m = cyclic_motion(1.25);
+    let n = m.len();
+    let sk = m.skeleton();
+    // Joints relative to the root: the pose, wherever the body is.
+    let pose = |f: &Frame| {
+        let fk = sk.forward_kinematics(f);
+        fk.positions.map(|p| p - f.root)
+    };
+    let step = |a: &Frame, b: &Frame| {
+        let (a, b) = (pose(a), pose(b));
+        a.iter().zip(&b).map(|(p, q)| p.distance(*q)).sum::<f64>() / JOINT_COUNT as f64
+    };
+    let own = m
+        .frames()
+        .windows(2)
+        .map(|w| step(&w[0], &w[1]))
+        .fold(0.0, f64::max);
+    let hard = step(&m.frames()[n - 1], &m.frames()[0]);
+    assert!(hard > 3.0 * own, "hard wrap {hard} against steps of {own}");
+
+    let l = m.as_loop(6);
+    let info = *l.looping().unwrap();
+    // The last frame became the next cycle's first: one frame shorter, and the frames before
+    // the blend are the clip's own.
+    assert_eq!(l.len(), n - 1);
+    assert_eq!(&l.frames()[..n - 1 - 6], &m.frames()[..n - 1 - 6]);
+    assert!(
+        (info.seam_error - hard).abs() < 0.2 * hard,
+        "{info:?} against {hard}"
+    );
+    // The cycle travels as far as the clip does from its first frame to its last.
+    let travel = m.frames()[n - 1].root - m.frames()[0].root;
+    assert!((info.advance.z - travel.z).abs() < 1e-9, "{info:?}");
+    // Two cycles frame by frame: no step much larger than the clip's own, and the root
+    // moves on across the wrap instead of going back.
+    let frames: Vec<Frame> = (0..2 * l.len())
+        .map(|k| l.sample(k as f64 / l.fps()))
+        .collect();
+    for (k, w) in frames.windows(2).enumerate() {
+        let s = step(&w[0], &w[1]);
+        assert!(s < 1.5 * own, "frame {k}: a step of {s} against {own}");
+        let dz = w[1].root.z - w[0].root.z;
+        assert!(
+            (dz - 1.3 / 30.0).abs() < 0.01,
+            "frame {k}: the root moved {dz}"
+        );
+    }
+    // A clip that loops already, and one too short to blend, are kept as they are.
+    let made = cyclic_motion(3.2)
+        .make_loop(&LoopOptions::default())
+        .unwrap();
+    assert_eq!(made.as_loop(6), made);
+    let two = Motion::new(30.0, *sk, m.frames()[..2].to_vec()).unwrap();
+    assert_eq!(two.as_loop(6), two);
+}
+
+#[test]
 fn six_d_and_euler_round_trip() {
     let m = wavy_motion(10, 30.0);
     for f in m.frames() {

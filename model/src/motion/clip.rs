@@ -535,6 +535,35 @@ impl Motion {
                 options.max_seam_error * 100.0
             )));
         }
+        Ok(self.looped(start, end, err, options.blend_frames))
+    }
+
+    /// The whole clip as a loop, for a clip not made into one that is played over and over:
+    /// its last frame stands for the first frame of the next cycle, placed by the clip's own
+    /// turn and travel from its first frame to its last, and the mismatch there is blended
+    /// away over the `blend_frames` frames before it, as
+    /// [`make_loop`](Self::make_loop) does at the wrap it finds. Playing on past the end
+    /// then neither snaps back to the first pose nor, with the root followed, to the first
+    /// place. A clip that already loops, or has fewer than three frames, is returned as it
+    /// is.
+    pub fn as_loop(&self, blend_frames: usize) -> Motion {
+        let n = self.len();
+        if self.looping.is_some() || n < 3 {
+            return self.clone();
+        }
+        let (first, last) = (self.root_relative(0), self.root_relative(n - 1));
+        let err = first
+            .iter()
+            .zip(&last)
+            .map(|(a, b)| a.distance(*b))
+            .sum::<f64>()
+            / JOINT_COUNT as f64;
+        self.looped(0, n - 1, err, blend_frames)
+    }
+
+    /// Frames `start..end` as a loop whose next cycle begins where frame `end` is, the
+    /// mismatch (`seam_error`, metres) blended away over the last `blend_frames` frames.
+    fn looped(&self, start: usize, end: usize, seam_error: f64, blend_frames: usize) -> Motion {
         let a = self.frames[start];
         let b = self.frames[end];
         let turn = heading(b.rotations[0]) - heading(a.rotations[0]);
@@ -544,13 +573,13 @@ impl Motion {
         let info = LoopInfo {
             turn,
             advance,
-            seam_error: err,
+            seam_error,
         };
         let mut frames = self.frames[start..end].to_vec();
         // What frame `end` should be for a seamless wrap, versus what it is.
         let target = info.apply(&a, 1);
         let n = frames.len();
-        let blend = options.blend_frames.min(n.saturating_sub(1));
+        let blend = blend_frames.min(n.saturating_sub(1));
         for k in 0..blend {
             let idx = n - blend + k;
             let w = (k + 1) as f64 / (blend + 1) as f64;
@@ -561,9 +590,11 @@ impl Motion {
             }
             f.root += (target.root - b.root) * w;
         }
-        let mut out = Motion::new(self.fps, self.skeleton, frames)?;
-        out.looping = Some(info);
-        Ok(out)
+        Motion {
+            frames,
+            looping: Some(info),
+            ..self.clone()
+        }
     }
 
     /// Joint positions relative to the pelvis, with the pelvis heading removed.
