@@ -232,8 +232,9 @@ fn transport(
     });
     ui.add(egui::Slider::new(&mut main.speed, 0.0..=2.0).text("speed"));
     if let Some(clip) = clips.get(&main.clip) {
-        let duration = clip.motion.duration();
-        let mut t = main.clip_time(&clip.motion);
+        let motion = clip.timeline(main.looping);
+        let duration = motion.duration();
+        let mut t = main.clip_time(motion);
         if ui
             .add(
                 egui::Slider::new(&mut t, 0.0..=duration)

@@ -368,7 +368,7 @@ pub fn take_imports(
                     name: stem,
                     handle: handle.clone(),
                 });
-                let frames = clip.motion.len();
+                let frames = clip.motion().len();
                 imports.info(format!(
                     "imported clip {name} ({frames} frames); playing it"
                 ));
@@ -610,7 +610,7 @@ pub fn draw_stick_figure(
         Color::srgb(1.0, 0.95, 0.8),
     );
     if options.rest_pose {
-        let skeleton = clip.motion.skeleton();
+        let skeleton = clip.motion().skeleton();
         let rest = skeleton.forward_kinematics(&trj::motion::Frame::rest(skeleton));
         let root = rest.positions[0];
         let joints: Vec<Vec3> = rest

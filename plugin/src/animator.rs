@@ -546,7 +546,7 @@ pub(crate) fn dispatch_windows(
         let Some(clip) = clips.get(&player.clip) else {
             continue;
         };
-        let motion = &clip.motion;
+        let motion = clip.timeline(player.looping);
         let len = motion.len() as u64;
         let k = playhead(player, motion.as_ref()).floor() as u64;
         runtime.playhead = k;
@@ -694,7 +694,7 @@ pub(crate) fn upload_frames(
         else {
             continue;
         };
-        let x = playhead(player, clip.motion.as_ref());
+        let x = playhead(player, clip.timeline(player.looping));
         let k = x.floor() as u64;
         let runtime = &mut *runtime;
         if runtime.blend.is_none() && runtime.shown == Some((runtime.generation, x)) {

@@ -8,7 +8,7 @@ use candle_core::Device;
 use std::sync::Arc;
 use trj::model::{TrjModel, WeightsMetadata};
 use trj::motion::retarget::{ImportReport, POP_DEGREES, import_bvh_str};
-use trj::motion::{ImportOptions, Motion};
+use trj::motion::{ImportOptions, LoopOptions, Motion};
 
 /// Trained TRJ (or NJF) weights, shared by every character that uses them.
 #[derive(Asset, TypePath, Clone, Debug)]
@@ -110,8 +110,10 @@ impl AssetLoader for TrjWeightsLoader {
 /// A stick-figure motion: any supported BVH skeleton retargeted onto the 22-joint figure.
 #[derive(Asset, TypePath, Clone, Debug)]
 pub struct MotionClip {
-    /// The motion.
-    pub motion: Arc<Motion>,
+    /// The motion as imported.
+    motion: Arc<Motion>,
+    /// The motion as a looping player plays it ([`MotionClip::timeline`]).
+    looped: Arc<Motion>,
     /// What the import found and did (skeleton family, joint mapping, warnings); `None` for
     /// motions made in code.
     pub report: Option<Arc<ImportReport>>,
@@ -130,17 +132,33 @@ impl MotionClip {
             reason: e.to_string(),
         })?;
         Ok(Self {
-            motion: Arc::new(imported.motion),
             report: Some(Arc::new(imported.report)),
+            ..Self::from_motion(imported.motion)
         })
     }
 
     /// Wraps a motion made in code.
     pub fn from_motion(motion: Motion) -> Self {
         Self {
+            looped: Arc::new(motion.as_loop(LoopOptions::default().blend_frames)),
             motion: Arc::new(motion),
             report: None,
         }
+    }
+
+    /// The motion as imported (or made), what a player that does not loop plays.
+    pub fn motion(&self) -> &Arc<Motion> {
+        &self.motion
+    }
+
+    /// The motion a player plays: with `looping`, the clip as a seamless loop
+    /// ([`Motion::as_loop`]: unless it was made into a loop already, its last frame stands
+    /// for the next cycle's first, and the mismatch is blended away over the frames before
+    /// it), so that playing on past the end neither snaps the pose back to the first frame
+    /// nor, with the root followed, the character back to where it started; otherwise the
+    /// motion itself.
+    pub fn timeline(&self, looping: bool) -> &Arc<Motion> {
+        if looping { &self.looped } else { &self.motion }
     }
 }
 

@@ -19,7 +19,8 @@ pub struct MotionPlayer {
     pub time: f64,
     /// Playback rate (1 = real time; negative is clamped to 0).
     pub speed: f64,
-    /// Wrap at the end (loopable clips also carry the root's travel and turn on).
+    /// Play on past the end: the clip as a seamless loop ([`MotionClip::timeline`]), which
+    /// carries the root's travel and turn on from cycle to cycle.
     pub looping: bool,
     /// Hold the playhead.
     pub paused: bool,
@@ -65,8 +66,9 @@ impl MotionPlayer {
     }
 }
 
-/// Frame `k` of the unwrapped timeline of a player: wrapped (with the root's per-cycle travel
-/// for loopable clips) when looping, clamped to the last frame otherwise.
+/// Frame `k` of the unwrapped timeline of a player of `motion` (what
+/// [`MotionClip::timeline`] gives it): wrapped (with the root's per-cycle travel for loopable
+/// clips) when looping, clamped to the last frame otherwise.
 pub fn timeline_frame(motion: &Motion, looping: bool, k: u64) -> Frame {
     let n = motion.len() as u64;
     match (looping, motion.looping()) {
@@ -138,7 +140,7 @@ pub fn advance_players(
         let Some(clip) = clips.get(&player.clip) else {
             continue;
         };
-        let end = clip.motion.duration();
+        let end = clip.motion().duration();
         let next = player.time + step;
         player.time = if player.looping { next } else { next.min(end) };
     }
@@ -147,7 +149,7 @@ pub fn advance_players(
 /// World-space joints of a player's current frame (for drawing the stick figure), in metres
 /// with the clip's first frame at the origin horizontally.
 pub fn stick_figure_pose(player: &MotionPlayer, clip: &MotionClip) -> Pose {
-    let motion = &clip.motion;
+    let motion = clip.timeline(player.looping);
     let x = player.frame_position(motion);
     let k = x.floor() as u64;
     let a = timeline_frame(motion, player.looping, k);

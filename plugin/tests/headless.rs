@@ -172,7 +172,8 @@ fn over_the_face_budget_a_proxy_animates_every_vertex() {
 fn follows_direct_inference(face_budget: Option<usize>) {
     let mut app = app_with_budget(1, 96, face_budget.unwrap_or(bevy_trj::DEFAULT_FACE_BUDGET));
     let walk = clip("walk");
-    let motion = walk.motion.clone();
+    // What a looping player plays.
+    let motion = walk.timeline(true).clone();
     let (player, _) = spawn_player(&mut app, walk, true);
     // As the plugin reads it back from the Bevy mesh: f32 positions (the proxy's decimation
     // may choose differently on positions a rounding apart).
@@ -221,9 +222,15 @@ fn follows_direct_inference(face_budget: Option<usize>) {
         max_distance(&previous, &rest) > 1e-3,
         "ready: no longer the rest pose"
     );
+    let mut moves = Vec::new();
+    let centroid = |p: &[[f32; 3]]| p.iter().map(|&v| Vec3::from(v)).sum::<Vec3>() / p.len() as f32;
+    let start = centroid(&rest);
+    let mut travelled = Vec::new();
     for tick in 1..90 {
         app.update();
         let now = positions(&app, character);
+        moves.push(max_distance(&now, &previous));
+        travelled.push(centroid(&now).xz().distance(start.xz()));
         assert!(
             max_distance(&now, &previous) > 1e-5,
             "tick {tick}: the buffer changed"
@@ -236,6 +243,25 @@ fn follows_direct_inference(face_budget: Option<usize>) {
         assert!(error < 1e-4, "tick {tick}: {error} m from direct inference");
         previous = now;
     }
+    // The walk loops at tick `motion.len()`: across it the mesh moves on as it walks, no
+    // further in a tick than the walk moves it, and walks on instead of going back to
+    // where it started.
+    let wrap = motion.len();
+    let walking = moves[..wrap - 10].iter().copied().fold(0.0, f32::max);
+    let across = moves[wrap - 10..wrap + 3]
+        .iter()
+        .copied()
+        .fold(0.0, f32::max);
+    eprintln!("largest move of a tick {walking} m walking, {across} m across the loop");
+    assert!(
+        across < 1.5 * walking,
+        "{across} m across the loop, {walking} walking"
+    );
+    assert!(
+        travelled[wrap + 2] > travelled[wrap - 3],
+        "back towards the start: {:?}",
+        &travelled[wrap - 3..]
+    );
     // Normals are unit length, and on the whole point outwards.
     let normals = normals(&app, character);
     let centre = previous.iter().map(|&p| Vec3::from(p)).sum::<Vec3>() / previous.len() as f32;
@@ -561,7 +587,8 @@ fn sixty_four_characters_play_and_half_despawn_cleanly() {
 fn a_hierarchy_with_a_skinned_part_animates_as_one_character_until_the_animator_is_removed() {
     let mut app = app(1, 64);
     let walk = clip("walk");
-    let motion = walk.motion.clone();
+    // What a looping player plays.
+    let motion = walk.timeline(true).clone();
     let (player, _) = spawn_player(&mut app, walk, true);
     let body = capsule(2);
     // A head above the body, a separate component, skinned to a joint that lifts it 1.2 m
@@ -731,7 +758,7 @@ fn clips_and_weights_load_through_the_asset_server() {
         .get(&walk)
         .unwrap()
         .clone();
-    assert!(clip.motion.len() > 30, "{} frames", clip.motion.len());
+    assert!(clip.motion().len() > 30, "{} frames", clip.motion().len());
     assert!(clip.report.is_some());
     let w = app
         .world()
@@ -760,7 +787,7 @@ fn a_clip_loads_with_the_captures_one_frame_pops_mended() {
     assert_eq!(captured.pops(60.0).len(), 1);
     let text = trj::motion::export::to_bvh_string(&captured);
     let clip = MotionClip::from_bvh(&text, "popping").unwrap();
-    assert!(clip.motion.pops(60.0).is_empty());
+    assert!(clip.motion().pops(60.0).is_empty());
     let report = clip.report.unwrap();
     assert!(
         report
