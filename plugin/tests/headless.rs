@@ -229,12 +229,10 @@ fn follows_direct_inference(face_budget: Option<usize>) {
     for tick in 1..90 {
         app.update();
         let now = positions(&app, character);
-        moves.push(max_distance(&now, &previous));
+        let moved = max_distance(&now, &previous);
+        moves.push(moved);
         travelled.push(centroid(&now).xz().distance(start.xz()));
-        assert!(
-            max_distance(&now, &previous) > 1e-5,
-            "tick {tick}: the buffer changed"
-        );
+        assert!(moved > 1e-5, "tick {tick}: the buffer changed");
         let want: Vec<[f32; 3]> = expected[tick]
             .iter()
             .map(|p| p.to_array().map(|v| v as f32))
