@@ -515,3 +515,211 @@ fn mapping_report_names_merged_and_dropped_joints() {
         vec!["Spine2".to_string()]
     );
 }
+
+/// A T-posed humanoid BVH in centimetres, Y up, Mixamo-style names: `spine` is the chain
+/// from the hips to the neck, `hand_end` adds Meta27's `LeftHandEnd`/`RightHandEnd` leaves.
+/// Every frame bends the last spine joint 30 degrees forward about X.
+fn humanoid_bvh(spine: &[&str], hand_end: bool) -> String {
+    use std::fmt::Write as _;
+    let mut h = String::from("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 100 0\n");
+    h += "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n";
+    // Joints in the order written: the order of their channels in a frame.
+    let mut order: Vec<String> = Vec::new();
+    fn joint(h: &mut String, order: &mut Vec<String>, name: &str, off: [f64; 3]) {
+        let _ = write!(
+            h,
+            "JOINT {name}\n{{\nOFFSET {} {} {}\nCHANNELS 3 Zrotation Xrotation Yrotation\n",
+            off[0], off[1], off[2]
+        );
+        order.push(name.to_string());
+    }
+    fn end(h: &mut String, off: [f64; 3]) {
+        let _ = writeln!(
+            h,
+            "End Site\n{{\nOFFSET {} {} {}\n}}",
+            off[0], off[1], off[2]
+        );
+    }
+    for s in spine {
+        joint(&mut h, &mut order, s, [0.0, 10.0, 0.0]);
+    }
+    joint(&mut h, &mut order, "Neck", [0.0, 15.0, 0.0]);
+    joint(&mut h, &mut order, "Head", [0.0, 10.0, 0.0]);
+    end(&mut h, [0.0, 15.0, 0.0]);
+    h += "}\n}\n";
+    for (side, x) in [("Left", 1.0), ("Right", -1.0)] {
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}Shoulder"),
+            [5.0 * x, 12.0, 0.0],
+        );
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}Arm"),
+            [12.0 * x, 0.0, 0.0],
+        );
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}ForeArm"),
+            [28.0 * x, 0.0, 0.0],
+        );
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}Hand"),
+            [25.0 * x, 0.0, 0.0],
+        );
+        if hand_end {
+            joint(
+                &mut h,
+                &mut order,
+                &format!("{side}HandEnd"),
+                [10.0 * x, 0.0, 0.0],
+            );
+            end(&mut h, [2.0 * x, 0.0, 0.0]);
+            h += "}\n";
+        } else {
+            end(&mut h, [10.0 * x, 0.0, 0.0]);
+        }
+        h += "}\n}\n}\n}\n";
+    }
+    h += &"}\n".repeat(spine.len());
+    for (side, x) in [("Left", 1.0), ("Right", -1.0)] {
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}UpLeg"),
+            [9.0 * x, -5.0, 0.0],
+        );
+        joint(&mut h, &mut order, &format!("{side}Leg"), [0.0, -45.0, 0.0]);
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}Foot"),
+            [0.0, -42.0, 0.0],
+        );
+        joint(
+            &mut h,
+            &mut order,
+            &format!("{side}ToeBase"),
+            [0.0, -7.0, 12.0],
+        );
+        end(&mut h, [0.0, 0.0, 5.0]);
+        h += "}\n}\n}\n}\n";
+    }
+    h += "}\n";
+    let bent = spine.last().unwrap();
+    let frame: Vec<String> = ["0", "100", "0", "0", "0", "0"]
+        .into_iter()
+        .map(String::from)
+        .chain(order.iter().flat_map(|n| {
+            let x = if n == bent { "30" } else { "0" };
+            ["0".to_string(), x.to_string(), "0".to_string()]
+        }))
+        .collect();
+    let frame = frame.join(" ");
+    h += "MOTION\nFrames: 4\nFrame Time: 0.0333333\n";
+    for _ in 0..4 {
+        h += &frame;
+        h += "\n";
+    }
+    h
+}
+
+#[test]
+fn a_bare_mixamo_skeleton_is_mixamo_not_meta() {
+    // Exactly the 22 Mixamo joints, no HeadTop_End or toe ends: Meta27's table knows every
+    // one of these names too, and used to win the tie by coming first, dropping Spine2 and
+    // guessing the units from the legs.
+    let spine = ["Spine", "Spine1", "Spine2"];
+    let text = humanoid_bvh(&spine, false);
+    let options = ImportOptions {
+        output_fps: None,
+        ..ImportOptions::default()
+    };
+    let imp = import_bvh_str(&text, &options).unwrap();
+    let r = &imp.report;
+    assert_eq!(r.family, Family::Mixamo, "{:?}", r.warnings);
+    assert!(
+        r.mapping.iter().all(|j| j.source.is_some()),
+        "all 22 map: {:?}",
+        r.mapping
+    );
+    assert_eq!(
+        r.mapping[Joint::Spine3.index()].source.as_deref(),
+        Some("Spine2")
+    );
+    assert!(r.dropped.is_empty(), "{:?}", r.dropped);
+    // Mixamo's centimetres, not a guess from the legs.
+    assert_eq!(r.metres_per_unit, 0.01);
+    assert!(
+        !r.warnings
+            .iter()
+            .any(|w| w.contains("units unknown") || w.contains("equally well")),
+        "{:?}",
+        r.warnings
+    );
+    assert!(
+        (1.5..2.0).contains(&r.source_height),
+        "height {}",
+        r.source_height
+    );
+    // Spine2's bend drives the stick's spine3: its bone (to the neck) leans 30 degrees
+    // forward as the source's does, while the bone below it stays upright.
+    let p = imp.motion.pose(1).positions;
+    let bone = |a: Joint, b: Joint| p[b.index()] - p[a.index()];
+    let bent = glam::DQuat::from_rotation_x(30f64.to_radians()) * glam::DVec3::Y;
+    let lean = angle_deg(bone(Joint::Spine3, Joint::Neck), bent);
+    assert!(
+        lean < 1.0,
+        "spine3's bone is {lean} degrees off the source's"
+    );
+    let upright = angle_deg(bone(Joint::Spine2, Joint::Spine3), glam::DVec3::Y);
+    assert!(upright < 1.0, "spine2's bone leans {upright} degrees");
+
+    // The same body with Meta27's own joints (Spine3, the hand ends) is Meta27.
+    let meta = humanoid_bvh(&["Spine", "Spine1", "Spine2", "Spine3"], true);
+    let r = import_bvh_str(&meta, &options).unwrap().report;
+    assert_eq!(r.family, Family::Meta27, "{:?}", r.warnings);
+    assert_eq!(
+        r.mapping[Joint::Spine3.index()].source.as_deref(),
+        Some("Spine3")
+    );
+
+    // Without Spine2 nothing tells MotionBuilder, Meta27 and Mixamo apart: the import says
+    // which it took.
+    let bare = humanoid_bvh(&["Spine", "Spine1"], false);
+    let r = import_bvh_str(&bare, &options).unwrap().report;
+    let warning = r
+        .warnings
+        .iter()
+        .find(|w| w.contains("equally well"))
+        .unwrap_or_else(|| panic!("no tie warning in {:?}", r.warnings));
+    for family in [Family::MotionBuilder, Family::Meta27, Family::Mixamo] {
+        assert!(warning.contains(family.name()), "{warning}");
+    }
+    assert!(
+        warning.ends_with(&format!("imported as {}", r.family.name())),
+        "{warning}"
+    );
+}
+
+#[test]
+fn shared_meta_and_rokoko_clips_keep_their_families() {
+    let Some(data) = shared_data() else { return };
+    for (file, family) in [
+        ("mocap/jump/meta_fair1_jumping.bvh", Family::Meta27),
+        ("mocap/dance/rokoko_jesse_dance.bvh", Family::Mixamo),
+    ] {
+        let r = import(&data.join(file)).report;
+        assert_eq!(r.family, family, "{file}");
+        assert!(
+            !r.warnings.iter().any(|w| w.contains("equally well")),
+            "{file}: {:?}",
+            r.warnings
+        );
+    }
+}

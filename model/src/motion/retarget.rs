@@ -382,26 +382,50 @@ fn normalise(name: &str) -> String {
     s
 }
 
-/// Detects the family of a parsed BVH: the table that recognises most of its joints.
-/// Returns the family and how many source joints it recognised.
+/// Detects the family of a parsed BVH: the table that recognises most of its joints, and
+/// between tables that recognise as many, the one that finds drivers for more stick joints
+/// (see `ranked_specs`). Returns the family and how many source joints it recognised.
 pub fn detect_family(bvh: &Bvh) -> (Family, usize) {
     let (spec, score) = best_spec(bvh);
     (spec.family, score)
 }
 
-fn best_spec(bvh: &Bvh) -> (&'static Spec, usize) {
-    let names: Vec<String> = bvh.joints.iter().map(|j| normalise(&j.name)).collect();
-    let mut best: (&Spec, usize) = (&SPECS[0], 0);
-    for spec in SPECS {
-        let score = names
+/// How well one family's table fits a file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Fit {
+    /// Source joints the table knows (as a driver or an extra).
+    recognised: usize,
+    /// Stick joints whose driver the file has.
+    mapped: usize,
+}
+
+fn fit(spec: &Spec, names: &[String]) -> Fit {
+    let known = |n: &str| spec.drivers.contains(&n) || spec.extra.contains(&n);
+    Fit {
+        recognised: names.iter().filter(|n| known(n.as_str())).count(),
+        mapped: spec
+            .drivers
             .iter()
-            .filter(|n| spec.drivers.contains(&n.as_str()) || spec.extra.contains(&n.as_str()))
-            .count();
-        if score > best.1 {
-            best = (spec, score);
-        }
+            .filter(|d| !d.is_empty() && names.iter().any(|n| n.as_str() == **d))
+            .count(),
     }
-    best
+}
+
+/// Every family with its fit, best first. Tables that know as many of the file's joints are
+/// told apart by the drivers found: Meta27's table knows every Mixamo name, so a bare
+/// 22-joint Mixamo file is recognised as well by both, but it lacks Meta27's own Spine3
+/// driver and maps one stick joint fewer there. The sort is stable: only a file that fits
+/// two tables equally on both counts falls back to the table order.
+fn ranked_specs(bvh: &Bvh) -> Vec<(&'static Spec, Fit)> {
+    let names: Vec<String> = bvh.joints.iter().map(|j| normalise(&j.name)).collect();
+    let mut ranked: Vec<(&'static Spec, Fit)> = SPECS.iter().map(|s| (s, fit(s, &names))).collect();
+    ranked.sort_by(|a, b| b.1.cmp(&a.1));
+    ranked
+}
+
+fn best_spec(bvh: &Bvh) -> (&'static Spec, usize) {
+    let (spec, fit) = ranked_specs(bvh)[0];
+    (spec, fit.recognised)
 }
 
 /// Reads and imports a BVH file.
@@ -469,8 +493,25 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
             )));
         }
     }
-    let (spec, _) = best_spec(bvh);
+    let ranked = ranked_specs(bvh);
+    let spec = ranked[0].0;
     let mut warnings = Vec::new();
+    // Nothing in the names tells these families apart: say which was taken, since the
+    // families differ in units and in which joint drives the chest.
+    let tied: Vec<&str> = ranked
+        .iter()
+        .filter(|(_, f)| *f == ranked[0].1 && f.recognised > 0)
+        .map(|(s, _)| s.family.name())
+        .collect();
+    if let [first @ .., last] = tied.as_slice()
+        && !first.is_empty()
+    {
+        warnings.push(format!(
+            "the joint names fit the {} and {last} tables equally well: imported as {}",
+            first.join(", "),
+            spec.family.name()
+        ));
+    }
 
     // Map names to source joints.
     let mut by_name: HashMap<String, usize> = HashMap::new();
