@@ -419,7 +419,7 @@ fn fit(spec: &Spec, names: &[String]) -> Fit {
 fn ranked_specs(bvh: &Bvh) -> Vec<(&'static Spec, Fit)> {
     let names: Vec<String> = bvh.joints.iter().map(|j| normalise(&j.name)).collect();
     let mut ranked: Vec<(&'static Spec, Fit)> = SPECS.iter().map(|s| (s, fit(s, &names))).collect();
-    ranked.sort_by(|a, b| b.1.cmp(&a.1));
+    ranked.sort_by_key(|(_, f)| std::cmp::Reverse(*f));
     ranked
 }
 
