@@ -121,8 +121,9 @@ pub enum SynthError {
     /// The clip folder could not be read.
     #[error(transparent)]
     Library(#[from] crate::motion::library::LibraryError),
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    /// A file could not be read or written. The OS's reason is the error's source, not part
+    /// of its message, so a report that prints the chain (`{:#}`) gives it once.
+    #[error("cannot access {path}")]
     Io {
         /// The file.
         path: PathBuf,

@@ -110,6 +110,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             Source::Split(Box::new(dataset), entries),
         )
     } else {
+        // A mistyped name fails now, not after the models load and the files before it run.
+        for path in &args.sequences {
+            std::fs::File::open(path)
+                .with_context(|| format!("cannot read the sequence file {}", path.display()))?;
+        }
         (
             "sequences".to_string(),
             Source::Files(args.sequences.clone()),
