@@ -194,9 +194,21 @@ pub fn bounds(points: &[DVec3]) -> Option<(DVec3, DVec3)> {
     )
 }
 
-/// Loads an OBJ, glTF or GLB file by its extension. The result is validated.
+/// Loads an OBJ, glTF or GLB file by its extension. The result is validated. An OBJ's
+/// vertices come per object in the order the faces first use them, unused ones dropped; see
+/// [`load_in_file_order`] for data indexed by the file's own vertices.
 pub fn load(path: impl AsRef<Path>) -> Result<ImportedMesh, MeshError> {
-    let path = path.as_ref();
+    load_with(path.as_ref(), obj::VertexOrder::FirstUse)
+}
+
+/// Like [`load`], but an OBJ's vertices are the file's `v` lines, in order and all of them
+/// (unused ones too), as glTF's are its buffers': what per-vertex data made elsewhere, such
+/// as the frames of a mesh sequence, is indexed by.
+pub fn load_in_file_order(path: impl AsRef<Path>) -> Result<ImportedMesh, MeshError> {
+    load_with(path.as_ref(), obj::VertexOrder::File)
+}
+
+fn load_with(path: &Path, order: obj::VertexOrder) -> Result<ImportedMesh, MeshError> {
     let extension = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
@@ -206,7 +218,7 @@ pub fn load(path: impl AsRef<Path>) -> Result<ImportedMesh, MeshError> {
         source,
     })?;
     match extension.as_str() {
-        "obj" => obj::load_obj_bytes(&bytes),
+        "obj" => obj::load_obj_bytes(&bytes, order),
         "gltf" | "glb" => gltf::load_gltf_bytes(&bytes, path.parent()),
         _ => Err(MeshError::UnsupportedFormat { extension }),
     }
@@ -214,7 +226,12 @@ pub fn load(path: impl AsRef<Path>) -> Result<ImportedMesh, MeshError> {
 
 /// Loads an OBJ from memory. Materials are not read; only geometry matters here.
 pub fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
-    obj::load_obj_bytes(bytes)
+    obj::load_obj_bytes(bytes, obj::VertexOrder::FirstUse)
+}
+
+/// Loads an OBJ from memory with its vertices in the file's order, as [`load_in_file_order`].
+pub fn load_obj_bytes_in_file_order(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
+    obj::load_obj_bytes(bytes, obj::VertexOrder::File)
 }
 
 /// Loads a glTF (JSON) or GLB from memory. `base` is the folder external buffers are read

@@ -3,9 +3,29 @@
 use super::{ImportedMesh, MeshError, Part, TriMesh};
 use glam::DVec3;
 
-pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
+/// Which order an OBJ's vertices come in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum VertexOrder {
+    /// tobj's: per object, in order of first use by the faces, unused vertices dropped.
+    FirstUse,
+    /// The file's `v` lines, all of them: what per-vertex data made elsewhere (mesh sequence
+    /// frames) is indexed by.
+    File,
+}
+
+/// Most vertices [`VertexOrder::File`] reads: their indices pass through tobj as `f32`.
+const MAX_FILE_ORDER_VERTICES: usize = 1 << 24;
+
+pub(super) fn load_obj_bytes(bytes: &[u8], order: VertexOrder) -> Result<ImportedMesh, MeshError> {
     let mut warnings = Vec::new();
     let text = String::from_utf8_lossy(bytes);
+    // In file order, tobj reads a copy whose `v` lines hold each vertex's index instead of its
+    // position: its output then names, per object vertex, the file's vertex, whatever order
+    // it renumbered them in. The positions are read here.
+    let file_order = match order {
+        VertexOrder::FirstUse => None,
+        VertexOrder::File => Some(index_copy(&text)?),
+    };
     let (mut points, mut lines, mut ngons) = (0usize, 0usize, 0usize);
     for line in text.lines() {
         let mut words = line.split_whitespace();
@@ -30,7 +50,10 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
         ignore_lines: true,
         ..Default::default()
     };
-    let mut reader = std::io::BufReader::new(bytes);
+    let mut reader = std::io::BufReader::new(match &file_order {
+        Some((copy, _)) => copy.as_bytes(),
+        None => bytes,
+    });
     // Materials are irrelevant to geometry; a missing .mtl must not fail the import.
     let (models, _materials) = tobj::load_obj_buf(&mut reader, &options, |_| {
         Err(tobj::LoadError::OpenFileFailed)
@@ -38,6 +61,9 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
     .map_err(|e| MeshError::Obj(e.to_string()))?;
     let mut mesh = TriMesh::default();
     let mut parts = Vec::new();
+    if let Some((_, positions)) = file_order {
+        mesh.positions = positions;
+    }
     for model in &models {
         let first = mesh.triangles.len();
         let base = mesh.positions.len() as u64;
@@ -48,13 +74,22 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
                 model.name
             )));
         }
-        mesh.positions.extend(
-            m.positions
-                .chunks_exact(3)
-                .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)),
-        );
+        // Per object vertex, its index in the combined buffer.
+        let global: Vec<u64> = match order {
+            VertexOrder::FirstUse => {
+                mesh.positions.extend(
+                    m.positions
+                        .chunks_exact(3)
+                        .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)),
+                );
+                (base..mesh.positions.len() as u64).collect()
+            }
+            // The index copy's x coordinates are whole numbers below 2^24, exact in f32.
+            VertexOrder::File => m.positions.chunks_exact(3).map(|p| p[0] as u64).collect(),
+        };
         for (k, t) in m.indices.chunks_exact(3).enumerate() {
-            let tri = [t[0], t[1], t[2]].map(|i| base + i as u64);
+            let tri =
+                [t[0], t[1], t[2]].map(|i| global.get(i as usize).copied().unwrap_or(u64::MAX));
             if let Some(&bad) = tri.iter().find(|&&i| i >= mesh.positions.len() as u64) {
                 return Err(MeshError::IndexOutOfRange {
                     triangle: mesh.triangles.len() + k,
@@ -71,6 +106,59 @@ pub(super) fn load_obj_bytes(bytes: &[u8]) -> Result<ImportedMesh, MeshError> {
     }
     let what = (points + lines > 0).then(|| format!("{points} points and {lines} lines"));
     ImportedMesh::finish(mesh, parts, warnings, what)
+}
+
+/// The OBJ text with every `v` line's position replaced by the vertex's index (`v 7 0 0`),
+/// and the positions in file order, parsed as tobj parses them (`f32`, divided by an
+/// optional `w`; vertex colours ignored).
+fn index_copy(text: &str) -> Result<(String, Vec<DVec3>), MeshError> {
+    let mut copy = String::with_capacity(text.len());
+    let mut positions = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("v") {
+            copy.push_str(line);
+            copy.push('\n');
+            continue;
+        }
+        let bad = || {
+            MeshError::Obj(format!(
+                "line {}: a vertex needs three numbers: {line:?}",
+                n + 1
+            ))
+        };
+        let rest: Vec<&str> = words.collect();
+        let number = |w: &str| w.parse::<f32>().map_err(|_| bad());
+        if rest.len() < 3 {
+            return Err(bad());
+        }
+        // As tobj: three coordinates, then nothing, a weight w or an r g b colour.
+        if rest.len() == 5 || rest.len() > 6 {
+            return Err(MeshError::Obj(format!(
+                "line {}: a vertex is x y z, then an optional w or r g b: {line:?}",
+                n + 1
+            )));
+        }
+        let mut p = [number(rest[0])?, number(rest[1])?, number(rest[2])?];
+        if rest.len() == 4 {
+            let w = number(rest[3])?;
+            if w == 0.0 {
+                return Err(MeshError::Obj(format!(
+                    "line {}: vertex weight w is 0",
+                    n + 1
+                )));
+            }
+            p = p.map(|c| c / w);
+        }
+        if positions.len() >= MAX_FILE_ORDER_VERTICES {
+            return Err(MeshError::Obj(format!(
+                "more than {MAX_FILE_ORDER_VERTICES} vertices: too many to keep in file order"
+            )));
+        }
+        copy.push_str(&format!("v {} 0 0\n", positions.len()));
+        positions.push(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+    }
+    Ok((copy, positions))
 }
 
 /// Options of [`load_obj_render`].
@@ -225,7 +313,9 @@ mod tests {
     #[test]
     fn to_obj_reads_back_as_the_same_mesh() {
         let mesh = shapes::grid(3, 2, 1.5, 1.0);
-        let back = load_obj_bytes(mesh.to_obj().as_bytes()).unwrap().mesh;
+        let back = load_obj_bytes(mesh.to_obj().as_bytes(), VertexOrder::FirstUse)
+            .unwrap()
+            .mesh;
         // tobj renumbers vertices in order of first use: compare the triangles' corners.
         assert_eq!(back.triangles.len(), mesh.triangles.len());
         assert_eq!(back.positions.len(), mesh.positions.len());

@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long)]
     pub rest: PathBuf,
     /// Folder of OBJ files, one per frame in file-name order, each with the rest mesh's
-    /// vertices and triangles, in the world of the motion.
+    /// vertices (in the rest file's order) and triangles, in the world of the motion.
     #[arg(long)]
     pub frames: PathBuf,
     /// The BVH that moves the frames, frame for frame from its first frame, in the same world
@@ -48,7 +48,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         args.units
     );
     let scale = |p: &DVec3| *p * args.units;
-    let rest = trj::mesh::load(&args.rest)
+    // The file's own vertex order: the frames are indexed by it (an OBJ read by first use
+    // would permute them against a rest mesh read otherwise).
+    let rest = trj::mesh::load_in_file_order(&args.rest)
         .with_context(|| format!("loading the rest mesh {}", args.rest.display()))?
         .mesh;
     let rest = TriMesh {
@@ -58,7 +60,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let files = frame_files(&args.frames)?;
     let mut frames = Vec::with_capacity(files.len());
     for file in &files {
-        let mesh = trj::mesh::load(file)
+        let mesh = trj::mesh::load_in_file_order(file)
             .with_context(|| format!("loading mesh frame {}", file.display()))?
             .mesh;
         anyhow::ensure!(
