@@ -11,7 +11,7 @@ use glam::DVec3;
 /// A model's predictions for a whole sequence.
 #[derive(Debug, Clone)]
 pub struct Rollout {
-    /// Positions per frame `(T, V, 3)`, main centroid at the origin.
+    /// Positions per frame `(T, V, 3)`, centroid at the origin.
     pub positions: Tensor,
     /// Jacobians per frame `(T, F, 9)`.
     pub jacobians: Tensor,
@@ -169,6 +169,73 @@ pub fn metrics(
         gt_folded_faces: counts.gt_folded as f64 / t as f64,
         frames: t,
     })
+}
+
+/// What the Poisson solve and the placement of parts add on their own (the oracle): the
+/// ground truth's own Jacobians put through them, against the ground truth. On one closed
+/// skin this is round-off; on a character of several pieces it is the placement's error,
+/// which no network can win back.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct OracleError {
+    /// Mean vertex-to-vertex error over vertices and frames, cm.
+    pub v2v_cm: f64,
+    /// The largest of the frames' mean vertex-to-vertex errors, cm.
+    pub worst_frame_cm: f64,
+    /// The largest single vertex error over all frames, cm.
+    pub worst_vertex_cm: f64,
+    /// Frames measured.
+    pub frames: usize,
+}
+
+/// The oracle of a sequence ([`OracleError`]): its ground-truth Jacobians through the
+/// sample's solver, both sides centred alike.
+pub fn oracle(sample: &Sample) -> Result<OracleError, ModelError> {
+    let (t, f) = (sample.frames(), sample.geometry.face_count());
+    let v = sample.geometry.solver.vertex_count();
+    let j: Vec<f32> = sample.jacobians.flatten_all()?.to_vec1()?;
+    let gt: Vec<f32> = sample.positions.flatten_all()?.to_vec1()?;
+    if j.len() != t * f * 9 || gt.len() != t * v * 3 {
+        return Err(ModelError::Input(
+            "the sample's ground truth does not match its mesh".into(),
+        ));
+    }
+    let frames = (0..t).map(|k| {
+        let js = j[k * f * 9..(k + 1) * f * 9]
+            .chunks_exact(9)
+            .map(crate::poisson::mat3_from_row_major)
+            .collect();
+        let xs = gt[k * v * 3..(k + 1) * v * 3]
+            .chunks_exact(3)
+            .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64))
+            .collect();
+        (js, xs)
+    });
+    Ok(oracle_frames(&sample.geometry.solver, frames))
+}
+
+/// The oracle over frames given as `(ground-truth Jacobians, ground-truth positions)`, each
+/// frame solved with its centroid where the ground truth's is.
+pub fn oracle_frames(
+    solver: &crate::poisson::PoissonSolver,
+    frames: impl Iterator<Item = (Vec<glam::DMat3>, Vec<DVec3>)>,
+) -> OracleError {
+    let mut out = OracleError::default();
+    let mut sum = 0.0;
+    for (j, gt) in frames {
+        let x = solver.solve(&j, solver.centroid(&gt));
+        let mut frame = 0.0;
+        for (a, b) in x.iter().zip(&gt) {
+            let d = 100.0 * a.distance(*b);
+            frame += d;
+            out.worst_vertex_cm = out.worst_vertex_cm.max(d);
+        }
+        frame /= gt.len().max(1) as f64;
+        sum += frame;
+        out.worst_frame_cm = out.worst_frame_cm.max(frame);
+        out.frames += 1;
+    }
+    out.v2v_cm = sum / out.frames.max(1) as f64;
+    out
 }
 
 /// Mean v2v the method must stay under on held-out data, cm.

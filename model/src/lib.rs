@@ -8,6 +8,7 @@
 //!   lumped mass (the spatial operators of paper section 3);
 //! - [`jacobians`]: per-face Jacobians of a deformation (paper eq. 1);
 //! - [`poisson`]: integrating Jacobians back into vertex positions and its adjoint (paper eq. 2);
+//! - [`placement`]: where the solve puts each separate piece of a character;
 //! - [`wks`]: the Wave Kernel Signature used in the per-face features;
 //! - [`motion`]: the 22-joint stick figure, BVH import and the clip library;
 //! - [`synth`]: synthetic ground truth (parametric bodies, skinning, soft tissue, dataset);
@@ -35,6 +36,7 @@ pub mod layers;
 pub mod mesh;
 pub mod model;
 pub mod motion;
+pub mod placement;
 pub mod pointnet;
 pub mod poisson;
 pub mod primary;

@@ -236,12 +236,12 @@ pub struct CharacterGeometry {
     pub wks: Tensor,
     /// Rest Jacobians, row-major `(F, 9)`.
     pub j0: Tensor,
-    /// Rest positions with the main component's centroid at the origin, `(V, 3)`.
+    /// Rest positions with their area-weighted centroid at the origin, `(V, 3)`.
     pub rest: Tensor,
     /// One face incident to each vertex (the first in face order), `(V,)`: how per-face
     /// features reach the vertices.
     pub vertex_face: Tensor,
-    /// The main component's centroid as a linear map of the positions, `(1, V)`.
+    /// The area-weighted centroid ([`PoissonSolver::centroid`]) as a linear map of the positions, `(1, V)`.
     pub centroid_weights: Tensor,
 }
 
@@ -402,7 +402,7 @@ pub struct WindowOutput {
     pub residual: Tensor,
     /// `J = J^P + J^R`, `(T, F, 9)`.
     pub jacobians: Tensor,
-    /// Poisson positions, main centroid at the origin, `(T, V, 3)`.
+    /// Poisson positions, centroid at the origin, `(T, V, 3)`.
     pub positions: Tensor,
 }
 

@@ -7,16 +7,16 @@
 //! per component is pinned and the reduced system is factorised once per mesh (sparse Cholesky
 //! with an approximate-minimum-degree ordering). Windows of many frames use faer's solve (on
 //! large meshes a supernodal factor); a single frame, simplicial, has a kernel of its own
-//! for its three right-hand sides. The translation is then fixed per component: the
-//! main component's area-weighted centroid goes where the caller says (the source root);
-//! every other component keeps its rest offset from the nearest point of the main component,
-//! carried by that point's local deformation, so eyes and buttons stay attached.
+//! for its three right-hand sides. The translation each component keeps free is then fixed
+//! by [`Placement`]: every piece where it meets the pieces placed before it, and the whole
+//! mesh's area-weighted centroid where the caller says (the source root).
 //!
 //! The whole map `J -> X` is linear, and [`PoissonSolver::adjoint`] is its exact transpose:
 //! the same factorisation applied to the incoming gradient (`L` is symmetric).
 
 use crate::geometry::{self, SparseMatrix};
 use crate::mesh::{Components, MeshError};
+use crate::placement::Placement;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::SupernodalThreshold;
@@ -284,37 +284,6 @@ impl FrameFactor {
     }
 }
 
-/// How a secondary component is held to the main one.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Attachment {
-    /// Main-component vertex nearest to the component.
-    anchor: u32,
-    /// A main-component face at the anchor, whose deformation carries the offset.
-    face: u32,
-    /// `B_face^T (rest centroid - rest anchor)`: the offset in the face's frame.
-    local_offset: DVec3,
-}
-
-#[derive(Debug, Clone)]
-struct ComponentFix {
-    vertices: Vec<u32>,
-    /// Lumped mass of each vertex over the component's total (centroid weights).
-    weights: Vec<f64>,
-    /// `None` for the main component.
-    attachment: Option<Attachment>,
-}
-
-impl ComponentFix {
-    /// The component's mass-weighted mean of `positions`.
-    fn mean(&self, positions: &[DVec3]) -> DVec3 {
-        self.vertices
-            .iter()
-            .zip(&self.weights)
-            .map(|(&v, &w)| positions[v as usize] * w)
-            .sum()
-    }
-}
-
 /// Integrates Jacobians into positions on one mesh: factorised once (on large meshes in two
 /// forms, one for a single frame and one for many), then one sparse solve per batch of
 /// frames.
@@ -339,7 +308,8 @@ pub struct PoissonSolver {
     /// spare row past the end for pinned vertices) and its two weights. One frame's
     /// right-hand side is scattered face by face, reading the Jacobians in order.
     frame_corners: Vec<[(u32, [f64; 2]); 3]>,
-    components: Vec<ComponentFix>,
+    /// Where each component goes: the translation the solve leaves free.
+    placement: Placement,
 }
 
 impl PoissonSolver {
@@ -355,29 +325,13 @@ impl PoissonSolver {
                 "components do not match the vertex count".into(),
             ));
         }
-        let mass = geometry::lumped_mass(rest, faces);
-        let mut fixes: Vec<ComponentFix> = (0..components.count())
-            .map(|_| ComponentFix {
-                vertices: Vec::new(),
-                weights: Vec::new(),
-                attachment: None,
-            })
-            .collect();
-        for (v, &c) in components.of_vertex.iter().enumerate() {
-            fixes[c as usize].vertices.push(v as u32);
-        }
+        // The first vertex of each component is pinned.
+        let mut pinned = vec![false; components.count()];
         let mut reduced = vec![None; n];
         let mut rows = 0u32;
-        for fix in &mut fixes {
-            let total: f64 = fix.vertices.iter().map(|&v| mass[v as usize]).sum();
-            fix.weights = fix
-                .vertices
-                .iter()
-                .map(|&v| mass[v as usize] / total)
-                .collect();
-            // The first vertex of each component is pinned.
-            for &v in &fix.vertices[1..] {
-                reduced[v as usize] = Some(rows);
+        for (v, &c) in components.of_vertex.iter().enumerate() {
+            if std::mem::replace(&mut pinned[c as usize], true) {
+                reduced[v] = Some(rows);
                 rows += 1;
             }
         }
@@ -388,40 +342,7 @@ impl PoissonSolver {
             None => FrameFactor::new(&SparseCholesky::simplicial(&laplacian)?)
                 .expect("a simplicial factorisation"),
         };
-
-        // Attach every secondary component to the nearest main vertex (to its centroid).
-        let frames = geometry::face_frames(rest, faces);
-        let mut face_at = vec![u32::MAX; n];
-        for (i, f) in faces.iter().enumerate() {
-            for &v in f {
-                if face_at[v as usize] == u32::MAX {
-                    face_at[v as usize] = i as u32;
-                }
-            }
-        }
-        if let Some((main, rest_fixes)) = fixes.split_first_mut() {
-            for fix in rest_fixes {
-                let centroid = fix.mean(rest);
-                let anchor = main
-                    .vertices
-                    .iter()
-                    .copied()
-                    .min_by(|&a, &b| {
-                        rest[a as usize]
-                            .distance_squared(centroid)
-                            .total_cmp(&rest[b as usize].distance_squared(centroid))
-                    })
-                    .expect("the main component has vertices");
-                let face = face_at[anchor as usize];
-                let local_offset =
-                    frames[face as usize].transpose() * (centroid - rest[anchor as usize]);
-                fix.attachment = Some(Attachment {
-                    anchor,
-                    face,
-                    local_offset,
-                });
-            }
-        }
+        let placement = Placement::new(rest, faces, components);
         let coeffs = geometry::gradient_coefficients(rest, faces);
         let areas = geometry::face_areas(rest, faces);
         let mut by_row: Vec<(u32, u32, [f64; 2])> = Vec::with_capacity(3 * faces.len());
@@ -462,7 +383,7 @@ impl PoissonSolver {
             cholesky,
             single_frame,
             frame_corners,
-            components: fixes,
+            placement,
         })
     }
 
@@ -489,21 +410,23 @@ impl PoissonSolver {
             .then(|| self.single_frame.value.len() + self.single_frame.inv_diagonal.len())
     }
 
-    /// Area-weighted centroid of the main component of `positions`.
+    /// Area-weighted centroid of `positions`, every component counted: the point the
+    /// solve places ([`Placement`]).
     pub fn centroid(&self, positions: &[DVec3]) -> DVec3 {
-        self.components[0].mean(positions)
+        self.placement.centroid(positions)
     }
 
-    /// The weights of [`centroid`](Self::centroid): `(vertex, weight)` of the main component.
+    /// The weights of [`centroid`](Self::centroid): `(vertex, weight)`.
     pub fn centroid_weights(&self) -> impl Iterator<Item = (u32, f64)> + '_ {
-        let main = &self.components[0];
-        main.vertices
-            .iter()
-            .copied()
-            .zip(main.weights.iter().copied())
+        self.placement.centroid_weights()
     }
 
-    /// Positions for one frame of Jacobians (one per face), the main component's centroid
+    /// How the components are placed.
+    pub fn placement(&self) -> &Placement {
+        &self.placement
+    }
+
+    /// Positions for one frame of Jacobians (one per face), the centroid
     /// placed at `centroid`.
     pub fn solve(&self, jacobians: &[DMat3], centroid: DVec3) -> Vec<DVec3> {
         self.solve_frames(jacobians, &[centroid])
@@ -556,7 +479,8 @@ impl PoissonSolver {
                     out[v] = DVec3::new(a, b, c);
                 }
             }
-            self.fix_translations(&mut out, centroids[0], |face| jacobian(0, face));
+            self.placement
+                .apply(&mut out, centroids[0], |face| jacobian(0, face));
             return out;
         }
         // Column-major right-hand sides, three columns (x, y, z) per frame.
@@ -583,30 +507,10 @@ impl PoissonSolver {
                         x[v] = DVec3::new(cols[r], cols[n + r], cols[2 * n + r]);
                     }
                 }
-                self.fix_translations(x, centroids[frame], |face| jacobian(frame, face));
+                self.placement
+                    .apply(x, centroids[frame], |face| jacobian(frame, face));
             });
         out
-    }
-
-    /// Places each component of one frame's solved positions `x`: the main one's centroid at
-    /// `centroid`, every other one at its anchor carried by the anchor face's Jacobian.
-    fn fix_translations(
-        &self,
-        x: &mut [DVec3],
-        centroid: DVec3,
-        jacobian: impl Fn(usize) -> DMat3,
-    ) {
-        for fix in &self.components {
-            let mean = fix.mean(x);
-            let target = match fix.attachment {
-                None => centroid,
-                Some(a) => x[a.anchor as usize] + jacobian(a.face as usize) * a.local_offset,
-            };
-            // Components come main first, so anchors are final before they are read.
-            for &v in &fix.vertices {
-                x[v as usize] += target - mean;
-            }
-        }
     }
 
     /// Row `row` of one frame's right-hand side `G^T A J`, for the many-frame layout.
@@ -647,7 +551,7 @@ impl PoissonSolver {
         if frames == 1 {
             // The single-frame factor's layout, as in the forward pass.
             let mut g = grad_positions.to_vec();
-            self.fix_translations_adjoint(&mut g, &mut grad_j);
+            self.placement.adjoint(&mut g, &mut grad_j);
             let frame = &self.single_frame;
             let mut x = vec![[0.0f64; 4]; m + 1];
             for (v, r) in self.reduced.iter().enumerate() {
@@ -670,7 +574,8 @@ impl PoissonSolver {
         let mut rhs = vec![0.0f64; m * 3 * frames];
         for frame in 0..frames {
             let mut g = grad_positions[frame * n..(frame + 1) * n].to_vec();
-            self.fix_translations_adjoint(&mut g, &mut grad_j[frame * f..(frame + 1) * f]);
+            self.placement
+                .adjoint(&mut g, &mut grad_j[frame * f..(frame + 1) * f]);
             let cols = &mut rhs[frame * 3 * m..(frame + 1) * 3 * m];
             for (v, r) in self.reduced.iter().enumerate() {
                 if let Some(r) = r {
@@ -696,30 +601,12 @@ impl PoissonSolver {
         }
         grad_j
     }
-
-    /// The transpose of [`fix_translations`](Self::fix_translations) for one frame: takes
-    /// `dLoss/dX` in `g` back through the placement, adding the anchor faces' share to
-    /// `grad_j`.
-    fn fix_translations_adjoint(&self, g: &mut [DVec3], grad_j: &mut [DMat3]) {
-        // Secondary components last in the forward pass, so first here.
-        for fix in self.components.iter().rev() {
-            let total: DVec3 = fix.vertices.iter().map(|&v| g[v as usize]).sum();
-            if let Some(a) = fix.attachment {
-                g[a.anchor as usize] += total;
-                let q = a.local_offset;
-                grad_j[a.face as usize] += DMat3::from_cols(total * q.x, total * q.y, total * q.z);
-            }
-            for (&v, &w) in fix.vertices.iter().zip(&fix.weights) {
-                g[v as usize] -= total * w;
-            }
-        }
-    }
 }
 
 /// The Poisson solve as a differentiable candle operation (paper eq. 2 inside the network).
 ///
 /// Input: Jacobians `(T, F, 9)`, each row-major 3x3 (`[3 r + c] = J[r][c]`, column `c` the
-/// image of `e1`, `e2`, `n`). Output: positions `(T, V, 3)` with the main component's
+/// image of `e1`, `e2`, `n`). Output: positions `(T, V, 3)` with the area-weighted
 /// centroid at the origin (callers add the root trajectory). The backward pass is
 /// [`PoissonSolver::adjoint_frames`]: the same factorisation on the incoming gradient.
 #[derive(Debug, Clone)]

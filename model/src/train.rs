@@ -24,7 +24,7 @@ pub struct Sample {
     pub geometry: CharacterGeometry,
     /// Pose features `(T, pose_dim)`.
     pub poses: Tensor,
-    /// Ground-truth positions in surface order, main centroid at the origin, `(T, V, 3)`.
+    /// Ground-truth positions in surface order, centroid at the origin, `(T, V, 3)`.
     pub positions: Tensor,
     /// Ground-truth Jacobians `(T, F, 9)`.
     pub jacobians: Tensor,

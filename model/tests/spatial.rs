@@ -122,7 +122,7 @@ fn head_with_eyes_surface() -> Surface {
 }
 
 #[test]
-fn separate_parts_follow_the_main_component() {
+fn separate_parts_stay_attached_to_the_head() {
     let surface = head_with_eyes_surface();
     assert_eq!(surface.components.count(), 3);
     let solver =

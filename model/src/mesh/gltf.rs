@@ -47,7 +47,7 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
     let mut ignored = 0usize;
     let mut parts = Vec::new();
     // The first skin met, and per vertex its weights (empty where another skin or none).
-    let mut skin_data: Option<(usize, ImportedSkin)> = None;
+    let mut skin_data: Option<(Vec<usize>, ImportedSkin)> = None;
     let mut influences: Vec<Vec<(u16, f64)>> = Vec::new();
     let roots: Vec<gltf::Node> = match document
         .default_scene()
@@ -110,15 +110,33 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                         )));
                     }
                     let first_skin = skin_data.get_or_insert_with(|| {
-                        (skin.index(), skin_joints(&document, &skin, &globals))
+                        (
+                            skin.joints().map(|j| j.index()).collect(),
+                            skin_joints(&document, &skin, &globals),
+                        )
                     });
-                    let keep_weights = first_skin.0 == skin.index();
+                    // Exporters give each mesh of a character its own skin over the same
+                    // joints (Blender: one per mesh): such weights are kept, renumbered to
+                    // the first skin's joints. A skin over other joints cannot share them.
+                    let renumber: Option<Vec<u16>> = skin
+                        .joints()
+                        .map(|j| {
+                            first_skin
+                                .0
+                                .iter()
+                                .position(|&n| n == j.index())
+                                .map(|k| k as u16)
+                        })
+                        .collect();
+                    let keep_weights = renumber.is_some();
                     if !keep_weights {
                         warnings.push(format!(
-                            "mesh {:?} uses a second skin; only the first is kept",
+                            "mesh {:?} uses a second skin over other joints; only the first \
+                             skin's weights are kept",
                             gmesh.name()
                         ));
                     }
+                    let renumber = renumber.unwrap_or_default();
                     let mut out = Vec::with_capacity(local.len());
                     for ((p, j), w) in local.iter().zip(&joints).zip(&weights) {
                         let mut m = DMat4::ZERO;
@@ -139,9 +157,10 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                         if keep_weights && total > 1e-8 {
                             for k in 0..4 {
                                 if w[k] > 0.0 {
-                                    match inf.iter_mut().find(|(jk, _)| *jk == j[k]) {
+                                    let jk = renumber[j[k] as usize];
+                                    match inf.iter_mut().find(|(n, _)| *n == jk) {
                                         Some(e) => e.1 += w[k] as f64 / total,
-                                        None => inf.push((j[k], w[k] as f64 / total)),
+                                        None => inf.push((jk, w[k] as f64 / total)),
                                     }
                                 }
                             }

@@ -91,18 +91,81 @@ impl JointMap {
         }
     }
 
-    /// The known maps ([`JointMap::cesium_man`]).
-    pub fn known() -> Vec<JointMap> {
-        vec![JointMap::cesium_man()]
+    /// The rig of Quaternius' characters (Blender names, `.L` the character's left):
+    /// `Hips, Abdomen, Torso, Chest, Neck, Head`, then per side `Shoulder, UpperArm,
+    /// LowerArm, Hand, UpperLeg, LowerLeg, Foot`. Some leave out the `Chest` (the third spine
+    /// joint is then placed along its chain) or name the hand `Fist`; `has` says which names
+    /// the rig holds.
+    pub fn quaternius(has: impl Fn(&str) -> bool) -> JointMap {
+        let mut pairs: Vec<(Joint, String)> = [
+            (Joint::Pelvis, "Hips"),
+            (Joint::Spine1, "Abdomen"),
+            (Joint::Spine2, "Torso"),
+            (Joint::Neck, "Neck"),
+            (Joint::Head, "Head"),
+        ]
+        .iter()
+        .map(|(j, n)| (*j, n.to_string()))
+        .collect();
+        if has("Chest") {
+            pairs.push((Joint::Spine3, "Chest".into()));
+        }
+        let hand = if !has("Hand.L") && has("Fist.L") {
+            "Fist"
+        } else {
+            "Hand"
+        };
+        for (side, joints) in [
+            (
+                "L",
+                [
+                    Joint::LeftCollar,
+                    Joint::LeftShoulder,
+                    Joint::LeftElbow,
+                    Joint::LeftWrist,
+                    Joint::LeftHip,
+                    Joint::LeftKnee,
+                    Joint::LeftAnkle,
+                ],
+            ),
+            (
+                "R",
+                [
+                    Joint::RightCollar,
+                    Joint::RightShoulder,
+                    Joint::RightElbow,
+                    Joint::RightWrist,
+                    Joint::RightHip,
+                    Joint::RightKnee,
+                    Joint::RightAnkle,
+                ],
+            ),
+        ] {
+            let names = [
+                "Shoulder", "UpperArm", "LowerArm", hand, "UpperLeg", "LowerLeg", "Foot",
+            ];
+            for (j, n) in joints.into_iter().zip(names) {
+                pairs.push((j, format!("{n}.{side}")));
+            }
+        }
+        JointMap {
+            name: "Quaternius".into(),
+            pairs,
+        }
+    }
+
+    /// The known maps for a rig that has the joint names `has` says it has
+    /// ([`JointMap::cesium_man`], [`JointMap::quaternius`]).
+    pub fn known(has: impl Fn(&str) -> bool) -> Vec<JointMap> {
+        vec![JointMap::cesium_man(), JointMap::quaternius(has)]
     }
 
     /// The first known map whose every joint the skin has.
     pub fn detect(skin: &ImportedSkin) -> Option<JointMap> {
-        JointMap::known().into_iter().find(|m| {
-            m.pairs
-                .iter()
-                .all(|(_, n)| skin.joints.iter().any(|j| &j.name == n))
-        })
+        let has = |n: &str| skin.joints.iter().any(|j| j.name == n);
+        JointMap::known(has)
+            .into_iter()
+            .find(|m| m.pairs.iter().all(|(_, n)| has(n)))
     }
 
     /// Per stick joint, the index of its rig joint in `skin`. Errors name what is missing.
@@ -223,12 +286,6 @@ impl RiggedCharacter {
         let stick_of = map.resolve(skin)?;
         let surface = Surface::prepare(mesh, &PrepareOptions::default())
             .map_err(|e| SynthError::Meshing(e.to_string()))?;
-        if surface.components.count() != 1 {
-            return Err(SynthError::Meshing(format!(
-                "{name} has {} separate parts; ground truth needs one closed surface",
-                surface.components.count()
-            )));
-        }
         let norm = &surface.normalization;
         let joints_n = skin.joints.len();
         let bind_joints: Vec<DVec3> = skin

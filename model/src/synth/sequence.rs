@@ -476,7 +476,7 @@ impl Sequence {
     }
 
     /// Integrates the ground-truth Jacobians of `frames` back through the Poisson solve
-    /// (main centroid from the ground truth) and returns the largest vertex error, metres.
+    /// (centroid from the ground truth) and returns the largest vertex error, metres.
     pub fn poisson_error(&self, frames: &[usize]) -> Result<f64, SynthError> {
         let rest = self.rest_positions_f64();
         let components = components(&rest, &self.faces);

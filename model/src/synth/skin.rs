@@ -191,3 +191,71 @@ pub fn blended_rotations(weights: &SkinWeights, pose: &RigPose) -> Vec<DQuat> {
         })
         .collect()
 }
+
+/// A skinned mesh cut into separate pieces at its joints, the way a low-poly robot or an
+/// armoured figure is built: each face goes to the bone that dominates most of its corners,
+/// and a vertex shared by faces of several bones is copied once per bone, so the pieces
+/// touch along their cuts but share nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CutMesh {
+    /// The pieces as one mesh (one connected component per piece, or more where a bone's
+    /// faces are not connected).
+    pub mesh: TriMesh,
+    /// The weights carried to every copy.
+    pub weights: SkinWeights,
+    /// The bone of each piece's faces, per face.
+    pub face_bones: Vec<usize>,
+}
+
+/// Cuts `mesh` at its joints ([`CutMesh`]). With `rigid`, every piece follows its bone alone
+/// (weights one-hot): each piece moves by a rigid transform, the pieces slide against each
+/// other at the joints as a robot's do. Otherwise each copy keeps its vertex's weights, and
+/// the pieces deform with the skin and stay in contact. `shrink` pulls each piece towards
+/// its centroid by that share of its size, opening a gap along the cuts (pieces that meet
+/// only vertex for vertex would weld back into one).
+pub fn cut_at_joints(mesh: &TriMesh, weights: &SkinWeights, rigid: bool, shrink: f64) -> CutMesh {
+    let dominant = weights.dominant();
+    let face_bones: Vec<usize> = mesh
+        .triangles
+        .iter()
+        .map(|f| {
+            let b = f.map(|v| dominant[v as usize]);
+            if b[1] == b[2] { b[1] } else { b[0] }
+        })
+        .collect();
+    let mut copy: std::collections::HashMap<(u32, usize), u32> = Default::default();
+    let mut bone_of: Vec<usize> = Vec::new();
+    let mut out = CutMesh {
+        mesh: TriMesh::default(),
+        weights: SkinWeights {
+            bones: weights.bones,
+            influences: Vec::new(),
+        },
+        face_bones: face_bones.clone(),
+    };
+    for (f, &bone) in mesh.triangles.iter().zip(&face_bones) {
+        let tri = f.map(|v| {
+            *copy.entry((v, bone)).or_insert_with(|| {
+                out.mesh.positions.push(mesh.positions[v as usize]);
+                bone_of.push(bone);
+                out.weights.influences.push(if rigid {
+                    vec![(bone as u16, 1.0)]
+                } else {
+                    weights.influences[v as usize].clone()
+                });
+                out.mesh.positions.len() as u32 - 1
+            })
+        });
+        out.mesh.triangles.push(tri);
+    }
+    let mut centre = vec![(DVec3::ZERO, 0usize); bone_of.iter().max().map_or(0, |b| b + 1)];
+    for (p, &b) in out.mesh.positions.iter().zip(&bone_of) {
+        centre[b].0 += *p;
+        centre[b].1 += 1;
+    }
+    for (p, b) in out.mesh.positions.iter_mut().zip(bone_of) {
+        let c = centre[b].0 / centre[b].1 as f64;
+        *p = c + (*p - c) * (1.0 - shrink);
+    }
+    out
+}
