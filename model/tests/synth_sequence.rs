@@ -756,6 +756,16 @@ fn trj_sequence_and_eval_measure_a_mesh_sequence_from_files() {
     let target = format!("| mean v2v under 2 cm | {v2v:.3} cm | {met} |");
     assert!(md.lines().any(|l| l == target), "no {target:?} in\n{md}");
     assert!(!md.contains("better than"), "{md}");
+    // The oracle of one closed skin: the ground truth's Jacobians give it back to round-off
+    // (the frames are written to files in f32, centimetres at most in the third place).
+    let oracle: f64 = md
+        .lines()
+        .skip_while(|l| !l.starts_with("## Oracle"))
+        .find(|l| l.starts_with("| walk |"))
+        .and_then(|l| l.split('|').nth(2))
+        .and_then(|c| c.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no oracle walk row in\n{md}"));
+    assert!(oracle < 0.01, "oracle {oracle} cm");
 
     // Frames of another mesh are refused, naming the file.
     let other = body(19, Variant::Human);

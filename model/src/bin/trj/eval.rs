@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use trj::eval::{
-    Metrics, REGIONS, Rollout, Summary, check_targets, drift_sequence, metrics, region_v2v,
-    rollout, vertex_regions,
+    Metrics, OracleError, REGIONS, Rollout, Summary, check_targets, drift_sequence, metrics,
+    oracle, region_v2v, rollout, vertex_regions,
 };
 use trj::model::{ModelKind, TrjModel};
 use trj::synth::dataset::SequenceEntry;
@@ -149,9 +149,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut drift: Vec<f64> = vec![f64::NAN; models.len()];
     type RegionTable = BTreeMap<String, Vec<[f64; REGIONS.len()]>>;
     let mut by_region: Vec<RegionTable> = vec![BTreeMap::new(); models.len()];
+    let mut oracles: BTreeMap<String, Vec<OracleError>> = BTreeMap::new();
     for n in 0..source.len() {
         let seq = source.load(n)?;
         let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
+        let o = oracle(&sample)?;
+        println!(
+            "oracle {:<40} v2v {:6.3} cm  worst frame {:.3} cm ({} pieces)",
+            sample.name,
+            o.v2v_cm,
+            o.worst_frame_cm,
+            sample.geometry.solver.placement().piece_count()
+        );
+        oracles.entry(sample.category.clone()).or_default().push(o);
         let regions = args
             .regions
             .then(|| {
@@ -302,6 +312,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }
         writeln!(md)?;
     }
+    write_oracle_table(&mut md, &categories, &oracles)?;
     if args.regions {
         write_region_tables(&mut md, &names[..models.len()], &categories, &by_region)?;
     }
@@ -345,6 +356,40 @@ fn category_rows<T: Clone>(table: &BTreeMap<String, Vec<T>>, category: &str) -> 
     } else {
         table.get(category).cloned().unwrap_or_default()
     }
+}
+
+/// The oracle per category: the ground truth's own Jacobians through the Poisson solve and
+/// the placement of parts, what those alone cost before any network.
+fn write_oracle_table(
+    md: &mut String,
+    categories: &[String],
+    oracles: &BTreeMap<String, Vec<OracleError>>,
+) -> std::fmt::Result {
+    writeln!(
+        md,
+        "## Oracle: the solve and the placement of parts alone
+
+The ground truth's own \
+         Jacobians through the Poisson solve and the placement of separate pieces, against the \
+         ground truth (cm): what no network can win back. Round-off on one closed skin.\n\n\
+         | category | v2v (cm) | worst frame (cm) | worst vertex (cm) |\n|---|---|---|---|"
+    )?;
+    for c in categories.iter().chain(std::iter::once(&"all".to_string())) {
+        let rows = category_rows(oracles, c);
+        if rows.is_empty() {
+            continue;
+        }
+        let frames: usize = rows.iter().map(|o| o.frames).sum();
+        let mean = rows.iter().map(|o| o.v2v_cm * o.frames as f64).sum::<f64>() / frames as f64;
+        let worst = |f: fn(&OracleError) -> f64| rows.iter().map(f).fold(0.0, f64::max);
+        writeln!(
+            md,
+            "| {c} | {mean:.3} | {:.3} | {:.3} |",
+            worst(|o| o.worst_frame_cm),
+            worst(|o| o.worst_vertex_cm)
+        )?;
+    }
+    writeln!(md)
 }
 
 /// One table per model of v2v per body region and category: the mean over sequences of
