@@ -44,9 +44,10 @@ pub struct Args {
     /// Clip (file stem) of the sequence preview.
     #[arg(long, default_value = "cmu_jumping_jacks_max30")]
     pub preview_clip: String,
-    /// A skinned glTF character (such as `assets/avatars/CesiumMan.glb`) to drive with its
-    /// own weights into the `test_rigged` split; repeat for several.
-    #[arg(long)]
+    /// Skinned glTF characters (such as `assets/avatars/CesiumMan.glb`) to drive with their
+    /// own weights into the `test_rigged` split: files, or folders whose `.glb` and `.gltf`
+    /// files are all taken (in name order).
+    #[arg(long, num_args = 1..)]
     pub rigged: Vec<PathBuf>,
     /// Natural frequency of the softest tissue (belly), Hz; lower is slower and floppier.
     #[arg(long, default_value_t = SoftParams::default().soft_hz)]
@@ -93,7 +94,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         faces: args.faces,
         max_clip_seconds: args.max_seconds,
         progress: true,
-        rigged: args.rigged.clone(),
+        rigged: rigged_files(&args.rigged)?,
         mirror: args.mirror,
         pose_noise_degrees: args.pose_noise,
         repair_pops: args.repair_pops,
@@ -218,7 +219,7 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
         frames
     );
 
-    for file in &args.rigged {
+    for file in &rigged_files(&args.rigged)? {
         let character = RiggedCharacter::load(file, None)
             .with_context(|| format!("preparing {}", file.display()))?;
         let sequence = Sequence::drive(
@@ -260,4 +261,28 @@ fn dir_size(dir: &std::path::Path) -> u64 {
                 .sum()
         })
         .unwrap_or(0)
+}
+
+/// The characters `--rigged` names: files as given, folders as their glTF files in name order.
+fn rigged_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for path in paths {
+        if !path.is_dir() {
+            files.push(path.clone());
+            continue;
+        }
+        let mut found: Vec<PathBuf> = std::fs::read_dir(path)
+            .with_context(|| format!("reading {}", path.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    e.eq_ignore_ascii_case("glb") || e.eq_ignore_ascii_case("gltf")
+                })
+            })
+            .collect();
+        anyhow::ensure!(!found.is_empty(), "{} holds no glTF file", path.display());
+        found.sort();
+        files.extend(found);
+    }
+    Ok(files)
 }
