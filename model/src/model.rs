@@ -265,7 +265,14 @@ impl CharacterGeometry {
             energies: config.wks_energies,
             ..Default::default()
         };
-        let w = wks::wks_faces(pos, faces, surface.components.count(), &options)?;
+        // A character of several pieces reads as one body: its pieces conduct where they
+        // meet (WKS per piece describes each piece alone, whatever body it belongs to).
+        let w = if surface.components.count() > 1 {
+            let couplings = solver.placement().couplings();
+            wks::coupled_wks_faces(pos, faces, 1, &couplings, &options)?
+        } else {
+            wks::wks_faces(pos, faces, surface.components.count(), &options)?
+        };
         let wks_flat: Vec<f32> = (0..w.nrows())
             .flat_map(|i| (0..w.ncols()).map(move |e| (i, e)))
             .map(|(i, e)| w[(i, e)] as f32)

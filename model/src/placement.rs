@@ -257,6 +257,15 @@ impl Placement {
         self.pieces.iter().skip(1).map(|p| p.links.len()).collect()
     }
 
+    /// Every contact by which a piece is placed, as `(vertex, anchor)` pairs: where the
+    /// pieces meet, and so where the character's surface continues from one to the next.
+    pub fn couplings(&self) -> Vec<(u32, u32)> {
+        self.pieces
+            .iter()
+            .flat_map(|p| p.links.iter().map(|l| (l.vertex, l.anchor)))
+            .collect()
+    }
+
     /// The area-weighted centroid of `positions` (every piece).
     pub fn centroid(&self, positions: &[DVec3]) -> DVec3 {
         self.centroid

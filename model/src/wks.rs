@@ -228,6 +228,26 @@ pub fn eigenpairs(
     count: usize,
     components: usize,
 ) -> Result<Eigenpairs, MeshError> {
+    coupled_eigenpairs(positions, faces, count, components, &[])
+}
+
+/// Weight of each coupling of [`coupled_eigenpairs`], as an edge of the cotangent Laplacian
+/// (whose weights are `(cot a + cot b) / 2`, about 0.6 on a regular mesh): several contacts
+/// along a seam then conduct about as the welded surface would.
+pub const COUPLING_WEIGHT: f64 = 1.0;
+
+/// [`eigenpairs`] of a mesh whose pieces are joined by `couplings`, vertex pairs that conduct
+/// like edges of weight [`COUPLING_WEIGHT`]: the spectrum of the character as one body rather
+/// than of each piece on its own. `zero_modes` is the number of groups the pieces form once
+/// coupled (their zero modes are skipped).
+pub fn coupled_eigenpairs(
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+    count: usize,
+    zero_modes: usize,
+    couplings: &[(u32, u32)],
+) -> Result<Eigenpairs, MeshError> {
+    let components = zero_modes;
     let n = positions.len();
     let wanted = count + components;
     if wanted > n {
@@ -236,7 +256,10 @@ pub fn eigenpairs(
         )));
     }
     let p = unit_area(positions, faces);
-    let l = geometry::cotan_laplacian(&p, faces);
+    let mut l = geometry::cotan_laplacian(&p, faces);
+    if !couplings.is_empty() {
+        l = add_couplings(&l, couplings, COUPLING_WEIGHT);
+    }
     let mass = geometry::lumped_mass(&p, faces);
     // Small meshes are solved densely, which is also exact.
     if n <= DENSE_LIMIT.max(2 * wanted + 16) {
@@ -295,6 +318,25 @@ fn dense_eigenpairs(
     })
 }
 
+/// `L + w sum (e_a - e_b)(e_a - e_b)^T` over the coupled pairs.
+fn add_couplings(l: &SparseMatrix, couplings: &[(u32, u32)], w: f64) -> SparseMatrix {
+    let mut triplets = Vec::with_capacity(l.compute_nnz() + 4 * couplings.len());
+    for j in 0..l.ncols() {
+        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
+            triplets.push(Triplet::new(i as u32, j as u32, *v));
+        }
+    }
+    for &(a, b) in couplings {
+        triplets.extend([
+            Triplet::new(a, a, w),
+            Triplet::new(b, b, w),
+            Triplet::new(a, b, -w),
+            Triplet::new(b, a, -w),
+        ]);
+    }
+    SparseMatrix::try_new_from_triplets(l.nrows(), l.ncols(), &triplets).expect("same shape as L")
+}
+
 fn add_diagonal(l: &SparseMatrix, diag: &[f64], s: f64) -> SparseMatrix {
     let mut triplets = Vec::with_capacity(l.compute_nnz() + diag.len());
     for j in 0..l.ncols() {
@@ -347,7 +389,18 @@ pub fn wks_faces(
     components: usize,
     options: &WksOptions,
 ) -> Result<Mat<f64>, MeshError> {
-    let pairs = eigenpairs(positions, faces, options.eigenpairs, components)?;
+    coupled_wks_faces(positions, faces, components, &[], options)
+}
+
+/// [`wks_faces`] from [`coupled_eigenpairs`]: a character's pieces read as one body.
+pub fn coupled_wks_faces(
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+    zero_modes: usize,
+    couplings: &[(u32, u32)],
+    options: &WksOptions,
+) -> Result<Mat<f64>, MeshError> {
+    let pairs = coupled_eigenpairs(positions, faces, options.eigenpairs, zero_modes, couplings)?;
     let per_vertex = wks_vertices(&pairs, options);
     Ok(Mat::from_fn(faces.len(), per_vertex.ncols(), |f, e| {
         faces[f]

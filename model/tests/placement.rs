@@ -260,3 +260,65 @@ fn a_clothed_multi_part_character_driven_by_its_skin_is_reassembled_by_the_oracl
         o.worst_frame_cm
     );
 }
+
+/// A blob (a sphere with bumps) cut in two along a plane, the halves 1 mm apart.
+fn blob_in_halves() -> (TriMesh, Surface) {
+    let options = PrepareOptions {
+        height: None,
+        ..Default::default()
+    };
+    // Welded first: the blob's cube seams are split, as an imported mesh's would be.
+    let welded = Surface::prepare(&shapes::blob(8), &options).unwrap();
+    let whole = TriMesh {
+        positions: welded.positions,
+        triangles: welded.faces,
+    };
+    let influences = whole
+        .positions
+        .iter()
+        .map(|p| vec![(u16::from(p.y > 0.0), 1.0)])
+        .collect();
+    let weights = trj::synth::SkinWeights {
+        bones: 2,
+        influences,
+    };
+    let cut = cut_at_joints(&whole, &weights, true, 0.002);
+    (whole, Surface::prepare(&cut.mesh, &options).unwrap())
+}
+
+#[test]
+fn pieces_coupled_where_they_meet_have_the_whole_bodys_wave_kernel_signature() {
+    use trj::wks::{WksOptions, coupled_wks_faces, wks_faces};
+    let (whole, halves) = blob_in_halves();
+    assert_eq!(halves.components.count(), 2);
+    assert_eq!(halves.faces.len(), whole.triangles.len());
+    let options = WksOptions {
+        eigenpairs: 24,
+        energies: 16,
+        ..Default::default()
+    };
+    let reference = wks_faces(&whole.positions, &whole.triangles, 1, &options).unwrap();
+    let solver = PoissonSolver::new(&halves.positions, &halves.faces, &halves.components).unwrap();
+    let couplings = solver.placement().couplings();
+    assert!(couplings.len() > 10, "{} couplings", couplings.len());
+    let coupled =
+        coupled_wks_faces(&halves.positions, &halves.faces, 1, &couplings, &options).unwrap();
+    let apart = wks_faces(&halves.positions, &halves.faces, 2, &options).unwrap();
+    // Faces keep their order through the cut, so they compare row for row.
+    let off = |m: &faer::Mat<f64>| {
+        let (mut d, mut r) = (0.0, 0.0);
+        for i in 0..m.nrows() {
+            for e in 0..m.ncols() {
+                d += (m[(i, e)] - reference[(i, e)]).powi(2);
+                r += reference[(i, e)].powi(2);
+            }
+        }
+        (d / r).sqrt()
+    };
+    let (coupled, apart) = (off(&coupled), off(&apart));
+    println!("relative WKS error: coupled {coupled:.3}, piece by piece {apart:.3}");
+    assert!(
+        coupled < 0.1 && coupled < apart / 3.0,
+        "coupled {coupled}, piece by piece {apart}"
+    );
+}
