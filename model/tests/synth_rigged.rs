@@ -233,3 +233,122 @@ fn rigs_it_cannot_drive_give_errors_that_say_why() {
     // A missing file.
     assert!(RiggedCharacter::load(avatar("nowhere.glb"), None).is_err());
 }
+
+#[test]
+fn quaternius_characters_of_several_skins_and_pieces_are_retargeted() {
+    let root = "characters/quaternius";
+    let (Some(casual), Some(platformer), Some(adventurer)) = (
+        trj::data::shared_file(&format!("{root}/modular_men/Casual.glb")),
+        trj::data::shared_file(&format!("{root}/animated/PlatformerCharacter.glb")),
+        trj::data::shared_file(&format!("{root}/modular_women/Adventurer.glb")),
+    ) else {
+        eprintln!("skipped: shared/data/characters/quaternius is absent");
+        return;
+    };
+    // Each mesh has its own skin over the same joints: every vertex keeps its weights.
+    let imported = trj::mesh::load(&casual).unwrap();
+    let skin = imported.skin.as_ref().unwrap();
+    assert!(skin.influences.iter().all(|inf| !inf.is_empty()));
+    let detected = JointMap::detect(skin).expect("a Quaternius rig");
+    assert_eq!(detected.name, "Quaternius");
+    assert!(
+        detected
+            .pairs
+            .iter()
+            .any(|(j, n)| *j == Joint::Spine3 && n == "Chest")
+    );
+    // One without a chest joint, its hands named Fist: the map adapts to the rig.
+    let imported = trj::mesh::load(&platformer).unwrap();
+    let map = JointMap::detect(imported.skin.as_ref().unwrap()).expect("a Quaternius rig");
+    assert!(
+        map.pairs
+            .iter()
+            .any(|(j, n)| *j == Joint::LeftWrist && n == "Fist.L")
+    );
+    assert!(!map.pairs.iter().any(|(j, _)| *j == Joint::Spine3));
+    // Several pieces, some of whose vertices the file leaves unweighted: every surface vertex
+    // ends with weights summing to one.
+    for file in [&casual, &platformer, &adventurer] {
+        let c = RiggedCharacter::load(file, None).unwrap();
+        for inf in &c.weights.influences {
+            let total: f64 = inf.iter().map(|(_, w)| w).sum();
+            assert!(
+                (total - 1.0).abs() < 1e-6,
+                "{}: weights sum to {total}",
+                c.name
+            );
+        }
+    }
+}
+
+/// CesiumMan's GLB with one node's rotation set to `rotation` (x, y, z, w).
+fn with_node_rotation(bytes: &[u8], node: &str, rotation: [f64; 4]) -> Vec<u8> {
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
+    let json_len = u32_at(12);
+    let mut json: serde_json::Value = serde_json::from_slice(&bytes[20..20 + json_len]).unwrap();
+    let nodes = json["nodes"].as_array_mut().unwrap();
+    let n = nodes
+        .iter_mut()
+        .find(|n| n["name"] == node)
+        .unwrap_or_else(|| panic!("no node {node}"));
+    n["rotation"] = serde_json::json!(rotation);
+    let mut text = serde_json::to_vec(&json).unwrap();
+    while text.len() % 4 != 0 {
+        text.push(b' ');
+    }
+    let bin = &bytes[20 + json_len..];
+    let total = 12 + 8 + text.len() + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(&bytes[0..8]);
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(text.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&text);
+    out.extend_from_slice(bin);
+    out
+}
+
+#[test]
+fn a_skinned_mesh_is_imported_in_the_pose_of_the_files_nodes() {
+    // The README and `trj inspect` say so: the pose a viewer shows with no animation playing,
+    // not the bind pose the inverse bind matrices record.
+    let bytes = std::fs::read(avatar("CesiumMan.glb")).unwrap();
+    let dir = std::env::temp_dir().join(format!("trj_node_pose_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let turned = dir.join("turned.glb");
+    let quarter = std::f64::consts::FRAC_1_SQRT_2;
+    std::fs::write(
+        &turned,
+        with_node_rotation(
+            &bytes,
+            "Skeleton_arm_joint_L__3_",
+            [0.0, 0.0, quarter, quarter],
+        ),
+    )
+    .unwrap();
+    let a = trj::mesh::load(avatar("CesiumMan.glb")).unwrap();
+    let b = trj::mesh::load(&turned).unwrap();
+    let moved: Vec<f64> = a
+        .mesh
+        .positions
+        .iter()
+        .zip(&b.mesh.positions)
+        .map(|(p, q)| p.distance(*q))
+        .collect();
+    let far = moved.iter().filter(|&&d| d > 0.05).count();
+    let still = moved.iter().filter(|&&d| d < 1e-9).count();
+    // The elbow's new rest turn moves the forearm and hand, and nothing else.
+    assert!(far > 50, "only {far} vertices moved");
+    assert!(still > moved.len() / 2, "{still} of {} held", moved.len());
+    // The joints are reported in the same pose as the vertices.
+    let wrist = |m: &trj::mesh::ImportedMesh| {
+        let s = m.skin.as_ref().unwrap();
+        s.joints
+            .iter()
+            .find(|j| j.name == "Skeleton_arm_joint_L__2_")
+            .unwrap()
+            .position
+    };
+    assert!(wrist(&a).distance(wrist(&b)) > 0.05);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,9 +1,11 @@
 //! From a Bevy entity hierarchy to one character: the meshes under an animator's entity,
-//! in its space, as one [`TriMesh`] (parts stay separate components there and follow the
-//! main body), plus the way back into each mesh's own local space.
+//! in its space, as one [`TriMesh`] (parts stay separate components there, placed together
+//! by `trj::placement`), plus the way back into each mesh's own local space.
 //!
-//! Skinned meshes are taken in the pose their skin gives them now (the bind pose, for a
-//! freshly spawned glTF scene); the rig is ignored afterwards.
+//! Skinned meshes are taken in the pose their skin gives them now: for a freshly spawned
+//! glTF scene, the pose of the file's nodes, as `trj::mesh::load` takes it (the bind pose
+//! only where the nodes' rest transforms match the inverse bind matrices); the rig is
+//! ignored afterwards.
 
 use crate::worker::TargetSpace;
 use bevy::math::Affine3A;

@@ -296,11 +296,55 @@ impl RiggedCharacter {
         // Parents before children, whatever order the file lists the joints in.
         let order = topological(skin)?;
 
-        // Per surface vertex, the weights of the first imported vertex welded to it.
-        let mut influences: Vec<Option<&Vec<(u16, f64)>>> = vec![None; surface.positions.len()];
+        // Per surface vertex, the weights of the imported vertex welded to it nearest to it
+        // (the first of them on a tie): copies along a seam may sit a little apart.
+        let mut nearest: Vec<Option<(f64, &Vec<(u16, f64)>)>> = vec![None; surface.positions.len()];
         for (i, link) in surface.links.iter().enumerate() {
-            if link.offset == DVec3::ZERO && influences[link.vertex as usize].is_none() {
-                influences[link.vertex as usize] = Some(&skin.influences[i]);
+            let d = link.offset.length_squared();
+            let slot = &mut nearest[link.vertex as usize];
+            if !skin.influences[i].is_empty() && slot.is_none_or(|(best, _)| d < best) {
+                *slot = Some((d, &skin.influences[i]));
+            }
+        }
+        let mut influences: Vec<Option<&Vec<(u16, f64)>>> =
+            nearest.into_iter().map(|n| n.map(|(_, inf)| inf)).collect();
+        // Vertices the file leaves unweighted take the weights of the nearest weighted
+        // vertex along the surface (breadth first over edges), as exporters mean them to.
+        let mut queue: std::collections::VecDeque<usize> = (0..influences.len())
+            .filter(|&v| influences[v].is_some())
+            .collect();
+        let mut neighbours = vec![Vec::new(); influences.len()];
+        for f in &surface.faces {
+            for k in 0..3 {
+                neighbours[f[k] as usize].push(f[(k + 1) % 3] as usize);
+                neighbours[f[(k + 1) % 3] as usize].push(f[k] as usize);
+            }
+        }
+        while let Some(v) = queue.pop_front() {
+            for &u in &neighbours[v] {
+                if influences[u].is_none() {
+                    influences[u] = influences[v];
+                    queue.push_back(u);
+                }
+            }
+        }
+        // A piece left wholly unweighted (an accessory the artist never weighted) follows
+        // the weighted vertex nearest to it in space.
+        if influences.iter().any(Option::is_none) {
+            use rstar::primitives::GeomWithData;
+            let weighted: rstar::RTree<GeomWithData<[f64; 3], usize>> = rstar::RTree::bulk_load(
+                (0..influences.len())
+                    .filter(|&v| influences[v].is_some())
+                    .map(|v| GeomWithData::new(surface.positions[v].to_array(), v))
+                    .collect(),
+            );
+            for v in 0..influences.len() {
+                if influences[v].is_none() {
+                    let p = surface.positions[v].to_array();
+                    influences[v] = weighted
+                        .nearest_neighbor(&p)
+                        .and_then(|hit| influences[hit.data]);
+                }
             }
         }
         let influences: Vec<&Vec<(u16, f64)>> = influences
