@@ -76,7 +76,8 @@ fn main() -> anyhow::Result<()> {
                 body.posed(&a_pose.to_frame(&Skeleton::canonical()))
                     .positions
             };
-            let rest_pose = RestPose::estimate(&rest);
+            // (Unknown reads the mesh as it is, as `Animator` does.)
+            let rest_pose = RestPose::estimate(&rest, &seq.faces).pose();
             let mut modelled = seq.clone();
             modelled.rest_positions = rest.iter().map(|p| p.as_vec3().to_array()).collect();
             let mut retargeted = modelled.clone();

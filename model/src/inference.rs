@@ -4,7 +4,7 @@
 
 use crate::mesh::Surface;
 use crate::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
-use crate::motion::{RestPose, RootTransform};
+use crate::motion::{RestEstimate, RestPose, RootTransform};
 use crate::proxy::Proxy;
 use candle_core::Tensor;
 use glam::DVec3;
@@ -20,6 +20,7 @@ pub struct Animator {
     state: WindowState,
     rest_centroid: DVec3,
     rest_pose: RestPose,
+    measured: RestEstimate,
     full: Option<Box<FullSurface>>,
 }
 
@@ -35,9 +36,11 @@ impl Animator {
     /// The pose the mesh was modelled in is measured from its arms ([`RestPose::estimate`])
     /// and the networks read the mesh turned back to the T-pose
     /// ([`CharacterGeometry::set_rest_pose`]); [`set_rest_pose`](Self::set_rest_pose)
-    /// overrides it.
+    /// overrides it. A pose that cannot be measured reads the mesh as it is, and
+    /// [`rest_estimate`](Self::rest_estimate) says so.
     pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
-        let rest_pose = RestPose::estimate(&surface.positions);
+        let measured = RestPose::estimate(&surface.positions, &surface.faces);
+        let rest_pose = measured.pose();
         let mut geometry = CharacterGeometry::new(surface, &model.config, model.device())?;
         if !rest_pose.is_t_pose() {
             geometry.set_rest_pose(&rest_pose)?;
@@ -52,6 +55,7 @@ impl Animator {
             state,
             rest_centroid,
             rest_pose,
+            measured,
             full: None,
         })
     }
@@ -113,6 +117,12 @@ impl Animator {
     /// The pose the mesh is taken to be modelled in (measured when prepared, or set).
     pub fn rest_pose(&self) -> &RestPose {
         &self.rest_pose
+    }
+
+    /// What measuring the mesh's arms found when it was prepared (on the proxy, if there is
+    /// one), whatever [`set_rest_pose`](Self::set_rest_pose) gave since.
+    pub fn rest_estimate(&self) -> RestEstimate {
+        self.measured
     }
 
     /// Takes the mesh to be modelled in `rest_pose` from now on ([`RestPose::T_POSE`]: read

@@ -254,7 +254,10 @@ fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
             let a_pose = RestPose::arms_down(degrees).unwrap();
             let mesh = body.posed(&a_pose.to_frame(&Skeleton::canonical()));
             let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
-            let measured = RestPose::estimate(&surface.positions);
+            let estimate = RestPose::estimate(&surface.positions, &surface.faces);
+            let measured = estimate
+                .measured()
+                .unwrap_or_else(|| panic!("seed {seed}, {degrees}: the arms were not measured"));
             if degrees == 0.0 {
                 assert!(
                     measured.is_t_pose(),
@@ -282,7 +285,8 @@ fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
             ..PrepareOptions::default()
         };
         let surface = Surface::prepare(&imported.mesh, &options).unwrap();
-        let measured = RestPose::estimate(&surface.positions);
+        // (Finding no arms, the estimate says it cannot tell, and the mesh is read as it is.)
+        let measured = RestPose::estimate(&surface.positions, &surface.faces).pose();
         match down {
             None => assert!(measured.is_t_pose(), "{file}: {:?}", measured.arm_degrees()),
             Some(expected) => {

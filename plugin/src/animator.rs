@@ -17,7 +17,7 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use trj::mesh::{AxisConvention, CANONICAL_HEIGHT, PrepareOptions};
-use trj::motion::RestPose;
+use trj::motion::{RestEstimate, RestPose};
 
 /// Makes the mesh (or every mesh of the glTF scene) on this entity follow a stick-figure
 /// motion: add it next to `Mesh3d`, or on a glTF scene root (`WorldAssetRoot`).
@@ -38,8 +38,10 @@ pub struct TemporalJacobianAnimator {
     pub blend_frames: f32,
     /// The pose the mesh was modelled in. `None` measures it from the mesh's arms
     /// ([`RestPose::estimate`]: the networks then read an A-pose's arms turned back to the
-    /// T-pose they were trained in, so the motion's bones end where it puts them);
-    /// `Some(RestPose::T_POSE)` reads the mesh as it is.
+    /// T-pose they were trained in, so the motion's bones end where it puts them; arms it
+    /// cannot measure read the mesh as it is, with a warning, and
+    /// [`AnimatorReady::rest_estimate`] says so); `Some(RestPose::T_POSE)` reads the mesh
+    /// as it is.
     #[reflect(ignore)]
     pub rest_pose: Option<RestPose>,
 }
@@ -90,6 +92,10 @@ pub struct AnimatorReady {
     pub prepare_time: Duration,
     /// The pose the mesh is taken to be modelled in (measured or as given).
     pub rest_pose: RestPose,
+    /// What measuring the mesh's arms found, also when a pose was given:
+    /// [`RestEstimate::Unknown`] when it could not tell (the mesh is then read as it is,
+    /// unless a pose was given).
+    pub rest_estimate: RestEstimate,
 }
 
 /// Sent when a character stops for good; the rest of the app carries on.
@@ -430,6 +436,14 @@ pub(crate) fn collect_results(
                     runtime.window = character.window() as u64;
                     runtime.stats.prepare_time = elapsed;
                     let rest_pose = *character.rest_pose();
+                    let rest_estimate = character.rest_estimate();
+                    if rest_estimate == RestEstimate::Unknown && !character.rest_pose_given() {
+                        warn!(
+                            "character {entity}: its rest pose could not be measured from the \
+                             mesh, so it is read as the T-pose; if its arms are modelled down, \
+                             set TemporalJacobianAnimator::rest_pose"
+                        );
+                    }
                     runtime.character = Some(character);
                     runtime.phase = Phase::Ready;
                     *status = AnimatorStatus::Ready;
@@ -440,6 +454,7 @@ pub(crate) fn collect_results(
                         surface_faces: runtime.stats.surface_faces,
                         prepare_time: elapsed,
                         rest_pose,
+                        rest_estimate,
                     });
                 }
                 Err(reason) => runtime.fail(

@@ -43,7 +43,7 @@ pub use assets::{
 };
 pub use gather::mesh_from_trimesh;
 pub use player::{MotionPlayer, RootMotion, stick_figure_pose, timeline_frame};
-pub use trj::motion::RestPose;
+pub use trj::motion::{RestEstimate, RestPose};
 pub use worker::FrameData;
 
 /// Lets the plugin's workers compute characters side by side: candle leaves the
@@ -68,8 +68,8 @@ pub unsafe fn prefer_parallel_characters() {
 pub mod prelude {
     pub use crate::{
         AnimatorFailed, AnimatorReady, AnimatorStatus, DEFAULT_WEIGHTS, MotionClip, MotionPlayer,
-        MotionSwitched, RestPose, RootMotion, TemporalJacobianAnimator, TemporalJacobianPlugin,
-        TemporalJacobianStats, TemporalJacobianSystems, TrjWeights,
+        MotionSwitched, RestEstimate, RestPose, RootMotion, TemporalJacobianAnimator,
+        TemporalJacobianPlugin, TemporalJacobianStats, TemporalJacobianSystems, TrjWeights,
     };
 }
 

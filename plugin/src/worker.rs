@@ -15,7 +15,7 @@ use trj::geometry::vertex_normals;
 use trj::inference::Animator;
 use trj::mesh::{PrepareOptions, Surface, TriMesh};
 use trj::model::TrjModel;
-use trj::motion::{RestPose, RootTransform};
+use trj::motion::{RestEstimate, RestPose, RootTransform};
 
 /// One deformed frame of a character, in the local space of each of its meshes,
 /// concatenated in target order.
@@ -40,6 +40,7 @@ pub(crate) struct Character {
     animator: Animator,
     targets: Vec<TargetSpace>,
     normal_maps: Vec<DMat3>,
+    rest_pose_given: bool,
 }
 
 impl Character {
@@ -65,6 +66,7 @@ impl Character {
             animator,
             targets,
             normal_maps,
+            rest_pose_given: rest_pose.is_some(),
         })
     }
 
@@ -76,6 +78,16 @@ impl Character {
     /// The pose the mesh is taken to be modelled in.
     pub fn rest_pose(&self) -> &RestPose {
         self.animator.rest_pose()
+    }
+
+    /// What measuring the mesh's arms found (also when a pose was given).
+    pub fn rest_estimate(&self) -> RestEstimate {
+        self.animator.rest_estimate()
+    }
+
+    /// Whether the rest pose was given, not measured.
+    pub fn rest_pose_given(&self) -> bool {
+        self.rest_pose_given
     }
 
     /// Faces of the character's whole welded surface.

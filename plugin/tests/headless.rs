@@ -799,6 +799,7 @@ fn a_clip_loads_with_the_captures_one_frame_pops_mended() {
 
 #[test]
 fn a_character_modelled_in_an_a_pose_is_measured_unless_its_pose_is_given() {
+    // (And one with no arms to measure is reported so, and read as it is.)
     use trj::motion::Skeleton;
     use trj::synth::{Body, BodyOptions, Variant, body::sample_beta};
     let body = Body::generate(&BodyOptions {
@@ -820,23 +821,47 @@ fn a_character_modelled_in_an_a_pose_is_measured_unless_its_pose_is_given() {
         .get_mut::<TemporalJacobianAnimator>(given)
         .unwrap()
         .rest_pose = Some(RestPose::T_POSE);
+    // A person-sized column has no arms to measure: unknown, read as it is.
+    let mut column = shapes::icosphere(3, 0.5);
+    for p in &mut column.positions {
+        *p = DVec3::new(p.x * 0.4, (p.y + 0.5) * 1.7, p.z * 0.3);
+    }
+    let armless = spawn_character(&mut app, &column, player, Vec3::NEG_X);
     let mut cursor = app
         .world()
         .resource::<Messages<AnimatorReady>>()
         .get_cursor();
     let mut ready = Vec::new();
-    run_until(&mut app, Duration::from_secs(120), "both to move", |app| {
-        let messages = app.world().resource::<Messages<AnimatorReady>>();
-        ready.extend(cursor.read(messages).map(|m| (m.entity, m.rest_pose)));
-        [measured, given]
-            .iter()
-            .all(|&e| stats(app, e).windows_computed >= 2)
-    });
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "all three to move",
+        |app| {
+            let messages = app.world().resource::<Messages<AnimatorReady>>();
+            ready.extend(
+                cursor
+                    .read(messages)
+                    .map(|m| (m.entity, m.rest_pose, m.rest_estimate)),
+            );
+            [measured, given, armless]
+                .iter()
+                .all(|&e| stats(app, e).windows_computed >= 2)
+        },
+    );
     let pose_of = |e: Entity| ready.iter().find(|r| r.0 == e).unwrap().1;
+    let estimate_of = |e: Entity| ready.iter().find(|r| r.0 == e).unwrap().2;
     for d in pose_of(measured).arm_degrees() {
         assert!((d - 45.0).abs() < 4.0, "measured arms {d} degrees down");
     }
+    assert_eq!(
+        estimate_of(measured),
+        RestEstimate::Measured(pose_of(measured))
+    );
     assert!(pose_of(given).is_t_pose());
+    // The mesh is measured even when its pose is given.
+    assert_eq!(estimate_of(given), estimate_of(measured));
+    assert_eq!(estimate_of(armless), RestEstimate::Unknown);
+    assert!(pose_of(armless).is_t_pose());
     // The same mesh and frame, arms turned from different rests: the buffers differ.
     let apart = max_distance(&positions(&app, measured), &positions(&app, given));
     assert!(apart > 0.05, "{apart} m");

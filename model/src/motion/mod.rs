@@ -29,7 +29,7 @@ pub use bvh::{Bvh, BvhError, BvhLimits};
 pub use clip::{CANONICAL_FPS, Frame, LoopInfo, LoopOptions, Motion, Pop};
 pub use features::{RootTransform, RotationEncoding};
 pub use library::{Clip, Library, LibraryOptions};
-pub use rest_pose::{RestPose, Turn};
+pub use rest_pose::{RestEstimate, RestPose, Turn};
 pub use retarget::{Family, ImportError, ImportOptions, ImportReport, Imported};
 pub use skeleton::{JOINT_COUNT, JOINT_NAMES, Joint, PARENTS, Pose, Skeleton};
 

@@ -5,8 +5,8 @@
 //! normals, rest frames `J_0`) are a T-posed body's. Many characters are modelled otherwise,
 //! most often in an A-pose with the arms some 45 degrees down, and given such a mesh the
 //! networks turn its arms from where they are, so jumping jacks raise them only halfway.
-//! [`RestPose::estimate`] measures the arms of a mesh in the canonical frame, with no rig,
-//! and [`RestPose::face_turns`] gives each face the rigid turn that takes it back to the
+//! [`RestPose::estimate`] measures the arms of a mesh in the canonical frame, with no rig
+//! (or says it cannot tell, [`RestEstimate::Unknown`]), and [`RestPose::face_turns`] gives each face the rigid turn that takes it back to the
 //! T-pose: the networks read the faces so turned, while the Poisson solve keeps the mesh's
 //! own shape (see
 //! [`CharacterGeometry::set_rest_pose`](crate::model::CharacterGeometry::set_rest_pose)).
@@ -20,9 +20,70 @@ use super::MotionError;
 use super::clip::Frame;
 use super::skeleton::{JOINT_COUNT, Joint, PARENTS, Skeleton};
 
+mod slices;
+
 /// Below this turn an estimated arm counts as the T-pose's: the estimate's own error on
 /// T-posed bodies is a few degrees, and turning the arms back by it would only add noise.
 pub const MIN_ARM_DEGREES: f64 = 8.0;
+
+/// Blobs of an arm held out, in slices across X, are at most this fraction of the mesh's
+/// height across (a forearm is some 5 percent; a hat's brim or the torso is more).
+const HELD_OUT_THICKNESS: f64 = 0.12;
+
+/// Blobs of an arm hanging, in horizontal slices, are at most this fraction of the height
+/// across (wider than held out: a slice cuts an arm 60 degrees down at twice its width).
+const HANGING_THICKNESS: f64 = 0.2;
+
+/// An arm found in slices runs at least this fraction of the mesh's height along them
+/// (a forearm alone, below a shoulder the slices cannot part from the body, is less).
+const MIN_RUN_SPAN: f64 = 0.15;
+
+/// The halves of an arm found in slices point down within this many degrees of each other
+/// (more is a bent elbow or two limbs run together: the upper arm cannot be told).
+const MAX_RUN_BEND_DEGREES: f64 = 12.0;
+
+/// What measuring a mesh's arms found ([`RestPose::estimate`]).
+// (Copy like the pose it holds, made once per character: boxing it would buy nothing.)
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RestEstimate {
+    /// Both arms were found, held in this pose (the T-pose when they are out level).
+    Measured(RestPose),
+    /// No pair of arms the estimate can trust. Callers read the mesh as it is (as if
+    /// modelled in the T-pose, [`RestEstimate::pose`]) and should say it was not measured,
+    /// so that a pose can be given.
+    Unknown,
+}
+
+impl RestEstimate {
+    /// The measured pose, `None` when unknown.
+    pub fn measured(&self) -> Option<RestPose> {
+        match self {
+            Self::Measured(pose) => Some(*pose),
+            Self::Unknown => None,
+        }
+    }
+
+    /// The pose to take the mesh to be modelled in: the measured one, or the T-pose (the
+    /// mesh read as it is) when unknown.
+    pub fn pose(&self) -> RestPose {
+        self.measured().unwrap_or(RestPose::T_POSE)
+    }
+}
+
+impl std::fmt::Display for RestEstimate {
+    /// `the T-pose`, `arms 40 and 42 degrees down`, or `unknown`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Measured(pose) if pose.is_t_pose() => write!(f, "the T-pose"),
+            Self::Measured(pose) => {
+                let [l, r] = pose.arm_degrees();
+                write!(f, "arms {l:.0} and {r:.0} degrees down")
+            }
+            Self::Unknown => write!(f, "unknown"),
+        }
+    }
+}
 
 /// A rigid turn about a point: `p -> pivot + rotation (p - pivot)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -201,17 +262,77 @@ impl RestPose {
     }
 
     /// Measures the arms of a character in the canonical frame (Y up, facing +Z, feet on
-    /// `y = 0`, centred; what [`Surface`](crate::mesh::Surface) prepares) and returns the
-    /// rest pose they are held in: the T-pose unless both arms are found, hanging between
-    /// [`MIN_ARM_DEGREES`] and 80 degrees down, within 20 degrees of each other. An arm is
-    /// the vertices further out than the stick figure's shoulder (scaled to the mesh), above
-    /// its hips; its direction runs from the inner quarter of them to the outer quarter, and
-    /// it must be long and thin. Anything else (a creature, a mesh with no arms, arms
-    /// already out) keeps the T-pose, so the motion passes unchanged.
-    pub fn estimate(positions: &[DVec3]) -> Self {
-        Self::estimate_arms(positions)
-            .and_then(|[l, r]| Self::with_arms(l, r).ok())
-            .unwrap_or(Self::T_POSE)
+    /// `y = 0`, centred; what [`Surface`](crate::mesh::Surface) prepares) and says the rest
+    /// pose they are held in, or that it cannot tell.
+    ///
+    /// First against the stick figure scaled to the mesh: the vertices further out than its
+    /// shoulder, above its hips, run from their inner quarter to their outer quarter, long
+    /// and thin, both between [`MIN_ARM_DEGREES`] and 80 degrees down, within 20 degrees of
+    /// each other. That fits people, not big heads or short bodies, and finding no arms
+    /// there says nothing, so the surface is then cut into slices: arms held
+    /// out level on both sides, in slices across X, are the T-pose; arms hanging beside the
+    /// body on both sides, in horizontal slices, are measured along their axes. Anything
+    /// else, or both at once, is [`RestEstimate::Unknown`]: a creature, a mesh without arms,
+    /// arms against the body, bent, or lost among clothes and props.
+    pub fn estimate(positions: &[DVec3], faces: &[[u32; 3]]) -> RestEstimate {
+        if let Some(pose) =
+            Self::estimate_arms(positions).and_then(|[l, r]| Self::with_arms(l, r).ok())
+        {
+            return RestEstimate::Measured(pose);
+        }
+        let Some(grid) = slices::Grid::of_surface(positions, faces) else {
+            return RestEstimate::Unknown;
+        };
+        let [level, hanging] = [
+            slices::held_out(&grid, HELD_OUT_THICKNESS * grid.height()),
+            slices::hanging(&grid, HANGING_THICKNESS * grid.height()),
+        ]
+        .map(|sides| sides.map(|runs| Self::longest_arm(&grid, &runs)));
+        let down = |d: DVec3| (-d.y).atan2(d.x.hypot(d.z)).to_degrees();
+        let is_level = level
+            .iter()
+            .all(|a| a.is_some_and(|d| down(d).abs() < MIN_ARM_DEGREES));
+        let hangs = match hanging {
+            [Some(l), Some(r)] => {
+                let [a, b] = [down(l), down(r)];
+                a.min(b) >= MIN_ARM_DEGREES && (a - b).abs() <= 20.0
+            }
+            _ => false,
+        };
+        match (is_level, hangs, hanging) {
+            (true, false, _) => RestEstimate::Measured(Self::T_POSE),
+            (false, true, [Some(l), Some(r)]) => Self::with_arms(l, r)
+                .map(RestEstimate::Measured)
+                .unwrap_or(RestEstimate::Unknown),
+            _ => RestEstimate::Unknown,
+        }
+    }
+
+    /// The direction of the longest run of `runs` that is an arm: long
+    /// ([`MIN_RUN_SPAN`] of the height along its slices at least), straight (its halves' angles
+    /// down within [`MAX_RUN_BEND_DEGREES`] of each other), and, held out, ending against the body
+    /// (not a free-floating prop); hanging, not reaching the floor (a leg).
+    fn longest_arm(grid: &slices::Grid, runs: &[slices::Run]) -> Option<DVec3> {
+        let height = grid.height();
+        let down = |d: DVec3| (-d.y).atan2(d.x.hypot(d.z)).to_degrees();
+        runs.iter()
+            .filter_map(|run| {
+                let (first, last) = (*run.path.first()?, *run.path.last()?);
+                let along = run.along;
+                let span = (last[along] - first[along]).abs();
+                let arm = span >= MIN_RUN_SPAN * height
+                    && match run.along {
+                        0 => run.meets,
+                        _ => run.path.iter().all(|p| p.y - grid.floor() > 0.03 * height),
+                    };
+                // Only the bend down matters: a held-out arm swings forward a little
+                // along its length, and a hanging one's forward swing is ill-defined.
+                let [direction, first, second] = run.axes()?;
+                let bend = (down(first) - down(second)).abs();
+                (arm && bend <= MAX_RUN_BEND_DEGREES).then_some((span, direction))
+            })
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, d)| d)
     }
 
     /// The two arm directions of [`estimate`](Self::estimate), if it finds arms held down.
@@ -380,8 +501,14 @@ mod tests {
 
     #[test]
     fn a_mesh_without_arms_keeps_the_t_pose() {
+        // No arms is not the T-pose measured, but the mesh is read as it is.
         let ball = crate::mesh::shapes::icosphere(3, 0.8);
-        assert!(RestPose::estimate(&ball.positions).is_t_pose());
-        assert!(RestPose::estimate(&[]).is_t_pose());
+        let estimate = RestPose::estimate(&ball.positions, &ball.triangles);
+        assert_eq!(estimate, RestEstimate::Unknown);
+        assert!(estimate.pose().is_t_pose());
+        assert_eq!(RestPose::estimate(&[], &[]), RestEstimate::Unknown);
+        // Faces that name vertices the mesh lacks are left out, not a panic.
+        let bad = RestPose::estimate(&ball.positions, &[[0, 1, 100_000]]);
+        assert_eq!(bad, RestEstimate::Unknown);
     }
 }

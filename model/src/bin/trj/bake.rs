@@ -11,7 +11,7 @@ use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
 use trj::model::TrjModel;
 use trj::motion::features::root_transform;
 use trj::motion::retarget::import_bvh_file;
-use trj::motion::{ImportOptions, RestPose};
+use trj::motion::{ImportOptions, RestEstimate, RestPose};
 use trj::synth::preview::{View, mesh_strip, save_png};
 
 /// Arguments of `trj bake`.
@@ -47,8 +47,9 @@ pub struct Args {
     /// Apply the clip's root motion (travel and turns), not just the body's pose.
     #[arg(long)]
     pub root_motion: bool,
-    /// The pose the mesh was modelled in: `auto` measures its arms, `t` takes the T-pose
-    /// (the mesh read as it is), a number an A-pose with the arms that many degrees down.
+    /// The pose the mesh was modelled in: `auto` measures its arms (and says when it cannot,
+    /// reading the mesh as it is), `t` takes the T-pose (the mesh read as it is), a number
+    /// an A-pose with the arms that many degrees down.
     #[arg(long, default_value = "auto")]
     pub rest_pose: String,
 }
@@ -94,16 +95,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(pose) = rest_pose {
         animator.set_rest_pose(pose)?;
     }
-    let [left, right] = animator.rest_pose().arm_degrees();
-    let how = if rest_pose.is_some() {
-        "as given"
-    } else {
-        "measured"
-    };
-    if animator.rest_pose().is_t_pose() {
-        println!("rest pose: the T-pose ({how})");
-    } else {
-        println!("rest pose: arms {left:.0} and {right:.0} degrees down ({how})");
+    match (rest_pose, animator.rest_estimate()) {
+        // Not measured is not the T-pose measured: say so, and how to give it.
+        (None, RestEstimate::Unknown) => println!(
+            "rest pose: unknown (no arms could be measured on the mesh), read as the T-pose; \
+             if its arms are modelled down, give their angle with --rest-pose DEGREES"
+        ),
+        (given, _) => {
+            let how = if given.is_some() {
+                "as given"
+            } else {
+                "measured"
+            };
+            println!(
+                "rest pose: {} ({how})",
+                RestEstimate::Measured(*animator.rest_pose())
+            );
+        }
     }
     let canonical = animator.animate(&motion.frames()[..count])?;
     let height = mesh::CANONICAL_HEIGHT;
