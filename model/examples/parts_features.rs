@@ -17,7 +17,7 @@ use trj::model::TrjModel;
 use trj::motion::library::{Library, LibraryOptions};
 use trj::synth::sequence::SequenceIds;
 use trj::synth::skin::cut_at_joints;
-use trj::synth::{Beta, Body, BodyOptions, Driven, Sequence, SequenceOptions};
+use trj::synth::{Beta, Body, BodyOptions, Sequence, SequenceOptions};
 use trj::train::{Sample, pose_tensor};
 use trj::wks::{self, WksOptions};
 
@@ -36,15 +36,7 @@ fn main() -> anyhow::Result<()> {
     // 2 mm apart along the cuts, so the pieces do not weld back into one.
     let cut = cut_at_joints(&body.mesh, &body.weights, false, 0.004);
     let whole = body.driven();
-    let pieces = Driven {
-        mesh: &cut.mesh,
-        rig: &body.rig,
-        weights: &cut.weights,
-        softness: None,
-        variant: "cut",
-        height: body.height(),
-        beta: body.beta,
-    };
+    let pieces = cut.driven(&body);
     let options = SequenceOptions {
         soft_tissue: false,
         ..Default::default()

@@ -61,15 +61,7 @@ fn main() -> anyhow::Result<()> {
         ("generated, cut, rigid", true),
     ] {
         let cut = cut_at_joints(&body.mesh, &body.weights, rigid, 0.01);
-        let driven = Driven {
-            mesh: &cut.mesh,
-            rig: &body.rig,
-            weights: &cut.weights,
-            softness: None,
-            variant: "cut",
-            height: body.height(),
-            beta: body.beta,
-        };
+        let driven = cut.driven(&body);
         report(name, &driven, &clips)?;
     }
     for file in &files {

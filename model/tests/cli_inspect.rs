@@ -52,7 +52,13 @@ fn inspect_fails_clearly_on_bad_input() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cannot read"), "{err}");
+    // The operating system's reason once, not again from the error's source.
+    let reason = std::fs::read(dir.join("does_not_exist.obj"))
+        .unwrap_err()
+        .to_string();
+    assert_eq!(err.matches(&reason).count(), 1, "{err}");
 }
 
 #[test]

@@ -13,7 +13,7 @@ use trj::motion::{Frame, Motion, Skeleton};
 use trj::poisson::PoissonSolver;
 use trj::synth::sequence::{SequenceIds, components};
 use trj::synth::skin::cut_at_joints;
-use trj::synth::{Body, BodyOptions, Driven, RiggedCharacter, Sequence, SequenceOptions};
+use trj::synth::{Body, BodyOptions, RiggedCharacter, Sequence, SequenceOptions};
 
 /// A motion from the rest pose through `poses`, each a function setting one frame.
 fn motion(height: f64, poses: &[&dyn Fn(&mut Frame)]) -> Motion {
@@ -81,15 +81,7 @@ fn a_body_cut_into_separated_pieces_is_reassembled_by_the_oracle() {
     for rigid in [false, true] {
         // Pieces pulled 1 % towards their centres: a few millimetres apart along the cuts.
         let cut = cut_at_joints(&body.mesh, &body.weights, rigid, 0.01);
-        let driven = Driven {
-            mesh: &cut.mesh,
-            rig: &body.rig,
-            weights: &cut.weights,
-            softness: None,
-            variant: "cut",
-            height: body.height(),
-            beta: body.beta,
-        };
+        let driven = cut.driven(&body);
         let options = SequenceOptions {
             soft_tissue: false,
             ..Default::default()

@@ -7,12 +7,15 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum MeshError {
     /// The file could not be read at all.
-    #[error("cannot read {path}: {source}")]
+    // The reason is in the message and deliberately not the error's `source`: callers that
+    // print the chain (anyhow) would say it twice, and those that print the message alone
+    // (the plugin, the demo) would lose it.
+    #[error("cannot read {path}: {reason}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The operating system's reason.
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// The extension is not one of the supported formats.
     #[error("unsupported mesh format {extension:?} (expected .obj, .gltf or .glb)")]

@@ -213,9 +213,9 @@ fn load_with(path: &Path, order: obj::VertexOrder) -> Result<ImportedMesh, MeshE
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
+    let bytes = std::fs::read(path).map_err(|reason| MeshError::Io {
         path: path.into(),
-        source,
+        reason,
     })?;
     match extension.as_str() {
         "obj" => obj::load_obj_bytes(&bytes, order),

@@ -205,7 +205,7 @@ pub fn load_obj_render(
     let (models, materials) = tobj::load_obj(path, &load).map_err(|e| match e {
         tobj::LoadError::OpenFileFailed => MeshError::Io {
             path: path.to_path_buf(),
-            source: std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open the file"),
+            reason: std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open the file"),
         },
         e => MeshError::Obj(e.to_string()),
     })?;

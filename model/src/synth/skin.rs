@@ -207,6 +207,22 @@ pub struct CutMesh {
     pub face_bones: Vec<usize>,
 }
 
+impl CutMesh {
+    /// What [`Sequence::drive`](super::Sequence::drive) moves: the pieces on `body`'s rig,
+    /// without soft tissue (the pieces are the body's skin cut, not a body of their own).
+    pub fn driven<'a>(&'a self, body: &'a super::Body) -> super::Driven<'a> {
+        super::Driven {
+            mesh: &self.mesh,
+            rig: &body.rig,
+            weights: &self.weights,
+            softness: None,
+            variant: "cut",
+            height: body.height(),
+            beta: body.beta,
+        }
+    }
+}
+
 /// Cuts `mesh` at its joints ([`CutMesh`]). With `rigid`, every piece follows its bone alone
 /// (weights one-hot): each piece moves by a rigid transform, the pieces slide against each
 /// other at the joints as a robot's do. Otherwise each copy keeps its vertex's weights, and
