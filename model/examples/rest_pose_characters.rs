@@ -13,31 +13,24 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 use trj::mesh::{ImportedSkin, PrepareOptions, Surface};
+use trj::motion::skeleton::Joint;
 use trj::motion::{RestEstimate, RestPose, Skeleton};
 use trj::proxy::Proxy;
 use trj::synth::body::sample_beta;
-use trj::synth::{Body, BodyOptions, Variant};
+use trj::synth::{Body, BodyOptions, JointMap, Variant};
 
 /// The plugin's default face budget (`bevy_trj::DEFAULT_FACE_BUDGET`).
 const FACE_BUDGET: usize = 5_000;
 
-/// The rig's shoulder and elbow joints, `[left, right]`, by the names these files use:
-/// Quaternius' (modular and animated), then CesiumMan's (`JointMap::cesium_man`: its left
-/// arm is numbered from the hand, its right from the shoulder).
+/// The rig's shoulder and elbow joints, `[left, right]`, through the joint map its names
+/// fit (`JointMap::detect`: Quaternius', CesiumMan's).
 fn upper_arms(skin: &ImportedSkin) -> Option<[(usize, usize); 2]> {
-    let find = |name: &str| skin.joints.iter().position(|j| j.name == name);
-    let pair = |shoulder: &str, elbow: &str| Some((find(shoulder)?, find(elbow)?));
-    [
-        ["UpperArm.L", "LowerArm.L", "UpperArm.R", "LowerArm.R"],
-        [
-            "Skeleton_arm_joint_L__4_",
-            "Skeleton_arm_joint_L__3_",
-            "Skeleton_arm_joint_R",
-            "Skeleton_arm_joint_R__2_",
-        ],
-    ]
-    .iter()
-    .find_map(|[ls, le, rs, re]| Some([pair(ls, le)?, pair(rs, re)?]))
+    let of = JointMap::detect(skin)?.resolve(skin).ok()?;
+    let arm = |s: Joint, e: Joint| Some((of[s.index()]?, of[e.index()]?));
+    Some([
+        arm(Joint::LeftShoulder, Joint::LeftElbow)?,
+        arm(Joint::RightShoulder, Joint::RightElbow)?,
+    ])
 }
 
 /// Degrees below the horizontal of a direction.

@@ -6,9 +6,10 @@
 use glam::DVec3;
 use trj::mesh::{ImportedSkin, PrepareOptions, Surface};
 use trj::motion::rest_pose::MIN_ARM_DEGREES;
+use trj::motion::skeleton::Joint;
 use trj::motion::{RestEstimate, RestPose, Skeleton};
 use trj::synth::body::sample_beta;
-use trj::synth::{Body, BodyOptions, Variant};
+use trj::synth::{Body, BodyOptions, JointMap, Variant};
 
 /// Degrees below the horizontal of a direction.
 fn down(d: DVec3) -> f64 {
@@ -36,22 +37,15 @@ fn character(relative: &str) -> Option<(Surface, [f64; 2])> {
     Some((surface, truth.map(|(d, _)| d)))
 }
 
-/// The shoulder and elbow joints of the rigs in the shared data, by name: Quaternius'
-/// and CesiumMan's.
+/// The shoulder and elbow joints of the rigs in the shared data, through the joint map
+/// their names fit (`JointMap::detect`: Quaternius', CesiumMan's).
 fn upper_arms(skin: &ImportedSkin) -> Option<[(usize, usize); 2]> {
-    let find = |name: &str| skin.joints.iter().position(|j| j.name == name);
-    let pair = |shoulder: &str, elbow: &str| Some((find(shoulder)?, find(elbow)?));
-    [
-        ["UpperArm.L", "LowerArm.L", "UpperArm.R", "LowerArm.R"],
-        [
-            "Skeleton_arm_joint_L__4_",
-            "Skeleton_arm_joint_L__3_",
-            "Skeleton_arm_joint_R",
-            "Skeleton_arm_joint_R__2_",
-        ],
-    ]
-    .iter()
-    .find_map(|[ls, le, rs, re]| Some([pair(ls, le)?, pair(rs, re)?]))
+    let of = JointMap::detect(skin)?.resolve(skin).ok()?;
+    let arm = |s: Joint, e: Joint| Some((of[s.index()]?, of[e.index()]?));
+    Some([
+        arm(Joint::LeftShoulder, Joint::LeftElbow)?,
+        arm(Joint::RightShoulder, Joint::RightElbow)?,
+    ])
 }
 
 /// The estimate's largest error against `truth` on either arm, `None` when unknown.

@@ -169,7 +169,7 @@ impl JointMap {
     }
 
     /// Per stick joint, the index of its rig joint in `skin`. Errors name what is missing.
-    fn resolve(&self, skin: &ImportedSkin) -> Result<[Option<usize>; JOINT_COUNT], SynthError> {
+    pub fn resolve(&self, skin: &ImportedSkin) -> Result<[Option<usize>; JOINT_COUNT], SynthError> {
         let mut of_stick = [None; JOINT_COUNT];
         for (joint, name) in &self.pairs {
             let k = skin
