@@ -18,9 +18,12 @@
 //!   already placed: it follows the part it sits on.
 //! - **Translation.** A piece moves by the weighted mean, over its contacts, of where the
 //!   contact should be less where it is; a contact weighs its vertex's lumped mass times
-//!   `(1 - d / radius)^2`, so the seam where pieces touch counts most. Then the whole mesh moves so its area-weighted
-//!   centroid lands where the caller says (the source root); for one skin that is the one
-//!   translation it ever had.
+//!   `(1 - d / radius)^2`, so the seam where pieces touch counts most. Then the whole mesh
+//!   moves so its area-weighted centroid lands where the caller says (the source root); for
+//!   one skin that is the one translation it ever had.
+//!
+//! The radius and the weighting were chosen on the oracle of 23 artist characters and a cut
+//! body (docs/PARTS.md).
 //!
 //! Every step is linear in the solved positions and the Jacobians, so the placement has an
 //! exact transpose ([`Placement::adjoint`]) and training runs through it. With the ground
@@ -250,11 +253,6 @@ impl Placement {
     /// Number of pieces placed.
     pub fn piece_count(&self) -> usize {
         self.pieces.len()
-    }
-
-    /// Contacts by which each piece after the first is placed, in placement order.
-    pub fn contact_counts(&self) -> Vec<usize> {
-        self.pieces.iter().skip(1).map(|p| p.links.len()).collect()
     }
 
     /// Every contact by which a piece is placed, as `(vertex, anchor)` pairs: where the
