@@ -12,12 +12,10 @@
 
 use std::path::{Path, PathBuf};
 
-use trj::eval::{OracleError, oracle_frames};
-use trj::jacobians::JacobianOperator;
+use trj::eval::OracleError;
 use trj::motion::Motion;
 use trj::motion::library::{Library, LibraryOptions};
-use trj::poisson::PoissonSolver;
-use trj::synth::sequence::{SequenceIds, components};
+use trj::synth::sequence::SequenceIds;
 use trj::synth::skin::cut_at_joints;
 use trj::synth::{Body, BodyOptions, Driven, RiggedCharacter, Sequence, SequenceOptions};
 
@@ -97,18 +95,8 @@ fn report(name: &str, driven: &Driven<'_>, clips: &[(String, Motion)]) -> anyhow
             ..Default::default()
         };
         let seq = Sequence::drive(driven, motion, ids, &options)?;
-        let rest = seq.rest_positions_f64();
-        let parts = components(&rest, &seq.faces);
-        pieces = parts.count();
-        let solver = PoissonSolver::new(&rest, &seq.faces, &parts)?;
-        let op = JacobianOperator::new(&rest, &seq.faces);
-        let o = oracle_frames(
-            &solver,
-            (0..seq.frames()).map(|t| {
-                let x = seq.frame_positions_f64(t);
-                (op.jacobians(&x), x)
-            }),
-        );
+        let o = seq.oracle()?;
+        pieces = o.pieces;
         if o.worst_frame_cm > all.worst_frame_cm {
             worst_clip = clip.clone();
         }

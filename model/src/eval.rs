@@ -185,6 +185,8 @@ pub struct OracleError {
     pub worst_vertex_cm: f64,
     /// Frames measured.
     pub frames: usize,
+    /// Separate pieces the mesh is placed as.
+    pub pieces: usize,
 }
 
 /// The oracle of a sequence ([`OracleError`]): its ground-truth Jacobians through the
@@ -219,7 +221,10 @@ pub fn oracle_frames(
     solver: &crate::poisson::PoissonSolver,
     frames: impl Iterator<Item = (Vec<glam::DMat3>, Vec<DVec3>)>,
 ) -> OracleError {
-    let mut out = OracleError::default();
+    let mut out = OracleError {
+        pieces: solver.placement().piece_count(),
+        ..Default::default()
+    };
     let mut sum = 0.0;
     for (j, gt) in frames {
         let x = solver.solve(&j, solver.centroid(&gt));

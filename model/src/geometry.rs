@@ -114,6 +114,20 @@ pub fn vertex_normals(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<DVec3> {
     normals
 }
 
+/// The first face (in face order) at each of `vertices` vertices; `u32::MAX` for a vertex in
+/// no face.
+pub fn first_faces(faces: &[[u32; 3]], vertices: usize) -> Vec<u32> {
+    let mut first = vec![u32::MAX; vertices];
+    for (i, f) in faces.iter().enumerate() {
+        for &v in f {
+            if first[v as usize] == u32::MAX {
+                first[v as usize] = i as u32;
+            }
+        }
+    }
+    first
+}
+
 /// Lumped (barycentric) mass: a third of the area of every incident face.
 pub fn lumped_mass(positions: &[DVec3], faces: &[[u32; 3]]) -> Vec<f64> {
     let mut mass = vec![0.0; positions.len()];

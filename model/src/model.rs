@@ -284,14 +284,7 @@ impl CharacterGeometry {
             .iter()
             .flat_map(|p| (*p - c).to_array().map(|x| x as f32))
             .collect();
-        let mut vertex_face = vec![u32::MAX; v];
-        for (i, face) in faces.iter().enumerate() {
-            for &k in face {
-                if vertex_face[k as usize] == u32::MAX {
-                    vertex_face[k as usize] = i as u32;
-                }
-            }
-        }
+        let vertex_face = geometry::first_faces(faces, v);
         // A vertex in no face (the surface drops none, but stay total) reads face 0.
         let vertex_face: Vec<u32> = vertex_face
             .into_iter()

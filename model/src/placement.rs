@@ -138,7 +138,7 @@ impl Placement {
                     .iter()
                     .filter_map(|&v| {
                         let (b, d) = nearest(v, p);
-                        (d <= radius).then_some((v, b, d))
+                        (d < radius).then_some((v, b, d))
                     })
                     .collect();
                 if !pairs.is_empty() {
@@ -162,14 +162,7 @@ impl Placement {
         );
 
         let frames = geometry::face_frames(rest, faces);
-        let mut face_at = vec![u32::MAX; rest.len()];
-        for (i, f) in faces.iter().enumerate() {
-            for &v in f {
-                if face_at[v as usize] == u32::MAX {
-                    face_at[v as usize] = i as u32;
-                }
-            }
-        }
+        let face_at = geometry::first_faces(faces, rest.len());
         let link = |(vertex, anchor): (u32, u32), weight: f64| {
             let face = face_at[anchor as usize];
             Link {
@@ -224,22 +217,13 @@ impl Placement {
             };
             // Touching vertices count most: a seam moves with both sides, a layer a little
             // apart (a collar round a neck) may slide.
-            let weight = |&(v, _, d): &(u32, u32, f64)| {
-                mass[v as usize] * (1.0 - d / radius).clamp(0.0, 1.0).powi(2)
-            };
-            let pairs: Vec<(u32, u32, f64)> =
-                pairs.into_iter().filter(|p| weight(p) > 0.0).collect();
+            let weight =
+                |&(v, _, d): &(u32, u32, f64)| mass[v as usize] * (1.0 - d / radius).powi(2);
+            // Every weight is positive: contacts lie inside the radius, vertices have area.
             let total: f64 = pairs.iter().map(weight).sum();
             let links = pairs
                 .iter()
-                .map(|pair| {
-                    let w = if total > 0.0 {
-                        weight(pair) / total
-                    } else {
-                        1.0 / pairs.len() as f64
-                    };
-                    link((pair.0, pair.1), w)
-                })
+                .map(|pair| link((pair.0, pair.1), weight(pair) / total))
                 .collect();
             place(best, &mut placed, &mut touching);
             pieces.push(Piece {

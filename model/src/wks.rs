@@ -320,36 +320,42 @@ fn dense_eigenpairs(
 
 /// `L + w sum (e_a - e_b)(e_a - e_b)^T` over the coupled pairs.
 fn add_couplings(l: &SparseMatrix, couplings: &[(u32, u32)], w: f64) -> SparseMatrix {
-    let mut triplets = Vec::with_capacity(l.compute_nnz() + 4 * couplings.len());
+    with_entries(
+        l,
+        couplings.iter().flat_map(|&(a, b)| {
+            [
+                Triplet::new(a, a, w),
+                Triplet::new(b, b, w),
+                Triplet::new(a, b, -w),
+                Triplet::new(b, a, -w),
+            ]
+        }),
+    )
+}
+
+/// `L` with `extra` entries added (duplicates sum).
+fn with_entries(
+    l: &SparseMatrix,
+    extra: impl IntoIterator<Item = Triplet<u32, u32, f64>>,
+) -> SparseMatrix {
+    let extra = extra.into_iter();
+    let mut triplets = Vec::with_capacity(l.compute_nnz() + extra.size_hint().0);
     for j in 0..l.ncols() {
         for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
             triplets.push(Triplet::new(i as u32, j as u32, *v));
         }
     }
-    for &(a, b) in couplings {
-        triplets.extend([
-            Triplet::new(a, a, w),
-            Triplet::new(b, b, w),
-            Triplet::new(a, b, -w),
-            Triplet::new(b, a, -w),
-        ]);
-    }
+    triplets.extend(extra);
     SparseMatrix::try_new_from_triplets(l.nrows(), l.ncols(), &triplets).expect("same shape as L")
 }
 
 fn add_diagonal(l: &SparseMatrix, diag: &[f64], s: f64) -> SparseMatrix {
-    let mut triplets = Vec::with_capacity(l.compute_nnz() + diag.len());
-    for j in 0..l.ncols() {
-        for (i, v) in l.as_ref().row_idx_of_col(j).zip(l.as_ref().val_of_col(j)) {
-            triplets.push(Triplet::new(i as u32, j as u32, *v));
-        }
-    }
-    triplets.extend(
+    with_entries(
+        l,
         diag.iter()
             .enumerate()
             .map(|(i, &m)| Triplet::new(i as u32, i as u32, s * m)),
-    );
-    SparseMatrix::try_new_from_triplets(l.nrows(), l.ncols(), &triplets).expect("same shape as L")
+    )
 }
 
 /// Per-vertex WKS (`V x energies`) from eigenpairs.

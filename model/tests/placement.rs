@@ -5,13 +5,12 @@
 //! real multi-part character from shared/data driven by its own skin.
 
 use glam::{DMat3, DQuat, DVec3};
-use trj::eval::{OracleError, oracle_frames};
 use trj::jacobians::JacobianOperator;
 use trj::mesh::{PrepareOptions, Surface, TriMesh, shapes};
 use trj::motion::skeleton::Joint;
 use trj::motion::{Frame, Motion, Skeleton};
 use trj::poisson::PoissonSolver;
-use trj::synth::sequence::{SequenceIds, components};
+use trj::synth::sequence::SequenceIds;
 use trj::synth::skin::cut_at_joints;
 use trj::synth::{Body, BodyOptions, RiggedCharacter, Sequence, SequenceOptions};
 
@@ -55,19 +54,6 @@ fn ids(body: &str) -> SequenceIds {
     }
 }
 
-/// The oracle of a sequence, with the number of pieces its rest mesh has.
-fn oracle(seq: &Sequence) -> (usize, OracleError) {
-    let rest = seq.rest_positions_f64();
-    let parts = components(&rest, &seq.faces);
-    let solver = PoissonSolver::new(&rest, &seq.faces, &parts).unwrap();
-    let op = JacobianOperator::new(&rest, &seq.faces);
-    let frames = (0..seq.frames()).map(|t| {
-        let x = seq.frame_positions_f64(t);
-        (op.jacobians(&x), x)
-    });
-    (parts.count(), oracle_frames(&solver, frames))
-}
-
 #[test]
 fn a_body_cut_into_separated_pieces_is_reassembled_by_the_oracle() {
     let body = Body::generate(&BodyOptions {
@@ -87,7 +73,8 @@ fn a_body_cut_into_separated_pieces_is_reassembled_by_the_oracle() {
             ..Default::default()
         };
         let seq = Sequence::drive(&driven, &motion, ids("cut"), &options).unwrap();
-        let (pieces, o) = oracle(&seq);
+        let o = seq.oracle().unwrap();
+        let pieces = o.pieces;
         assert!(pieces >= 15, "the cut body has only {pieces} pieces");
         // The pieces really move apart from where their rest offsets would hold them: the
         // posed frames differ from the rest pose by tens of centimetres.
@@ -243,7 +230,8 @@ fn a_clothed_multi_part_character_driven_by_its_skin_is_reassembled_by_the_oracl
         &SequenceOptions::default(),
     )
     .unwrap();
-    let (pieces, o) = oracle(&seq);
+    let o = seq.oracle().unwrap();
+    let pieces = o.pieces;
     assert!(pieces >= 4, "Casual has only {pieces} pieces");
     assert!(
         o.v2v_cm < 0.5 && o.worst_frame_cm < 1.0,

@@ -478,11 +478,7 @@ impl Sequence {
     /// Integrates the ground-truth Jacobians of `frames` back through the Poisson solve
     /// (centroid from the ground truth) and returns the largest vertex error, metres.
     pub fn poisson_error(&self, frames: &[usize]) -> Result<f64, SynthError> {
-        let rest = self.rest_positions_f64();
-        let components = components(&rest, &self.faces);
-        let solver = PoissonSolver::new(&rest, &self.faces, &components)
-            .map_err(|e| SynthError::Solver(format!("Poisson: {e}")))?;
-        let op = JacobianOperator::new(&rest, &self.faces);
+        let (solver, op) = self.poisson()?;
         let mut worst = 0.0f64;
         for &t in frames {
             if t >= self.frames() {
@@ -498,6 +494,26 @@ impl Sequence {
             }
         }
         Ok(worst)
+    }
+
+    /// The oracle of every frame ([`crate::eval::OracleError`]): the ground-truth Jacobians
+    /// through the Poisson solve and the placement of parts, against the ground truth.
+    pub fn oracle(&self) -> Result<crate::eval::OracleError, SynthError> {
+        let (solver, op) = self.poisson()?;
+        let frames = (0..self.frames()).map(|t| {
+            let x = self.frame_positions_f64(t);
+            (op.jacobians(&x), x)
+        });
+        Ok(crate::eval::oracle_frames(&solver, frames))
+    }
+
+    /// The Poisson solver and the Jacobian operator of the rest mesh.
+    fn poisson(&self) -> Result<(PoissonSolver, JacobianOperator), SynthError> {
+        let rest = self.rest_positions_f64();
+        let components = components(&rest, &self.faces);
+        let solver = PoissonSolver::new(&rest, &self.faces, &components)
+            .map_err(|e| SynthError::Solver(format!("Poisson: {e}")))?;
+        Ok((solver, JacobianOperator::new(&rest, &self.faces)))
     }
 
     /// Writes the sequence as one safetensors file (format in the module docs of

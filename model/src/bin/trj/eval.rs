@@ -156,10 +156,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let o = oracle(&sample)?;
         println!(
             "oracle {:<40} v2v {:6.3} cm  worst frame {:.3} cm ({} pieces)",
-            sample.name,
-            o.v2v_cm,
-            o.worst_frame_cm,
-            sample.geometry.solver.placement().piece_count()
+            sample.name, o.v2v_cm, o.worst_frame_cm, o.pieces
         );
         oracles.entry(sample.category.clone()).or_default().push(o);
         let regions = args
