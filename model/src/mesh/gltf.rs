@@ -4,6 +4,8 @@
 //! world transform. Skinned meshes are posed by their skin at the rest transforms of the
 //! joints (what a viewer shows before any animation plays). The rig is kept aside in
 //! [`ImportedSkin`] (the first skin only) for ground-truth generation; the method ignores it.
+//! What it takes to pose the same vertices at other node transforms (an animation's) is
+//! kept in a [`MeshBinding`].
 
 use super::{ImportedMesh, ImportedSkin, MeshError, Part, SkinJoint, TriMesh};
 use glam::{DMat4, DVec3};
@@ -14,16 +16,126 @@ pub(super) fn load_gltf_bytes(
     bytes: &[u8],
     base: Option<&Path>,
 ) -> Result<ImportedMesh, MeshError> {
+    guarded(|| load_unguarded(bytes, base).map(|l| l.imported))
+}
+
+/// Runs `f`, turning a panic inside the gltf crate into an error.
+pub(crate) fn guarded<T>(f: impl FnOnce() -> Result<T, MeshError>) -> Result<T, MeshError> {
     // The gltf crate validates the JSON but a hostile file can still reach arithmetic that
     // panics deep inside it; turn any such panic into an error rather than take down the app.
-    std::panic::catch_unwind(|| load_unguarded(bytes, base)).unwrap_or_else(|_| {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|_| {
         Err(MeshError::Gltf(
             "the glTF parser failed on this file (internal panic caught)".into(),
         ))
     })
 }
 
-fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, MeshError> {
+/// A glTF file as imported, with its parsed document and buffers for code that reads more
+/// of it (animations).
+pub(crate) struct Loaded {
+    /// The parsed JSON.
+    pub document: gltf::Document,
+    /// The buffers' bytes.
+    pub buffers: Vec<gltf::buffer::Data>,
+    /// The mesh and skin as [`super::load`] gives them.
+    pub imported: ImportedMesh,
+    /// How every imported vertex follows the nodes.
+    pub binding: MeshBinding,
+    /// The glTF index of the skin [`ImportedMesh::skin`] was read from.
+    pub skin_index: Option<usize>,
+}
+
+/// How each vertex of an imported glTF mesh follows the file's nodes: what it takes to pose
+/// the same vertices, in the same order, at other node transforms (an animation's frames).
+#[derive(Debug, Clone)]
+pub struct MeshBinding {
+    vertices: Vec<VertexBinding>,
+    /// Per glTF skin index: its joints' nodes and inverse bind matrices (empty for a skin no
+    /// imported vertex uses).
+    skins: Vec<SkinBinding>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct SkinBinding {
+    nodes: Vec<usize>,
+    inverse_bind: Vec<DMat4>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum VertexBinding {
+    /// Moves rigidly with a node.
+    Node { node: usize, local: DVec3 },
+    /// Linear blend skinning by up to four joints of a skin.
+    Skin {
+        skin: usize,
+        local: DVec3,
+        joints: [u16; 4],
+        weights: [f32; 4],
+    },
+}
+
+impl MeshBinding {
+    /// Number of vertices (those of [`ImportedMesh::mesh`], in its order).
+    pub fn len(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Whether there is no vertex.
+    pub fn is_empty(&self) -> bool {
+        self.vertices.is_empty()
+    }
+
+    /// The vertices posed at the node world transforms `globals` (one per node of the file,
+    /// indexed by node): skinned vertices by linear blend skinning with the file's inverse
+    /// bind matrices, the others by their node's transform, in the file's frame. At the
+    /// nodes' own transforms this is [`ImportedMesh::mesh`]'s positions.
+    pub fn pose(&self, globals: &[DMat4]) -> Vec<DVec3> {
+        let global = |n: usize| globals.get(n).copied().unwrap_or(DMat4::IDENTITY);
+        let joint_mats: Vec<Vec<DMat4>> = self
+            .skins
+            .iter()
+            .map(|s| {
+                s.nodes
+                    .iter()
+                    .zip(s.inverse_bind.iter())
+                    .map(|(&n, ibm)| global(n) * *ibm)
+                    .collect()
+            })
+            .collect();
+        self.vertices
+            .iter()
+            .map(|v| match *v {
+                VertexBinding::Node { node, local } => global(node).transform_point3(local),
+                VertexBinding::Skin {
+                    skin,
+                    local,
+                    joints,
+                    weights,
+                } => {
+                    let mats = &joint_mats[skin];
+                    let mut m = DMat4::ZERO;
+                    let mut total = 0.0;
+                    for k in 0..4 {
+                        m += mats[joints[k] as usize] * weights[k] as f64;
+                        total += weights[k] as f64;
+                    }
+                    // Unweighted vertices stay where the file put them.
+                    if total > 1e-8 {
+                        (m * (1.0 / total)).transform_point3(local)
+                    } else {
+                        local
+                    }
+                }
+            })
+            .collect()
+    }
+}
+
+/// Parses a glTF/GLB and reads its buffers, with every view and accessor checked.
+pub(crate) fn parse(
+    bytes: &[u8],
+    base: Option<&Path>,
+) -> Result<(gltf::Document, Vec<gltf::buffer::Data>), MeshError> {
     let gltf::Gltf { document, blob } =
         gltf::Gltf::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
     check_sizes(&document, blob.as_ref().map(|b| b.len()))?;
@@ -40,14 +152,37 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
         other => MeshError::Gltf(other.to_string()),
     })?;
     check_views(&document, &buffers)?;
+    Ok((document, buffers))
+}
 
-    let globals = node_globals(&document);
+/// Imports a glTF/GLB from memory, keeping the document, the buffers and the binding.
+/// Unguarded: call it through [`guarded`].
+pub(crate) fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<Loaded, MeshError> {
+    let (document, buffers) = parse(bytes, base)?;
+    let (imported, binding, skin_index) = import(&document, &buffers)?;
+    Ok(Loaded {
+        document,
+        buffers,
+        imported,
+        binding,
+        skin_index,
+    })
+}
+
+fn import(
+    document: &gltf::Document,
+    buffers: &[gltf::buffer::Data],
+) -> Result<(ImportedMesh, MeshBinding, Option<usize>), MeshError> {
+    let globals = node_globals(document);
+    let mut bindings: Vec<VertexBinding> = Vec::new();
+    let mut skin_bindings: Vec<SkinBinding> =
+        vec![SkinBinding::default(); document.skins().count()];
     let mut mesh = TriMesh::default();
     let mut warnings = Vec::new();
     let mut ignored = 0usize;
     let mut parts = Vec::new();
     // The first skin met, and per vertex its weights (empty where another skin or none).
-    let mut skin_data: Option<(Vec<usize>, ImportedSkin)> = None;
+    let mut skin_data: Option<(Vec<usize>, ImportedSkin, usize)> = None;
     let mut influences: Vec<Vec<(u16, f64)>> = Vec::new();
     let roots: Vec<gltf::Node> = match document
         .default_scene()
@@ -55,7 +190,7 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
     {
         Some(scene) => scene.nodes().collect(),
         None => {
-            let has_parent = has_parent(&document);
+            let has_parent = has_parent(document);
             document
                 .nodes()
                 .filter(|n| !has_parent[n.index()])
@@ -92,15 +227,21 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                         Some(m) => m.map(mat4).collect(),
                         None => vec![DMat4::IDENTITY; skin.joints().count()],
                     };
+                    let inverse_bind: Vec<DMat4> = inverse_bind
+                        .iter()
+                        .copied()
+                        .chain(std::iter::repeat(DMat4::IDENTITY))
+                        .take(skin.joints().count())
+                        .collect();
                     let joint_mats: Vec<DMat4> = skin
                         .joints()
-                        .zip(
-                            inverse_bind
-                                .iter()
-                                .chain(std::iter::repeat(&DMat4::IDENTITY)),
-                        )
+                        .zip(&inverse_bind)
                         .map(|(j, ibm)| globals[j.index()] * *ibm)
                         .collect();
+                    skin_bindings[skin.index()] = SkinBinding {
+                        nodes: skin.joints().map(|j| j.index()).collect(),
+                        inverse_bind,
+                    };
                     let joints: Vec<[u16; 4]> = joints.into_u16().collect();
                     let weights: Vec<[f32; 4]> = weights.into_f32().collect();
                     if joints.len() != local.len() || weights.len() != local.len() {
@@ -112,7 +253,8 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                     let first_skin = skin_data.get_or_insert_with(|| {
                         (
                             skin.joints().map(|j| j.index()).collect(),
-                            skin_joints(&document, &skin, &globals),
+                            skin_joints(document, &skin, &globals),
+                            skin.index(),
                         )
                     });
                     // Exporters give each mesh of a character its own skin over the same
@@ -166,6 +308,12 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                             }
                         }
                         influences.push(inf);
+                        bindings.push(VertexBinding::Skin {
+                            skin: skin.index(),
+                            local: *p,
+                            joints: *j,
+                            weights: *w,
+                        });
                         // Unweighted vertices stay where the file put them.
                         out.push(if total > 1e-8 {
                             (m * (1.0 / total)).transform_point3(*p)
@@ -181,6 +329,10 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
                 Some(p) => p,
                 None => {
                     influences.resize(mesh.positions.len() + local.len(), Vec::new());
+                    bindings.extend(local.iter().map(|&p| VertexBinding::Node {
+                        node: node.index(),
+                        local: p,
+                    }));
                     local
                         .iter()
                         .map(|&p| globals[node.index()].transform_point3(p))
@@ -220,11 +372,16 @@ fn load_unguarded(bytes: &[u8], base: Option<&Path>) -> Result<ImportedMesh, Mes
     }
     let what = (ignored > 0).then(|| format!("{ignored} point or line primitives"));
     let mut imported = ImportedMesh::finish(mesh, parts, warnings, what)?;
-    imported.skin = skin_data.map(|(_, mut skin)| {
+    let skin_index = skin_data.as_ref().map(|s| s.2);
+    imported.skin = skin_data.map(|(_, mut skin, _)| {
         skin.influences = influences;
         skin
     });
-    Ok(imported)
+    let binding = MeshBinding {
+        vertices: bindings,
+        skins: skin_bindings,
+    };
+    Ok((imported, binding, skin_index))
 }
 
 /// The joints of a skin: names, parents within the skin, rest positions.
@@ -263,7 +420,7 @@ fn skin_joints(document: &gltf::Document, skin: &gltf::Skin, globals: &[DMat4]) 
     }
 }
 
-fn mat4(m: [[f32; 4]; 4]) -> DMat4 {
+pub(crate) fn mat4(m: [[f32; 4]; 4]) -> DMat4 {
     DMat4::from_cols_array_2d(&m.map(|c| c.map(f64::from)))
 }
 
@@ -278,7 +435,16 @@ fn has_parent(document: &gltf::Document) -> Vec<bool> {
 }
 
 /// World transform of every node at its rest (file) transform.
-fn node_globals(document: &gltf::Document) -> Vec<DMat4> {
+pub(crate) fn node_globals(document: &gltf::Document) -> Vec<DMat4> {
+    let locals: Vec<DMat4> = document
+        .nodes()
+        .map(|n| mat4(n.transform().matrix()))
+        .collect();
+    node_globals_with(document, &locals)
+}
+
+/// World transform of every node when node `i` has the local transform `locals[i]`.
+pub(crate) fn node_globals_with(document: &gltf::Document, locals: &[DMat4]) -> Vec<DMat4> {
     let has_parent = has_parent(document);
     let mut global: Vec<Option<DMat4>> = vec![None; has_parent.len()];
     let mut stack: Vec<(gltf::Node, DMat4)> = document
@@ -291,7 +457,7 @@ fn node_globals(document: &gltf::Document) -> Vec<DMat4> {
         if global[node.index()].is_some() {
             continue;
         }
-        let g = parent * mat4(node.transform().matrix());
+        let g = parent * locals.get(node.index()).copied().unwrap_or(DMat4::IDENTITY);
         global[node.index()] = Some(g);
         stack.extend(node.children().map(|c| (c, g)));
     }

@@ -6,16 +6,20 @@
 //! - [`Normalization`]: the map into the canonical frame (Y up, facing +Z, feet at 0,
 //!   canonical height) and back;
 //! - [`Surface`]: the welded, cleaned mesh the operators are built on, with the map back to
-//!   the imported vertex buffer and its connected components.
+//!   the imported vertex buffer and its connected components;
+//! - [`gltf_animation`]: a glTF file's animations, its nodes and skin sampled at any time.
 
 mod error;
 mod gltf;
+pub mod gltf_animation;
 mod normalize;
 mod obj;
 pub mod shapes;
 mod surface;
 
 pub use error::MeshError;
+pub use gltf::MeshBinding;
+pub use gltf_animation::{AnimationInfo, GltfAnimations, SampleRate, Trs};
 pub use normalize::{Axis, AxisConvention, CANONICAL_HEIGHT, Normalization};
 pub use obj::{RenderBuffer, RenderOptions, load_obj_render};
 pub use surface::{Components, PrepareOptions, PrepareReport, Surface, VertexLink};

@@ -8,6 +8,7 @@
 //!   encoding, root orientation zeroed) and the root transform, scaled between heights;
 //! - [`bvh`]: a robust BVH reader and writer;
 //! - [`retarget`]: mapping BVH skeletons of the known families onto the stick figure;
+//! - [`gltf_clip`]: a glTF animation clip of a skinned character as a motion;
 //! - [`export`]: writing a [`Motion`] as BVH on the 22-joint skeleton (opens in Blender);
 //! - [`library`]: a folder of clips sorted into categories by subfolder;
 //! - [`rest_pose`]: the pose a mesh was modelled in (an A-pose, say), measured without a
@@ -20,6 +21,7 @@ pub mod bvh;
 pub mod clip;
 pub mod export;
 pub mod features;
+pub mod gltf_clip;
 pub mod library;
 pub mod rest_pose;
 pub mod retarget;
@@ -28,6 +30,7 @@ pub mod skeleton;
 pub use bvh::{Bvh, BvhError, BvhLimits};
 pub use clip::{CANONICAL_FPS, Frame, LoopInfo, LoopOptions, Motion, Pop};
 pub use features::{RootTransform, RotationEncoding};
+pub use gltf_clip::{ClipMotion, ClipOptions, GltfClipError};
 pub use library::{Clip, Library, LibraryOptions};
 pub use rest_pose::{RestEstimate, RestPose, Turn};
 pub use retarget::{Family, ImportError, ImportOptions, ImportReport, Imported};

@@ -1088,7 +1088,7 @@ fn reference_is_tpose(
 /// those heights cluster most densely (a 4 cm window) among the lowest 30% of the frames.
 /// Robust to jumps and runs (airborne frames are higher) and to noisy captures whose feet
 /// dip through the floor now and then (a low percentile would follow the dips).
-fn ground_offset(motion: &Motion) -> f64 {
+pub(crate) fn ground_offset(motion: &Motion) -> f64 {
     let sk = motion.skeleton();
     let rest = sk.rest_positions();
     let ankle_rest = rest[Joint::LeftAnkle.index()].y;

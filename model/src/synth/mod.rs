@@ -67,6 +67,7 @@
 //! one CMU trial are one capture); a category with a single capture is cut in time (first
 //! 70 % train, rest held out).
 
+pub mod artist_clip;
 pub mod body;
 pub mod check;
 pub mod dataset;
@@ -76,6 +77,7 @@ pub mod sequence;
 pub mod skin;
 pub mod soft;
 
+pub use artist_clip::{ArtistCharacter, ArtistRig, clip_sequences};
 pub use body::{BETA_LEN, Beta, Body, BodyOptions, Variant};
 pub use dataset::{Dataset, DatasetOptions, Manifest, Split};
 pub use rigged::{JointMap, RiggedCharacter};
