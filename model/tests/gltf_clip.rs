@@ -633,3 +633,44 @@ fn e_bad_inputs_give_errors_that_say_what_and_where() {
     let e = ArtistRig::load("nowhere.glb", None).unwrap_err();
     assert!(matches!(e, GltfClipError::Read { .. }) && text(e).contains("nowhere.glb"));
 }
+
+#[test]
+fn trj_motion_lists_a_gltf_files_animations_and_imports_one() {
+    let cesium = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/avatars/CesiumMan.glb");
+    let run = |args: &[&std::ffi::OsStr]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_trj"))
+            .arg("motion")
+            .args(args)
+            .output()
+            .expect("trj runs")
+    };
+    let out = run(&[cesium.as_os_str()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("animations:      1"), "{text}");
+    assert!(text.contains("animation0"), "{text}");
+    assert!(text.contains("joint map:       CesiumMan"), "{text}");
+    let png = std::env::temp_dir().join(format!("trj_gltf_clip_{}.png", std::process::id()));
+    let out = run(&[
+        cesium.as_os_str(),
+        "--animation".as_ref(),
+        "animation0".as_ref(),
+        "--png".as_ref(),
+        png.as_os_str(),
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("left_elbow      <- Skeleton_arm_joint_L__3_"),
+        "{text}"
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    let _ = std::fs::remove_file(&png);
+    let out = run(&[cesium.as_os_str(), "--animation".as_ref(), "Dance".as_ref()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("CesiumMan.glb: no animation \"Dance\"; the file's animations: animation0"),
+        "{err}"
+    );
+}

@@ -10,8 +10,10 @@ use trj::inference::Animator;
 use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
 use trj::model::TrjModel;
 use trj::motion::features::root_transform;
+use trj::motion::gltf_clip::ClipOptions;
 use trj::motion::retarget::import_bvh_file;
 use trj::motion::{ImportOptions, RestEstimate, RestPose};
+use trj::synth::ArtistRig;
 use trj::synth::preview::{View, mesh_strip, save_png};
 
 /// Arguments of `trj bake`.
@@ -20,9 +22,12 @@ pub struct Args {
     /// The mesh to animate (OBJ, glTF or GLB).
     #[arg(long)]
     pub mesh: PathBuf,
-    /// The motion (BVH, any supported skeleton).
+    /// The motion (BVH, any supported skeleton; or a skinned glTF/GLB with --animation).
     #[arg(long)]
     pub motion: PathBuf,
+    /// The animation of a glTF/GLB motion file (its name, the part after `|`, or its index).
+    #[arg(long, value_name = "NAME")]
+    pub animation: Option<String>,
     /// Trained weights.
     #[arg(long, default_value = "model/weights/trj.safetensors")]
     pub weights: PathBuf,
@@ -85,9 +90,33 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ..Default::default()
     };
     let surface = Surface::prepare(&source, &options)?;
-    let motion = import_bvh_file(&args.motion, &ImportOptions::default())
-        .with_context(|| format!("importing {}", args.motion.display()))?
-        .motion;
+    let motion = if crate::motion::is_gltf(&args.motion) {
+        let rig = ArtistRig::load(&args.motion, None)?;
+        let name = args.animation.as_deref().with_context(|| {
+            let names: Vec<&str> = rig
+                .anims
+                .animations()
+                .iter()
+                .map(|a| a.name.as_str())
+                .collect();
+            format!(
+                "{} is a glTF file: pick its clip with --animation NAME (it has: {})",
+                args.motion.display(),
+                names.join(", ")
+            )
+        })?;
+        let a = rig.animation(name)?;
+        rig.motion(a, &ClipOptions::default())?.motion
+    } else {
+        anyhow::ensure!(
+            args.animation.is_none(),
+            "--animation is for glTF/GLB motion files; {} is read as BVH",
+            args.motion.display()
+        );
+        import_bvh_file(&args.motion, &ImportOptions::default())
+            .with_context(|| format!("importing {}", args.motion.display()))?
+            .motion
+    };
     let count = args.frames.unwrap_or(motion.len()).min(motion.len());
     anyhow::ensure!(count > 0, "the clip has no frames");
     let rest_pose = rest_pose_choice(&args.rest_pose)?;

@@ -1,4 +1,5 @@
-//! `trj motion FILE`: import a BVH clip and report how it mapped onto the stick figure.
+//! `trj motion FILE`: import a BVH clip, or a glTF/GLB character's animation, and report how
+//! it mapped onto the stick figure.
 
 use std::path::PathBuf;
 
@@ -6,14 +7,21 @@ use anyhow::Context as _;
 use clap::Args as ClapArgs;
 use glam::DVec3;
 use tiny_skia::{Color, LineCap, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
+use trj::mesh::{GltfAnimations, SampleRate};
+use trj::motion::gltf_clip::ClipOptions;
 use trj::motion::retarget::{ImportOptions, import_bvh_file};
 use trj::motion::{JOINT_COUNT, Joint, Motion, PARENTS, export};
+use trj::synth::ArtistRig;
 
 /// Arguments of `trj motion`.
 #[derive(Debug, ClapArgs)]
 pub struct Args {
-    /// The BVH file to import.
+    /// The BVH file to import, or a skinned glTF/GLB with animations.
     pub file: PathBuf,
+    /// The glTF animation to import (its name, the part after `|`, or its index); left out,
+    /// the file's animations are listed.
+    #[arg(long, value_name = "NAME")]
+    pub animation: Option<String>,
     /// Source frame rate to use instead of the header's (for files whose Frame Time is wrong).
     #[arg(long, value_name = "FPS")]
     pub source_fps: Option<f64>,
@@ -41,8 +49,22 @@ pub struct Args {
     pub trim: Option<Vec<f64>>,
 }
 
+/// Whether a path names a glTF or GLB file.
+pub fn is_gltf(path: &std::path::Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("glb") || e.eq_ignore_ascii_case("gltf"))
+}
+
 /// Runs `trj motion`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
+    if is_gltf(&args.file) {
+        return run_gltf(args);
+    }
+    anyhow::ensure!(
+        args.animation.is_none(),
+        "--animation is for glTF/GLB files; {} is read as BVH",
+        args.file.display()
+    );
     let options = ImportOptions {
         output_fps: Some(args.fps),
         source_fps: args.source_fps,
@@ -112,6 +134,89 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for w in &r.warnings {
         println!("warning:         {w}");
     }
+    finish(args, m)
+}
+
+/// `trj motion FILE.glb`: list the animations, or import one.
+fn run_gltf(args: &Args) -> anyhow::Result<()> {
+    let anims = GltfAnimations::load(&args.file)
+        .with_context(|| format!("reading {}", args.file.display()))?;
+    println!("file:            {}", args.file.display());
+    let Some(name) = &args.animation else {
+        let list = anims.animations();
+        if list.is_empty() {
+            println!("animations:      none");
+            return Ok(());
+        }
+        println!(
+            "animations:      {} (pick one with --animation NAME)",
+            list.len()
+        );
+        for a in list {
+            println!(
+                "  {:<36} {:>6.2} s  {:>4} keys  moves {} nodes ({} skin joints)",
+                a.name,
+                a.duration(),
+                a.keys,
+                a.nodes.len(),
+                a.joints.len()
+            );
+        }
+        match ArtistRig::new(&args.file, anims, None) {
+            Ok(rig) => println!("joint map:       {}", rig.map.name),
+            Err(e) => println!("joint map:       none fits ({e})"),
+        }
+        return Ok(());
+    };
+    let rig = ArtistRig::new(&args.file, anims, None)?;
+    let a = rig.animation(name)?;
+    let options = ClipOptions {
+        rate: SampleRate::Fps(args.fps),
+        ..ClipOptions::default()
+    };
+    let clip = rig.motion(a, &options)?;
+    let m = &clip.motion;
+    let skin = rig.anims.imported.skin.as_ref().context("no skin")?;
+    println!(
+        "animation:       {} ({} keys)",
+        clip.animation.name, clip.animation.keys
+    );
+    println!("joint map:       {}", rig.map.name);
+    println!(
+        "body height:     {:.2} m (the stick figure's rest pelvis at the rig's)",
+        m.skeleton().height()
+    );
+    println!(
+        "frames:          {} at {:.3} fps, {:.2} s",
+        m.len(),
+        m.fps(),
+        m.duration()
+    );
+    let first = m.frames()[0].root;
+    let last = m.frames()[m.len() - 1].root;
+    let net = ((last.x - first.x).powi(2) + (last.z - first.z).powi(2)).sqrt();
+    println!(
+        "root travel:     {:.2} m along the path, {:.2} m start to end",
+        m.root_travel(),
+        net
+    );
+    println!(
+        "placement:       turned {:.1} deg, moved by ({:+.3}, {:+.3}, {:+.3}) m",
+        clip.turn.to_degrees(),
+        clip.shift.x,
+        clip.shift.y,
+        clip.shift.z
+    );
+    println!("joint mapping:");
+    for j in 0..JOINT_COUNT {
+        let src = clip.stick_of[j].map_or("(none: held at rest)", |k| skin.joints[k].name.as_str());
+        println!("  {:<15} <- {src}", Joint::ALL[j].name());
+    }
+    finish(args, m)
+}
+
+/// Trim, export and the PNG strip, shared by both formats.
+fn finish(args: &Args, m: &Motion) -> anyhow::Result<()> {
     let trimmed;
     let m = match args.trim.as_deref() {
         Some([a, b]) => {
