@@ -231,42 +231,10 @@ impl Proxy {
                 "a proxy needs a budget of at least 4 faces, not {faces}"
             )));
         }
-        let positions: Vec<[f32; 3]> = full
-            .positions
-            .iter()
-            .map(|p| p.as_vec3().to_array())
-            .collect();
-        let indices: Vec<u32> = full.faces.iter().flatten().copied().collect();
-        let target = (3 * faces).min(indices.len());
-        let mut error = 0.0f32;
-        // Error bound 1 (the whole extent): the budget decides, not the error. Even triangle
-        // sizes matter more than the rest shape here: a large flat triangle in an armpit
-        // cannot follow the fold the motion makes there.
-        let mut decimated = meshopt::simplify_decoder(
-            &indices,
-            &positions,
-            target,
-            1.0,
-            meshopt::SimplifyOptions::Regularize,
-            Some(&mut error),
-        );
-        // Topology can stop edge collapses short of the budget; the sloppy simplifier
-        // (vertex clustering) always reaches it.
-        if decimated.len() > target + target / 10 {
-            decimated = meshopt::simplify_sloppy_decoder(
-                &indices,
-                &positions,
-                target,
-                1.0,
-                Some(&mut error),
-            );
-        }
+        let (decimated, error) = simplify(&full.positions, &full.faces, faces);
         let mesh = TriMesh {
             positions: full.positions.clone(),
-            triangles: decimated
-                .chunks_exact(3)
-                .map(|t| [t[0], t[1], t[2]])
-                .collect(),
+            triangles: decimated,
         };
         if mesh.triangles.is_empty() {
             return Err(MeshError::Empty {
@@ -326,6 +294,89 @@ impl Proxy {
     /// Full-surface positions from proxy-surface positions.
     pub fn transfer(&self, proxy_positions: &[DVec3]) -> Vec<DVec3> {
         self.wrap.deform(proxy_positions, &self.surface.faces)
+    }
+}
+
+/// Triangles of `faces` decimated to at most about `budget` of them over the same vertices
+/// (meshoptimizer keeps a subset of them), with the relative geometric error it reports.
+pub fn simplify(positions: &[DVec3], faces: &[[u32; 3]], budget: usize) -> (Vec<[u32; 3]>, f32) {
+    let points: Vec<[f32; 3]> = positions.iter().map(|p| p.as_vec3().to_array()).collect();
+    let indices: Vec<u32> = faces.iter().flatten().copied().collect();
+    let target = (3 * budget).min(indices.len());
+    let mut error = 0.0f32;
+    // Error bound 1 (the whole extent): the budget decides, not the error. Even triangle
+    // sizes matter more than the rest shape here: a large flat triangle in an armpit
+    // cannot follow the fold the motion makes there.
+    let mut decimated = meshopt::simplify_decoder(
+        &indices,
+        &points,
+        target,
+        1.0,
+        meshopt::SimplifyOptions::Regularize,
+        Some(&mut error),
+    );
+    // Topology can stop edge collapses short of the budget; the sloppy simplifier
+    // (vertex clustering) always reaches it.
+    if decimated.len() > target + target / 10 {
+        decimated =
+            meshopt::simplify_sloppy_decoder(&indices, &points, target, 1.0, Some(&mut error));
+    }
+    let triangles = decimated
+        .chunks_exact(3)
+        .map(|t| [t[0], t[1], t[2]])
+        .collect();
+    (triangles, error)
+}
+
+/// A mesh decimated to a vertex subset of itself: the vertices kept, in their order, and
+/// the triangles over them. Whatever is defined per vertex of the full mesh (skin weights,
+/// shape targets) holds for vertex `i` of the result at `kept[i]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Subset {
+    /// For each kept vertex, its index in the full mesh (increasing).
+    pub kept: Vec<u32>,
+    /// Triangles over the kept vertices.
+    pub triangles: Vec<[u32; 3]>,
+}
+
+impl Subset {
+    /// Decimates `mesh` to at most about `budget` triangles ([`simplify`]); unchanged when it
+    /// has no more than that.
+    pub fn decimate(mesh: &TriMesh, budget: usize) -> Result<Subset, MeshError> {
+        let triangles = if mesh.triangles.len() <= budget {
+            mesh.triangles.clone()
+        } else {
+            simplify(&mesh.positions, &mesh.triangles, budget).0
+        };
+        if triangles.is_empty() {
+            return Err(MeshError::Empty {
+                detail: " after decimation".into(),
+            });
+        }
+        let mut new_of = vec![u32::MAX; mesh.positions.len()];
+        for &v in triangles.iter().flatten() {
+            new_of[v as usize] = 0;
+        }
+        let mut kept = Vec::new();
+        for (v, slot) in new_of.iter_mut().enumerate() {
+            if *slot == 0 {
+                *slot = kept.len() as u32;
+                kept.push(v as u32);
+            }
+        }
+        let triangles = triangles
+            .iter()
+            .map(|t| t.map(|v| new_of[v as usize]))
+            .collect();
+        Ok(Subset { kept, triangles })
+    }
+
+    /// The kept entries of a per-vertex list of the full mesh.
+    pub fn restrict<T: Clone>(&self, full: &[T]) -> Vec<T> {
+        self.kept
+            .iter()
+            .map(|&v| full[v as usize].clone())
+            .collect()
     }
 }
 

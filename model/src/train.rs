@@ -72,7 +72,10 @@ impl Sample {
                     .flat_map(mat3_to_row_major),
             );
         }
-        let beta = (seq.beta_normalized.len() == config.beta_dim)
+        // Only generated bodies know their shape code: a rigged character's or a MakeHuman
+        // body's stored beta is the average body's, which would teach the predictor wrong.
+        let known = !matches!(seq.variant.as_str(), "rigged" | "makehuman");
+        let beta = (known && seq.beta_normalized.len() == config.beta_dim)
             .then(|| Tensor::from_vec(seq.beta_normalized.to_vec(), (1, config.beta_dim), device))
             .transpose()?;
         Ok(Self {

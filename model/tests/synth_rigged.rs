@@ -352,3 +352,27 @@ fn a_skinned_mesh_is_imported_in_the_pose_of_the_files_nodes() {
     assert!(wrist(&a).distance(wrist(&b)) > 0.05);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_character_decimated_to_a_budget_keeps_its_vertices_weights_and_size() {
+    let full = RiggedCharacter::load(avatar("CesiumMan.glb"), None).unwrap();
+    let small = full.decimated(1500).unwrap();
+    let faces = small.mesh.triangles.len();
+    assert!((1200..=1500).contains(&faces), "{faces} faces");
+    assert!(small.mesh.positions.len() < full.mesh.positions.len() / 2);
+    // Every kept vertex is one of the full mesh's, with its weights and bind position.
+    for (k, p) in small.mesh.positions.iter().enumerate() {
+        let v = full
+            .mesh
+            .positions
+            .iter()
+            .position(|q| q == p)
+            .expect("a vertex of the full mesh");
+        assert_eq!(small.weights.influences[k], full.weights.influences[v]);
+        assert_eq!(small.bind[k], full.bind[v]);
+    }
+    assert!((small.height - full.height).abs() < 0.02);
+    // Under the budget already: unchanged.
+    let same = full.decimated(100_000).unwrap();
+    assert_eq!(same.mesh, full.mesh);
+}

@@ -788,3 +788,144 @@ fn trj_sequence_and_eval_measure_a_mesh_sequence_from_files() {
     assert!(!dir.join("bad.safetensors").exists());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn artist_characters_and_makehuman_bodies_train_or_are_held_out_by_character() {
+    let root = temp_dir("characters");
+    let clips = root.join("clips");
+    let (Some(beach), Some(makehuman)) = (
+        trj::data::shared_file("characters/quaternius/modular_men/Beach.glb"),
+        trj::data::shared_file("makehuman/base.obj"),
+    ) else {
+        return;
+    };
+    if !copy_clips(
+        &clips,
+        &[
+            "run/cmu_09_01_run_mb.bvh",
+            "run/cmu_09_05_run_mb.bvh",
+            "jumping_jacks/cmu_jumping_jacks_max30.bvh",
+        ],
+    ) {
+        return;
+    }
+    let base = DatasetOptions {
+        clips: clips.clone(),
+        out: root.join("base"),
+        bodies: 2,
+        variants: 0,
+        seed: 5,
+        faces: 600,
+        max_clip_seconds: 3.0,
+        check_frames: 2,
+        rigged: vec![cesium_man()],
+        ..DatasetOptions::default()
+    };
+    let plain = dataset::build(&base).unwrap();
+    let options = |out: &str| DatasetOptions {
+        out: root.join(out),
+        rigged_train: vec![beach.clone()],
+        makehuman: Some(makehuman.parent().unwrap().to_path_buf()),
+        makehuman_bodies: 8,
+        clips_per_character: Some(1),
+        ..base.clone()
+    };
+    let manifest = dataset::build(&options("a")).unwrap();
+    // The generated bodies' and CesiumMan's sequences are those of the dataset without
+    // the new characters.
+    let old: Vec<_> = manifest
+        .sequences
+        .iter()
+        .filter(|s| !s.body.starts_with("makehuman") && s.body != "rigged_beach")
+        .cloned()
+        .collect();
+    assert_eq!(old, plain.sequences);
+    // The manifest says which character trains and which is held out.
+    let split_of = |id: &str| {
+        manifest
+            .characters
+            .iter()
+            .find(|c| c.id == id)
+            .unwrap()
+            .split
+    };
+    assert_eq!(split_of("rigged_cesiumman"), Split::TestRigged);
+    assert_eq!(split_of("rigged_beach"), Split::Train);
+    let beach_entry = manifest
+        .characters
+        .iter()
+        .find(|c| c.id == "rigged_beach")
+        .unwrap();
+    assert!(
+        beach_entry.faces <= 660,
+        "decimated to the budget: {}",
+        beach_entry.faces
+    );
+    let (lo, hi) = dataset::MAKEHUMAN_HELD_OUT_WEIGHT;
+    let mut held_out = 0;
+    for h in &manifest.makehuman {
+        let in_region = (lo..hi).contains(&h.params.weight);
+        assert_eq!(h.split == Split::TestMakeHuman, in_region, "{}", h.id);
+        assert!(h.split == Split::TestMakeHuman || h.split == Split::Train);
+        held_out += in_region as usize;
+    }
+    assert!(
+        held_out > 0 && held_out < manifest.makehuman.len(),
+        "{held_out}"
+    );
+    let clip_split = |id: &str| manifest.clips.iter().find(|c| c.id == id).unwrap().split;
+    let test_clips = manifest
+        .clips
+        .iter()
+        .filter(|c| c.split == Split::Test)
+        .count();
+    for id in manifest
+        .makehuman
+        .iter()
+        .map(|h| h.id.as_str())
+        .chain(["rigged_beach"])
+    {
+        let of: Vec<_> = manifest.sequences.iter().filter(|s| s.body == id).collect();
+        if of[0].split == Split::Train {
+            // One training clip each (`clips_per_character`).
+            assert_eq!(of.len(), 1, "{id}");
+            assert_eq!(clip_split(&of[0].clip), Split::Train);
+        } else {
+            assert_eq!(of.len(), test_clips, "{id}");
+            assert!(of.iter().all(|s| s.split == Split::TestMakeHuman));
+        }
+        // MakeHuman's skin is one closed piece: its Jacobians integrate back exactly.
+        if id.starts_with("makehuman") {
+            assert!(of.iter().all(|s| s.poisson_error < 1e-5), "{id}");
+        }
+    }
+    let opened = Dataset::open(root.join("a")).unwrap();
+    let entry = opened.sequences(Split::TestMakeHuman).next().unwrap();
+    let seq = opened.load(entry).unwrap();
+    assert_eq!(
+        (seq.variant.as_str(), seq.ids.split.as_str()),
+        ("makehuman", "test_makehuman")
+    );
+    // Deterministic for a seed, byte for byte.
+    dataset::build(&options("b")).unwrap();
+    assert_eq!(
+        std::fs::read(root.join("a/manifest.json")).unwrap(),
+        std::fs::read(root.join("b/manifest.json")).unwrap()
+    );
+    for s in &manifest.sequences {
+        assert_eq!(
+            std::fs::read(root.join("a").join(&s.file)).unwrap(),
+            std::fs::read(root.join("b").join(&s.file)).unwrap(),
+            "{}",
+            s.file
+        );
+    }
+    // MakeHuman bodies without MakeHuman's folder: refused.
+    let e = dataset::build(&DatasetOptions {
+        makehuman: None,
+        ..options("c")
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("MakeHuman"), "{e}");
+    let _ = std::fs::remove_dir_all(root);
+}

@@ -5,7 +5,15 @@
 //! - `test`: held-out human bodies x held-out clips;
 //! - `test_variant`: the non-human bodies x held-out clips;
 //! - `test_rigged`: artist-rigged characters ([`RiggedCharacter`], e.g. CesiumMan) x
-//!   held-out clips, when [`DatasetOptions::rigged`] names any.
+//!   held-out clips, when [`DatasetOptions::rigged`] names any;
+//! - `test_makehuman`: held-out MakeHuman bodies ([`MakeHuman`]: those whose weight
+//!   parameter lies in [`MAKEHUMAN_HELD_OUT_WEIGHT`]) x held-out clips, when
+//!   [`DatasetOptions::makehuman`] is given.
+//!
+//! Training may also take artist-rigged characters ([`DatasetOptions::rigged_train`]) and
+//! MakeHuman bodies, each driven by the training clips like a generated body and brought to
+//! the same face budget. They come after the generated bodies, so adding them changes no
+//! other sequence.
 //!
 //! Every category holds out clips the training never sees: with clips of two or more
 //! captures, one capture (drawn from the seed; conversions of the same CMU trial count as
@@ -21,6 +29,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::body::{Beta, Body, BodyOptions, Variant, sample_beta};
+use super::makehuman::{MacroParams, MakeHuman, MakeHumanBody};
 use super::rigged::RiggedCharacter;
 use super::sequence::{Sequence, SequenceIds, SequenceOptions};
 use super::soft::SoftParams;
@@ -41,6 +50,9 @@ pub enum Split {
     TestVariant,
     /// Artist-rigged characters x held-out clips.
     TestRigged,
+    /// Held-out MakeHuman bodies x held-out clips.
+    #[serde(rename = "test_makehuman")]
+    TestMakeHuman,
 }
 
 impl Split {
@@ -51,6 +63,7 @@ impl Split {
             Split::Test => "test",
             Split::TestVariant => "test_variant",
             Split::TestRigged => "test_rigged",
+            Split::TestMakeHuman => "test_makehuman",
         }
     }
 
@@ -61,6 +74,7 @@ impl Split {
             Split::Test,
             Split::TestVariant,
             Split::TestRigged,
+            Split::TestMakeHuman,
         ]
         .into_iter()
         .find(|s| s.name() == name)
@@ -94,6 +108,18 @@ pub struct DatasetOptions {
     /// Skinned glTF characters (CesiumMan) driven with their own weights into the
     /// `test_rigged` split.
     pub rigged: Vec<PathBuf>,
+    /// Skinned glTF characters driven with their own weights by the training clips into
+    /// the `train` split, decimated to [`DatasetOptions::faces`].
+    pub rigged_train: Vec<PathBuf>,
+    /// MakeHuman's data folder, for [`DatasetOptions::makehuman_bodies`] bodies of it.
+    pub makehuman: Option<PathBuf>,
+    /// How many MakeHuman bodies to sample ([`MacroParams::sample`]); those in the held-out
+    /// region go to `test_makehuman`, the others train.
+    pub makehuman_bodies: usize,
+    /// How many training clips drive each training character that is not a generated body
+    /// (rigged or MakeHuman), drawn from the seed per character; `None`: all of them. Many
+    /// characters on a share of the clips each keep the training set's size in hand.
+    pub clips_per_character: Option<usize>,
     /// Also drive the training bodies with every training clip mirrored left/right
     /// ([`mirror_training_clips`]): twice the training poses from the same captures.
     /// Held-out clips are never mirrored.
@@ -123,6 +149,10 @@ impl Default for DatasetOptions {
             progress: false,
             soft: SoftParams::default(),
             rigged: Vec::new(),
+            rigged_train: Vec::new(),
+            makehuman: None,
+            makehuman_bodies: 0,
+            clips_per_character: None,
             mirror: false,
             pose_noise_degrees: 0.0,
             repair_pops: None,
@@ -160,6 +190,87 @@ pub struct CharacterEntry {
     pub vertices: usize,
     /// Faces of the rest mesh.
     pub faces: usize,
+    /// `test_rigged`, or `train` for one of [`DatasetOptions::rigged_train`].
+    #[serde(default = "test_rigged")]
+    pub split: Split,
+}
+
+fn test_rigged() -> Split {
+    Split::TestRigged
+}
+
+/// A MakeHuman body of the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MakeHumanEntry {
+    /// Id, e.g. `makehuman_007`.
+    pub id: String,
+    /// `train` or `test_makehuman`.
+    pub split: Split,
+    /// Its macro parameters.
+    pub params: MacroParams,
+    /// Height of its T-posed mesh, metres.
+    pub height: f64,
+    /// Vertices of the rest mesh.
+    pub vertices: usize,
+    /// Faces of the rest mesh.
+    pub faces: usize,
+}
+
+/// A training character whose own Jacobians, integrated back through the placement, land
+/// further than this from its vertices (metres, worst vertex of the checked frames of one
+/// clip) is left out: the networks could not match it even with perfect Jacobians.
+pub const MAX_TRAINING_ORACLE: f64 = 0.05;
+
+/// Stream of the clips each extra training character is driven by.
+const CHARACTER_CLIPS_STREAM: u64 = 0x636c_6970;
+
+/// The worst vertex error of `character`'s own Jacobians integrated back, on the checked
+/// frames of the first training clip.
+fn oracle_check(
+    character: &RiggedCharacter,
+    clips: &[(ClipEntry, Motion)],
+    options: &DatasetOptions,
+) -> Result<f64, SynthError> {
+    let Some((clip, motion)) = clips.iter().find(|(c, _)| c.split == Split::Train) else {
+        return Ok(0.0);
+    };
+    let ids = SequenceIds {
+        body: character.name.clone(),
+        clip: clip.id.clone(),
+        category: clip.category.clone(),
+        split: Split::Train.name().to_string(),
+    };
+    let seq = Sequence::drive(
+        &character.driven(),
+        motion,
+        ids,
+        &SequenceOptions::default(),
+    )?;
+    seq.poisson_error(&check_frames(seq.frames(), options.check_frames.max(3)))
+}
+
+/// MakeHuman bodies whose weight parameter lies in this range are held out (an inner band,
+/// so the test asks the networks to interpolate shape, not to extrapolate it).
+pub const MAKEHUMAN_HELD_OUT_WEIGHT: (f64, f64) = (0.65, 0.85);
+
+/// Stream of the MakeHuman bodies' parameters.
+const MAKEHUMAN_STREAM: u64 = 0x6d68;
+
+/// The MakeHuman bodies of a dataset: `(id, split, parameters)`, drawn from the seed.
+pub fn plan_makehuman(seed: u64, count: usize) -> Vec<(String, Split, MacroParams)> {
+    (0..count)
+        .map(|k| {
+            let mut rng = SplitMix64::derive(seed, MAKEHUMAN_STREAM, k as u64);
+            let params = MacroParams::sample(&mut rng);
+            let (lo, hi) = MAKEHUMAN_HELD_OUT_WEIGHT;
+            let split = if (lo..hi).contains(&params.weight) {
+                Split::TestMakeHuman
+            } else {
+                Split::Train
+            };
+            (format!("makehuman_{k:03}"), split, params)
+        })
+        .collect()
 }
 
 /// A clip (or part of a clip) of the manifest.
@@ -223,6 +334,9 @@ pub struct Manifest {
     /// Artist-rigged characters (absent from datasets built without any).
     #[serde(default)]
     pub characters: Vec<CharacterEntry>,
+    /// MakeHuman bodies (absent from datasets built without any).
+    #[serde(default)]
+    pub makehuman: Vec<MakeHumanEntry>,
     /// Clips.
     pub clips: Vec<ClipEntry>,
     /// Sequences.
@@ -569,30 +683,118 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     })?;
 
     let (bodies, redrawn) = generate_bodies(options.seed, &mut plans, options.faces)?;
-    let characters: Vec<(String, RiggedCharacter)> = options
+    let mut ids = std::collections::BTreeSet::new();
+    let mut left_out = Vec::new();
+    let characters: Vec<(String, Split, RiggedCharacter, &PathBuf)> = options
         .rigged
         .iter()
-        .map(|path| {
-            let character = RiggedCharacter::load(path, None)?;
-            Ok((
-                format!("rigged_{}", character.name.to_lowercase()),
-                character,
-            ))
+        .map(|p| (p, Split::TestRigged))
+        .chain(options.rigged_train.iter().map(|p| (p, Split::Train)))
+        .map(|(path, split)| {
+            let mut character = RiggedCharacter::load(path, None)?;
+            if split == Split::Train {
+                character = character.decimated(options.faces)?;
+            }
+            let worst = if split == Split::Train {
+                oracle_check(&character, &clips, options)?
+            } else {
+                0.0
+            };
+            // Two packs may both have a `Casual.glb`: the folder tells them apart.
+            let mut id = format!("rigged_{}", character.name.to_lowercase());
+            if !ids.insert(id.clone()) {
+                let folder = path
+                    .parent()
+                    .and_then(Path::file_name)
+                    .map(|f| f.to_string_lossy().to_lowercase())
+                    .unwrap_or_default();
+                id = format!("rigged_{folder}_{}", character.name.to_lowercase());
+                if !ids.insert(id.clone()) {
+                    return Err(SynthError::InvalidOption(format!(
+                        "two rigged characters would both be {id}: {}",
+                        path.display()
+                    )));
+                }
+            }
+            if worst > MAX_TRAINING_ORACLE {
+                left_out.push(format!(
+                    "{id}: not trained on: its own Jacobians put through the placement land up \
+                     to {:.1} cm off (over {:.0} cm; pieces that touch nothing)",
+                    worst * 100.0,
+                    MAX_TRAINING_ORACLE * 100.0
+                ));
+                return Ok(None);
+            }
+            Ok(Some((id, split, character, path)))
         })
+        .filter_map(Result::transpose)
         .collect::<Result<_, SynthError>>()?;
+    let makehuman_plan = match (&options.makehuman, options.makehuman_bodies) {
+        (Some(_), n) => plan_makehuman(options.seed, n),
+        (None, 0) => Vec::new(),
+        (None, n) => {
+            return Err(SynthError::InvalidOption(format!(
+                "{n} MakeHuman bodies asked for without MakeHuman's data folder"
+            )));
+        }
+    };
+    let humans: Vec<MakeHumanBody> = match &options.makehuman {
+        Some(root) if !makehuman_plan.is_empty() => {
+            let model = MakeHuman::load(root)?;
+            let resolution = model.resolution(options.faces)?;
+            makehuman_plan
+                .par_iter()
+                .map(|(id, _, params)| model.body(id, params, &resolution))
+                .collect::<Result<_, SynthError>>()?
+        }
+        _ => Vec::new(),
+    };
 
-    // Pairs in a fixed order; held-out bodies only see held-out clips. Rigged characters
-    // come after the bodies (indices past them), so adding one changes nothing else.
-    let mut pairs = Vec::new();
-    let splits_of = plans
+    // Everything driven, in a fixed order: the generated bodies, the rigged characters,
+    // the MakeHuman bodies. Each comes after those before it (indices past them), so adding
+    // one changes nothing else.
+    let driven: Vec<(&String, Split, super::Driven)> = plans
         .iter()
-        .map(|p| p.split)
-        .chain(characters.iter().map(|_| Split::TestRigged));
-    for (b, split) in splits_of.enumerate() {
+        .zip(&bodies)
+        .map(|(p, b)| (&p.id, p.split, b.driven()))
+        .chain(
+            characters
+                .iter()
+                .map(|(id, split, c, _)| (id, *split, c.driven())),
+        )
+        .chain(
+            makehuman_plan
+                .iter()
+                .zip(&humans)
+                .map(|((id, split, _), h)| (id, *split, h.driven())),
+        )
+        .collect();
+
+    // Pairs in a fixed order; held-out bodies only see held-out clips.
+    let mut pairs = Vec::new();
+    let training_clips: Vec<usize> = (0..clips.len())
+        .filter(|&c| clips[c].0.split == Split::Train)
+        .collect();
+    for (b, (_, split, _)) in driven.iter().enumerate() {
+        let share = match options.clips_per_character {
+            Some(n) if b >= plans.len() && *split == Split::Train => {
+                let mut rng = SplitMix64::derive(options.seed, CHARACTER_CLIPS_STREAM, b as u64);
+                let mut keyed: Vec<(u64, usize)> = training_clips
+                    .iter()
+                    .map(|&c| (rng.next_u64(), c))
+                    .collect();
+                keyed.sort_unstable();
+                Some(keyed.iter().take(n).map(|&(_, c)| c).collect::<Vec<_>>())
+            }
+            _ => None,
+        };
         for (c, (clip, _)) in clips.iter().enumerate() {
+            if share.as_ref().is_some_and(|s| !s.contains(&c)) {
+                continue;
+            }
             let wanted = match split {
                 Split::Train => Split::Train,
-                Split::Test | Split::TestVariant | Split::TestRigged => Split::Test,
+                _ => Split::Test,
             };
             if clip.split == wanted {
                 pairs.push((b, c));
@@ -621,15 +823,10 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         .par_iter()
         .map(|&(b, c)| {
             let (clip, motion) = &clips[c];
-            let (id, split, driven) = match plans.get(b) {
-                Some(plan) => (&plan.id, plan.split, bodies[b].driven()),
-                None => {
-                    let (id, character) = &characters[b - plans.len()];
-                    (id, Split::TestRigged, character.driven())
-                }
-            };
+            let (id, split, driven) = &driven[b];
+            let split = *split;
             let ids = SequenceIds {
-                body: id.clone(),
+                body: id.to_string(),
                 clip: clip.id.clone(),
                 category: clip.category.clone(),
                 split: split.name().to_string(),
@@ -653,7 +850,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
             bar.set_message(format!("{k}/{} sequences", pairs.len()));
             Ok(SequenceEntry {
                 file,
-                body: id.clone(),
+                body: id.to_string(),
                 clip: clip.id.clone(),
                 category: clip.category.clone(),
                 split,
@@ -704,8 +901,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
             .collect(),
         characters: characters
             .iter()
-            .zip(&options.rigged)
-            .map(|((id, c), path)| CharacterEntry {
+            .map(|(id, split, c, path)| CharacterEntry {
                 id: id.clone(),
                 source: path
                     .file_name()
@@ -714,6 +910,19 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
                 height: c.height,
                 vertices: c.mesh.positions.len(),
                 faces: c.mesh.triangles.len(),
+                split: *split,
+            })
+            .collect(),
+        makehuman: makehuman_plan
+            .iter()
+            .zip(&humans)
+            .map(|((id, split, params), h)| MakeHumanEntry {
+                id: id.clone(),
+                split: *split,
+                params: *params,
+                height: h.character.height,
+                vertices: h.character.mesh.positions.len(),
+                faces: h.character.mesh.triangles.len(),
             })
             .collect(),
         clips: clips.iter().map(|(c, _)| c.clone()).collect(),
@@ -725,6 +934,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
             .iter()
             .map(|f| format!("{}: {}", f.path.display(), f.error))
             .chain(redrawn)
+            .chain(left_out)
             .collect(),
     };
     let path = options.out.join("manifest.json");

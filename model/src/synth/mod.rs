@@ -17,6 +17,8 @@
 //!   and its ground-truth Jacobians.
 //! - [`rigged`]: an artist-rigged character (CesiumMan) retargeted to the stick figure with
 //!   its own weights, for ground truth on a real mesh.
+//! - [`makehuman`]: MakeHuman's body model (real human shape from its macro targets, its
+//!   rig and weights), driven as a rigged character with the generator's soft tissue.
 //! - [`dataset`]: bodies x clips with fixed splits, written in parallel, and the manifest.
 //! - [`preview`]: PNG contact sheets (bodies at rest, frames of a sequence).
 //!
@@ -71,6 +73,7 @@ pub mod artist_clip;
 pub mod body;
 pub mod check;
 pub mod dataset;
+pub mod makehuman;
 pub mod preview;
 pub mod rigged;
 pub mod sequence;
@@ -80,6 +83,7 @@ pub mod soft;
 pub use artist_clip::{ArtistCharacter, ArtistRig, clip_sequences};
 pub use body::{BETA_LEN, Beta, Body, BodyOptions, Variant};
 pub use dataset::{Dataset, DatasetOptions, Manifest, Split};
+pub use makehuman::{MacroParams, MakeHuman, MakeHumanBody};
 pub use rigged::{JointMap, RiggedCharacter};
 pub use sequence::{Driven, Sequence, SequenceOptions};
 pub use skin::SkinWeights;

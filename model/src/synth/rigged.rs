@@ -30,6 +30,7 @@ use super::skin::SkinWeights;
 use crate::mesh::{ImportedSkin, PrepareOptions, Surface, TriMesh};
 use crate::motion::skeleton::PRIMARY_CHILD;
 use crate::motion::{JOINT_COUNT, Joint, PARENTS, Skeleton};
+use crate::proxy::Subset;
 
 /// Which joint of a character's rig plays each stick joint. Stick joints left out (the
 /// collars, say, for a rig without clavicles) are placed along their chain.
@@ -154,18 +155,165 @@ impl JointMap {
         }
     }
 
-    /// The known maps for a rig that has the joint names `has` says it has
-    /// ([`JointMap::cesium_man`], [`JointMap::quaternius`]).
-    pub fn known(has: impl Fn(&str) -> bool) -> Vec<JointMap> {
-        vec![JointMap::cesium_man(), JointMap::quaternius(has)]
+    /// MakeHuman's `cmu_mb` rig and the CMU MotionBuilder BVH conversions (cgspeed's):
+    /// `Hips, LowerBack, Spine, Spine1, Neck, Head`, per side `LeftShoulder` (the collar),
+    /// `LeftArm, LeftForeArm, LeftHand, LeftUpLeg, LeftLeg, LeftFoot, LeftToeBase`.
+    pub fn cmu_mb() -> JointMap {
+        JointMap::sided(
+            "CMU MotionBuilder",
+            &[
+                (Joint::Pelvis, "Hips"),
+                (Joint::Spine1, "LowerBack"),
+                (Joint::Spine2, "Spine"),
+                (Joint::Spine3, "Spine1"),
+                (Joint::Neck, "Neck"),
+                (Joint::Head, "Head"),
+            ],
+            |side, limb| {
+                let s = if side == Side::Left { "Left" } else { "Right" };
+                let n = match limb {
+                    Limb::Collar => "Shoulder",
+                    Limb::Shoulder => "Arm",
+                    Limb::Elbow => "ForeArm",
+                    Limb::Wrist => "Hand",
+                    Limb::Hip => "UpLeg",
+                    Limb::Knee => "Leg",
+                    Limb::Ankle => "Foot",
+                    Limb::Foot => "ToeBase",
+                };
+                format!("{s}{n}")
+            },
+        )
+    }
+
+    /// Mixamo's rig (`mixamorig:Hips, mixamorig:Spine, Spine1, Spine2, Neck, Head`, per side
+    /// `LeftShoulder, LeftArm, LeftForeArm, LeftHand, LeftUpLeg, LeftLeg, LeftFoot,
+    /// LeftToeBase`), its names after `prefix` (`mixamorig:`; exporters also write
+    /// `mixamorig1:`, `mixamorig_` or nothing).
+    pub fn mixamo(prefix: &str) -> JointMap {
+        let cmu = JointMap::cmu_mb();
+        let spine = [
+            (Joint::Spine1, "Spine"),
+            (Joint::Spine2, "Spine1"),
+            (Joint::Spine3, "Spine2"),
+        ];
+        JointMap {
+            name: "Mixamo".into(),
+            pairs: cmu
+                .pairs
+                .into_iter()
+                .map(|(j, n)| {
+                    let n = spine
+                        .iter()
+                        .find(|(s, _)| *s == j)
+                        .map_or(n, |(_, m)| m.to_string());
+                    (j, format!("{prefix}{n}"))
+                })
+                .collect(),
+        }
+    }
+
+    /// MakeHuman's `game_engine` rig, Unreal's mannequin names: `pelvis, spine_01, spine_02,
+    /// spine_03, neck_01, head`, per side `clavicle_l, upperarm_l, lowerarm_l, hand_l,
+    /// thigh_l, calf_l, foot_l, ball_l`.
+    pub fn game_engine() -> JointMap {
+        JointMap::sided(
+            "game engine (Unreal)",
+            &[
+                (Joint::Pelvis, "pelvis"),
+                (Joint::Spine1, "spine_01"),
+                (Joint::Spine2, "spine_02"),
+                (Joint::Spine3, "spine_03"),
+                (Joint::Neck, "neck_01"),
+                (Joint::Head, "head"),
+            ],
+            |side, limb| {
+                let n = match limb {
+                    Limb::Collar => "clavicle",
+                    Limb::Shoulder => "upperarm",
+                    Limb::Elbow => "lowerarm",
+                    Limb::Wrist => "hand",
+                    Limb::Hip => "thigh",
+                    Limb::Knee => "calf",
+                    Limb::Ankle => "foot",
+                    Limb::Foot => "ball",
+                };
+                format!("{n}_{}", if side == Side::Left { "l" } else { "r" })
+            },
+        )
+    }
+
+    /// A map from its spine pairs and a name per side and limb joint.
+    fn sided(name: &str, spine: &[(Joint, &str)], limb: impl Fn(Side, Limb) -> String) -> JointMap {
+        let mut pairs: Vec<(Joint, String)> =
+            spine.iter().map(|(j, n)| (*j, n.to_string())).collect();
+        for side in [Side::Left, Side::Right] {
+            for l in Limb::ALL {
+                pairs.push((l.joint(side), limb(side, l)));
+            }
+        }
+        JointMap {
+            name: name.into(),
+            pairs,
+        }
+    }
+
+    /// The known maps for a rig with these joint names: CesiumMan's, Quaternius', CMU
+    /// MotionBuilder's (MakeHuman `cmu_mb`), the game-engine one (MakeHuman `game_engine`,
+    /// Unreal) and Mixamo's under every prefix the names use.
+    pub fn known(names: &[&str]) -> Vec<JointMap> {
+        let has = |n: &str| names.contains(&n);
+        let mut maps = vec![
+            JointMap::cesium_man(),
+            JointMap::quaternius(has),
+            JointMap::cmu_mb(),
+            JointMap::game_engine(),
+        ];
+        let mut prefixes: Vec<&str> = names
+            .iter()
+            .filter_map(|n| n.strip_suffix("Hips"))
+            .filter(|p| p.is_empty() || p.to_ascii_lowercase().starts_with("mixamo"))
+            .collect();
+        prefixes.sort_unstable();
+        prefixes.dedup();
+        maps.extend(prefixes.into_iter().map(JointMap::mixamo));
+        maps
+    }
+
+    /// The first known map whose every joint the rig has; otherwise an error naming, for
+    /// the map that comes closest, the stick joints it could not find, and the rig's joints.
+    pub fn detect_names(names: &[&str]) -> Result<JointMap, String> {
+        let maps = JointMap::known(names);
+        let missing = |m: &JointMap| -> Vec<(Joint, String)> {
+            m.pairs
+                .iter()
+                .filter(|(_, n)| !names.contains(&n.as_str()))
+                .cloned()
+                .collect()
+        };
+        if let Some(m) = maps.iter().find(|m| missing(m).is_empty()) {
+            return Ok(m.clone());
+        }
+        let closest = maps
+            .iter()
+            .min_by_key(|m| missing(m).len())
+            .expect("there are known maps");
+        let lacks: Vec<String> = missing(closest)
+            .iter()
+            .map(|(j, n)| format!("{} ({n})", j.name()))
+            .collect();
+        Err(format!(
+            "no known joint map fits this rig: the closest, {}, finds no joint for {}; \
+             the rig's joints: {}",
+            closest.name,
+            lacks.join(", "),
+            names.join(", ")
+        ))
     }
 
     /// The first known map whose every joint the skin has.
     pub fn detect(skin: &ImportedSkin) -> Option<JointMap> {
-        let has = |n: &str| skin.joints.iter().any(|j| j.name == n);
-        JointMap::known(has)
-            .into_iter()
-            .find(|m| m.pairs.iter().all(|(_, n)| has(n)))
+        JointMap::detect_names(&joint_names(skin)).ok()
     }
 
     /// Per stick joint, the index of its rig joint in `skin`. Errors name what is missing.
@@ -202,6 +350,66 @@ impl JointMap {
             )));
         }
         Ok(of_stick)
+    }
+}
+
+/// The joints' names, in the skin's order.
+fn joint_names(skin: &ImportedSkin) -> Vec<&str> {
+    skin.joints.iter().map(|j| j.name.as_str()).collect()
+}
+
+/// A side of the body, for maps that name both sides alike.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Left,
+    Right,
+}
+
+/// The eight stick joints of each side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Limb {
+    Collar,
+    Shoulder,
+    Elbow,
+    Wrist,
+    Hip,
+    Knee,
+    Ankle,
+    Foot,
+}
+
+impl Limb {
+    const ALL: [Limb; 8] = [
+        Limb::Collar,
+        Limb::Shoulder,
+        Limb::Elbow,
+        Limb::Wrist,
+        Limb::Hip,
+        Limb::Knee,
+        Limb::Ankle,
+        Limb::Foot,
+    ];
+
+    fn joint(self, side: Side) -> Joint {
+        let left = side == Side::Left;
+        match self {
+            Limb::Collar if left => Joint::LeftCollar,
+            Limb::Collar => Joint::RightCollar,
+            Limb::Shoulder if left => Joint::LeftShoulder,
+            Limb::Shoulder => Joint::RightShoulder,
+            Limb::Elbow if left => Joint::LeftElbow,
+            Limb::Elbow => Joint::RightElbow,
+            Limb::Wrist if left => Joint::LeftWrist,
+            Limb::Wrist => Joint::RightWrist,
+            Limb::Hip if left => Joint::LeftHip,
+            Limb::Hip => Joint::RightHip,
+            Limb::Knee if left => Joint::LeftKnee,
+            Limb::Knee => Joint::RightKnee,
+            Limb::Ankle if left => Joint::LeftAnkle,
+            Limb::Ankle => Joint::RightAnkle,
+            Limb::Foot if left => Joint::LeftFoot,
+            Limb::Foot => Joint::RightFoot,
+        }
     }
 }
 
@@ -251,30 +459,32 @@ impl RiggedCharacter {
         let map = match map {
             Some(m) => m,
             None => {
-                detected = JointMap::detect(skin).ok_or_else(|| {
-                    let names: Vec<&str> = skin
-                        .joints
-                        .iter()
-                        .map(|j| j.name.as_str())
-                        .take(24)
-                        .collect();
-                    in_file(format!(
-                        "no known joint map fits this rig (its joints: {})",
-                        names.join(", ")
-                    ))
-                })?;
+                detected = JointMap::detect_names(&joint_names(skin)).map_err(in_file)?;
                 &detected
             }
         };
         Self::from_skin(name, &imported.mesh, skin, map)
     }
 
-    /// Retargets an imported mesh and its skin (see the module notes).
+    /// Retargets an imported mesh and its skin (see the module notes), brought to the
+    /// canonical frame at the canonical height.
     pub fn from_skin(
         name: String,
         mesh: &TriMesh,
         skin: &ImportedSkin,
         map: &JointMap,
+    ) -> Result<Self, SynthError> {
+        Self::from_skin_prepared(name, mesh, skin, map, &PrepareOptions::default())
+    }
+
+    /// [`RiggedCharacter::from_skin`] with the surface prepared by `prepare` (`height: None`
+    /// keeps a mesh that is already in metres and canonical axes at its own size).
+    pub fn from_skin_prepared(
+        name: String,
+        mesh: &TriMesh,
+        skin: &ImportedSkin,
+        map: &JointMap,
+        prepare: &PrepareOptions,
     ) -> Result<Self, SynthError> {
         if skin.influences.len() != mesh.positions.len() {
             return Err(SynthError::InvalidOption(format!(
@@ -284,8 +494,8 @@ impl RiggedCharacter {
             )));
         }
         let stick_of = map.resolve(skin)?;
-        let surface = Surface::prepare(mesh, &PrepareOptions::default())
-            .map_err(|e| SynthError::Meshing(e.to_string()))?;
+        let surface =
+            Surface::prepare(mesh, prepare).map_err(|e| SynthError::Meshing(e.to_string()))?;
         let norm = &surface.normalization;
         let joints_n = skin.joints.len();
         let bind_joints: Vec<DVec3> = skin
@@ -479,6 +689,31 @@ impl RiggedCharacter {
             bind: surface.positions.clone(),
             rig: Rig { bones },
             weights,
+            height: hi.y - lo.y,
+        })
+    }
+
+    /// The character decimated to at most about `faces` triangles over a subset of its
+    /// vertices ([`Subset`]), each keeping its weights and bind position: the training
+    /// resolution. Small pieces may vanish.
+    pub fn decimated(&self, faces: usize) -> Result<RiggedCharacter, SynthError> {
+        let subset =
+            Subset::decimate(&self.mesh, faces).map_err(|e| SynthError::Meshing(e.to_string()))?;
+        let positions = subset.restrict(&self.mesh.positions);
+        let (lo, hi) = crate::mesh::bounds(&positions)
+            .ok_or_else(|| SynthError::Meshing("empty surface".into()))?;
+        Ok(RiggedCharacter {
+            name: self.name.clone(),
+            mesh: TriMesh {
+                positions,
+                triangles: subset.triangles.clone(),
+            },
+            bind: subset.restrict(&self.bind),
+            rig: self.rig.clone(),
+            weights: SkinWeights {
+                bones: self.weights.bones,
+                influences: subset.restrict(&self.weights.influences),
+            },
             height: hi.y - lo.y,
         })
     }

@@ -29,7 +29,7 @@ pub struct Args {
         "VertexODE=model/weights/vertex_ode.safetensors",
     ])]
     pub models: Vec<String>,
-    /// Which split to measure (test, test_variant or test_rigged).
+    /// Which split to measure (test, test_variant, test_rigged or test_makehuman).
     #[arg(long, default_value = "test")]
     pub split: String,
     /// Folder for the table and charts.
@@ -59,6 +59,38 @@ pub struct Args {
     /// `eval_sequences.md`, by the category each file names.
     #[arg(long, num_args = 1.., conflicts_with_all = ["data", "split"])]
     pub sequences: Vec<PathBuf>,
+    /// Rows of the tables: one per motion category, or one per body (character).
+    #[arg(long, value_enum, default_value_t = GroupBy::Category)]
+    pub by: GroupBy,
+}
+
+/// What a row of the tables gathers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GroupBy {
+    /// The motion category of the clip.
+    Category,
+    /// The body or character driven.
+    Body,
+}
+
+impl GroupBy {
+    fn key(self, sample: &Sample) -> String {
+        match self {
+            GroupBy::Category => sample.category.clone(),
+            GroupBy::Body => sample
+                .name
+                .split_once("__")
+                .map_or(sample.name.as_str(), |(b, _)| b)
+                .to_string(),
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            GroupBy::Category => "category",
+            GroupBy::Body => "body",
+        }
+    }
 }
 
 /// Where the measured sequences come from.
@@ -100,7 +132,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .with_context(|| format!("opening {}", args.data.display()))?;
         let split = Split::from_name(&args.split).with_context(|| {
             format!(
-                "unknown split {:?} (test, test_variant, test_rigged or train)",
+                "unknown split {:?} (test, test_variant, test_rigged, test_makehuman or train)",
                 args.split
             )
         })?;
@@ -158,7 +190,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             "oracle {:<40} v2v {:6.3} cm  worst frame {:.3} cm ({} pieces)",
             sample.name, o.v2v_cm, o.worst_frame_cm, o.pieces
         );
-        oracles.entry(sample.category.clone()).or_default().push(o);
+        let group = args.by.key(&sample);
+        oracles.entry(group.clone()).or_default().push(o);
         let regions = args
             .regions
             .then(|| {
@@ -176,10 +209,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
             if let Some(regions) = &regions {
                 let per = region_v2v(&sample.positions, &pred.positions, regions)?;
-                by_region[m]
-                    .entry(sample.category.clone())
-                    .or_default()
-                    .push(per);
+                by_region[m].entry(group.clone()).or_default().push(per);
             }
             println!(
                 "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}  \
@@ -191,7 +221,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 r.inverted_faces,
                 r.inverted_unfolded_faces
             );
-            table[m].entry(sample.category.clone()).or_default().push(r);
+            table[m].entry(group.clone()).or_default().push(r);
             if n == 0 {
                 let idx: Vec<u32> = drift_sequence(sample.frames(), args.drift_frames)
                     .iter()
@@ -221,7 +251,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 &rest_pose(&sample)?,
             )?;
             table[models.len()]
-                .entry(sample.category.clone())
+                .entry(group.clone())
                 .or_default()
                 .push(r);
         }
@@ -290,7 +320,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for (title, f) in &columns {
         writeln!(
             md,
-            "## {title}\n\n| category | {} |\n|---|{}",
+            "## {title}\n\n| {} | {} |\n|---|{}",
+            args.by.label(),
             names.join(" | "),
             "---|".repeat(names.len())
         )?;
@@ -309,9 +340,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }
         writeln!(md)?;
     }
-    write_oracle_table(&mut md, &categories, &oracles)?;
+    write_oracle_table(&mut md, args.by.label(), &categories, &oracles)?;
     if args.regions {
-        write_region_tables(&mut md, &names[..models.len()], &categories, &by_region)?;
+        write_region_tables(
+            &mut md,
+            args.by.label(),
+            &names[..models.len()],
+            &categories,
+            &by_region,
+        )?;
     }
     writeln!(
         md,
@@ -321,6 +358,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for (m, name) in names.iter().take(models.len()).enumerate() {
         writeln!(md, "- {name}: {:.3}", drift[m])?;
     }
+    let label = match args.by {
+        GroupBy::Category => label,
+        GroupBy::Body => format!("{label}_by_body"),
+    };
     let md_path = args.out.join(format!("eval_{label}.md"));
     std::fs::write(&md_path, md)?;
     for (title, f) in &columns[..4] {
@@ -334,7 +375,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .collect();
         let slug: String = title.split(' ').next().unwrap_or("metric").to_lowercase();
         crate::plot::grouped_bars(
-            &format!("{title} per category ({label})"),
+            &format!("{title} per {} ({label})", args.by.label()),
             title,
             &categories,
             &names,
@@ -359,6 +400,7 @@ fn category_rows<T: Clone>(table: &BTreeMap<String, Vec<T>>, category: &str) -> 
 /// the placement of parts, what those alone cost before any network.
 fn write_oracle_table(
     md: &mut String,
+    by: &str,
     categories: &[String],
     oracles: &BTreeMap<String, Vec<OracleError>>,
 ) -> std::fmt::Result {
@@ -369,7 +411,7 @@ fn write_oracle_table(
 The ground truth's own \
          Jacobians through the Poisson solve and the placement of separate pieces, against the \
          ground truth (cm): what no network can win back. Round-off on one closed skin.\n\n\
-         | category | v2v (cm) | worst frame (cm) | worst vertex (cm) |\n|---|---|---|---|"
+         | {by} | v2v (cm) | worst frame (cm) | worst vertex (cm) |\n|---|---|---|---|"
     )?;
     for c in categories.iter().chain(std::iter::once(&"all".to_string())) {
         let rows = category_rows(oracles, c);
@@ -393,6 +435,7 @@ The ground truth's own \
 /// each sequence's mean, like the other tables, leaving out sequences without the region.
 fn write_region_tables(
     md: &mut String,
+    by: &str,
     names: &[&str],
     categories: &[String],
     by_region: &[BTreeMap<String, Vec<[f64; REGIONS.len()]>>],
@@ -400,7 +443,7 @@ fn write_region_tables(
     for (name, table) in names.iter().zip(by_region) {
         writeln!(
             md,
-            "## v2v by body region (cm): {name}\n\nEach vertex belongs to the region of its nearest rest joint.\n\n| category | {} |\n|---|{}",
+            "## v2v by body region (cm): {name}\n\nEach vertex belongs to the region of its nearest rest joint.\n\n| {by} | {} |\n|---|{}",
             REGIONS.join(" | "),
             "---|".repeat(REGIONS.len())
         )?;

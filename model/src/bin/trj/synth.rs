@@ -49,6 +49,21 @@ pub struct Args {
     /// files are all taken (in name order).
     #[arg(long, num_args = 1..)]
     pub rigged: Vec<PathBuf>,
+    /// Skinned glTF characters (files or folders, as `--rigged`) to drive with their own
+    /// weights by the training clips into the `train` split, decimated to `--faces`.
+    #[arg(long, num_args = 1..)]
+    pub rigged_train: Vec<PathBuf>,
+    /// How many MakeHuman bodies to sample (real human shape from MakeHuman's macro model):
+    /// those of weight parameter 0.65 to 0.85 go to `test_makehuman`, the others train.
+    #[arg(long, default_value_t = 0)]
+    pub makehuman_bodies: usize,
+    /// MakeHuman's data folder (default: the shared one).
+    #[arg(long)]
+    pub makehuman: Option<PathBuf>,
+    /// Drive each training character that is not a generated body (`--rigged-train`,
+    /// MakeHuman) by this many of the training clips, drawn per character (default: all).
+    #[arg(long)]
+    pub clips_per_character: Option<usize>,
     /// Natural frequency of the softest tissue (belly), Hz; lower is slower and floppier.
     #[arg(long, default_value_t = SoftParams::default().soft_hz)]
     pub soft_hz: f64,
@@ -95,6 +110,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         max_clip_seconds: args.max_seconds,
         progress: true,
         rigged: rigged_files(&args.rigged)?,
+        rigged_train: rigged_files(&args.rigged_train)?,
+        makehuman: makehuman_dir(args)?,
+        makehuman_bodies: args.makehuman_bodies,
+        clips_per_character: args.clips_per_character,
         mirror: args.mirror,
         pose_noise_degrees: args.pose_noise,
         repair_pops: args.repair_pops,
@@ -161,6 +180,21 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// MakeHuman's folder when bodies of it are asked for: `--makehuman`, or the shared one.
+fn makehuman_dir(args: &Args) -> anyhow::Result<Option<PathBuf>> {
+    if args.makehuman_bodies == 0 {
+        return Ok(args.makehuman.clone());
+    }
+    match &args.makehuman {
+        Some(d) => Ok(Some(d.clone())),
+        None => trj::data::shared_data_dir()
+            .map(|d| Some(d.join("makehuman")))
+            .context(
+                "--makehuman-bodies without --makehuman, and the shared data folder was not found",
+            ),
+    }
+}
+
 fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -218,6 +252,30 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
         plans[body_index].id,
         frames
     );
+
+    if let (Some(root), n) = (&options.makehuman, options.makehuman_bodies)
+        && n > 0
+    {
+        let model = trj::synth::MakeHuman::load(root)?;
+        let resolution = model.resolution(options.faces)?;
+        let bodies = dataset::plan_makehuman(options.seed, n.min(8))
+            .iter()
+            .map(|(id, _, params)| model.body(id, params, &resolution))
+            .collect::<Result<Vec<_>, _>>()?;
+        // One connectivity for every body: a strip of them, side by side.
+        let poses: Vec<_> = bodies
+            .iter()
+            .map(|b| b.character.mesh.positions.clone())
+            .collect();
+        let image = preview::mesh_strip(
+            &[(&poses[..], [0.86, 0.72, 0.58])],
+            &bodies[0].character.mesh.triangles,
+            &view,
+        )?;
+        let path = args.out.join("preview_makehuman.png");
+        preview::save_png(&image, &path)?;
+        println!("wrote {}", path.display());
+    }
 
     for file in &rigged_files(&args.rigged)? {
         let character = RiggedCharacter::load(file, None)
