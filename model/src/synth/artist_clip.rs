@@ -117,8 +117,7 @@ fn unmappable(path: &Path, skin: &crate::mesh::ImportedSkin) -> GltfClipError {
         );
         out
     };
-    // The maps every version of `JointMap` has (`known`'s signature is changing).
-    let best = [JointMap::cesium_man(), JointMap::quaternius(has)]
+    let best = JointMap::known(&names)
         .into_iter()
         .map(|m| {
             let missing = missing_of(&m);
