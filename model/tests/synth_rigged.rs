@@ -376,3 +376,33 @@ fn a_character_decimated_to_a_budget_keeps_its_vertices_weights_and_size() {
     let same = full.decimated(100_000).unwrap();
     assert_eq!(same.mesh, full.mesh);
 }
+
+#[test]
+fn an_ik_foot_parented_to_the_rig_root_follows_the_shin_to_the_t_pose() {
+    let Some(path) =
+        trj::data::shared_file("characters/quaternius/animated/CyberpunkCharacter.glb")
+    else {
+        return;
+    };
+    // Its Foot.L/Foot.R hang off the rig's Root, not off the shins.
+    let imported = trj::mesh::load(&path).unwrap();
+    let skin = imported.skin.as_ref().unwrap();
+    let foot = skin.joints.iter().find(|j| j.name == "Foot.L").unwrap();
+    assert_ne!(
+        skin.joints[foot.parent.unwrap()].name,
+        "LowerLeg.L",
+        "the IK case this test is about"
+    );
+    let c = RiggedCharacter::load(&path, None).unwrap();
+    let stick = Skeleton::with_height(c.height).unwrap().rest_positions();
+    let head = |j: Joint| c.rig.bones[j.index()].head;
+    for (knee, ankle) in [
+        (Joint::LeftKnee, Joint::LeftAnkle),
+        (Joint::RightKnee, Joint::RightAnkle),
+    ] {
+        let got = (head(ankle) - head(knee)).normalize();
+        let want = (stick[ankle.index()] - stick[knee.index()]).normalize();
+        let degrees = got.angle_between(want).to_degrees();
+        assert!(degrees < 0.5, "{}: shin {degrees} degrees off", knee.name());
+    }
+}

@@ -920,6 +920,30 @@ fn artist_characters_and_makehuman_bodies_train_or_are_held_out_by_character() {
             s.file
         );
     }
+    // An animated character's own clips: a split of their own, a category per clip, and
+    // nothing else changed.
+    if let Some(platformer) =
+        trj::data::shared_file("characters/quaternius/animated/PlatformerCharacter.glb")
+    {
+        let with_clips = dataset::build(&DatasetOptions {
+            animated: vec![platformer],
+            ..options("d")
+        })
+        .unwrap();
+        let (own, rest): (Vec<_>, Vec<_>) = with_clips
+            .sequences
+            .iter()
+            .cloned()
+            .partition(|s| s.split == Split::TestAnimated);
+        assert_eq!(rest, manifest.sequences);
+        assert!(own.len() >= 15, "{} clips", own.len());
+        assert!(own.iter().all(|s| s.body == "animated_platformercharacter"));
+        assert!(own.iter().any(|s| s.category == "walk"));
+        let mut categories: Vec<_> = own.iter().map(|s| s.category.as_str()).collect();
+        categories.dedup();
+        assert_eq!(categories.len(), own.len(), "one category per clip");
+        assert_eq!(with_clips.splits["test_animated"], own.len());
+    }
     // MakeHuman bodies without MakeHuman's folder: refused.
     let e = dataset::build(&DatasetOptions {
         makehuman: None,

@@ -34,7 +34,7 @@ use glam::{DMat4, DQuat, DVec3};
 
 use super::MotionError;
 use super::clip::{CANONICAL_FPS, Frame, Motion, heading};
-use super::skeleton::{JOINT_COUNT, Joint, PARENTS, PRIMARY_CHILD, Skeleton};
+use super::skeleton::{JOINT_COUNT, PARENTS, Skeleton};
 use crate::mesh::{AnimationInfo, GltfAnimations, MeshError, Normalization, SampleRate};
 
 /// Why a glTF clip could not become a motion. Every message names the file.
@@ -259,27 +259,12 @@ pub fn clip_motion(
         .map(|j| frame.apply_point(j.position))
         .collect();
     let rest_rot: Vec<DQuat> = rest_globals.iter().map(rotation_of).collect();
-    let swing = tpose_swings(skin, stick_of, &rest_pos);
-    // Mapped joints in the T-pose along the stick figure's chain: each hangs off the nearest
-    // mapped joint above it, turned by that joint's swing. (Following the rig's own parents
-    // instead would leave an IK foot parented to the rig's root where the shin left it.)
-    let mut tpose_joints: [Option<DVec3>; JOINT_COUNT] = [None; JOINT_COUNT];
-    for j in 0..JOINT_COUNT {
-        let Some(k) = stick_of[j] else { continue };
-        let mut up = PARENTS[j];
-        while let Some(a) = up {
-            if stick_of[a].is_some() {
-                break;
-            }
-            up = PARENTS[a];
-        }
-        tpose_joints[j] = Some(
-            match up.and_then(|a| Some((stick_of[a]?, tpose_joints[a]?))) {
-                Some((ka, ta)) => ta + swing[ka] * (rest_pos[k] - rest_pos[ka]),
-                None => rest_pos[k],
-            },
-        );
-    }
+    // The rig in the T-pose (RiggedCharacter's), its mapped joints hung off the stick
+    // figure's chain.
+    let tposed = tpose(skin, stick_of, &rest_pos);
+    let swing = tposed.swing;
+    let tpose_joints: [Option<DVec3>; JOINT_COUNT] =
+        std::array::from_fn(|j| stick_of[j].map(|k| tposed.joints[k]));
 
     // Height: the rest pelvis as high above the floor as the rig's.
     let floor = anims
@@ -374,74 +359,21 @@ pub fn clip_motion(
     })
 }
 
-/// Skin joint indices with every parent before its children (a joint in a cycle, which a
-/// glTF node tree cannot hold, comes last).
-fn parents_first(skin: &crate::mesh::ImportedSkin) -> Vec<usize> {
-    let n = skin.joints.len();
-    let depth = |k: usize| {
-        let mut d = 0;
-        let mut up = skin.joints[k].parent;
-        while let Some(p) = up {
-            d += 1;
-            if d > n {
-                break;
-            }
-            up = skin.joints[p].parent;
-        }
-        d
-    };
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by_key(|&k| depth(k));
-    order
-}
-
-/// Stick joints whose rig bone keeps its angle to its parent in the T-pose (the ankles: the
-/// stick figure's foot joint is the ball of the foot, an artist's need not be).
-const KEEP_ANGLE: [usize; 2] = [Joint::LeftAnkle as usize, Joint::RightAnkle as usize];
-
-/// Per skin joint, the world rotation that T-poses it ([`RiggedCharacter`]'s swing, in the
-/// frame of `rest`): mapped joints with a mapped joint further down their chain turn their
-/// bone onto the stick T-pose bone by the shortest rotation; the pelvis keeps its
-/// orientation, the ankles their angle to the shin; the other joints follow their parent.
+/// The rig turned to the stick figure's T-pose exactly as [`RiggedCharacter`] turns it (in
+/// the frame of `rest`).
 ///
 /// [`RiggedCharacter`]: crate::synth::RiggedCharacter
-pub(crate) fn tpose_swings(
+fn tpose(
     skin: &crate::mesh::ImportedSkin,
     stick_of: &[Option<usize>; JOINT_COUNT],
     rest: &[DVec3],
-) -> Vec<DQuat> {
-    let n = skin.joints.len();
+) -> crate::synth::rigged::TPose {
     let stick_rest = Skeleton::canonical().rest_positions();
-    let rig_of: Vec<Option<usize>> = (0..n)
-        .map(|k| stick_of.iter().position(|s| *s == Some(k)))
-        .collect();
-    let mapped_descendant = |j: usize| -> Option<(usize, usize)> {
-        let mut c = PRIMARY_CHILD[j];
-        while let Some(d) = c {
-            if let Some(k) = stick_of[d] {
-                return Some((d, k));
-            }
-            c = PRIMARY_CHILD[d];
+    crate::synth::rigged::tpose(skin, stick_of, rest, &stick_rest).unwrap_or_else(|_| {
+        // Only a cycle in the joints, which a glTF node tree cannot hold.
+        crate::synth::rigged::TPose {
+            swing: vec![DQuat::IDENTITY; skin.joints.len()],
+            joints: rest.to_vec(),
         }
-        None
-    };
-    let mut swing = vec![DQuat::IDENTITY; n];
-    for &k in &parents_first(skin) {
-        let inherited = skin.joints[k].parent.map_or(DQuat::IDENTITY, |p| swing[p]);
-        swing[k] = match rig_of[k].and_then(|j| mapped_descendant(j).map(|d| (j, d))) {
-            Some((0, _)) => DQuat::IDENTITY,
-            Some((j, _)) if KEEP_ANGLE.contains(&j) => inherited,
-            Some((j, (d, kd))) => {
-                let from = rest[kd] - rest[k];
-                let to = stick_rest[d] - stick_rest[j];
-                if from.length() < 1e-9 || to.length() < 1e-9 {
-                    inherited
-                } else {
-                    DQuat::from_rotation_arc(from.normalize(), to.normalize())
-                }
-            }
-            None => inherited,
-        };
-    }
-    swing
+    })
 }

@@ -10,6 +10,10 @@
 //!   parameter lies in [`MAKEHUMAN_HELD_OUT_WEIGHT`]) x held-out clips, when
 //!   [`DatasetOptions::makehuman`] is given.
 //!
+//! - `test_animated`: rigged, animated characters ([`DatasetOptions::animated`]) x their own
+//!   clips, the artist's skinning as ground truth and the clip mapped to the stick figure
+//!   as the source ([`clip_sequences`]); each clip is its own category.
+//!
 //! Training may also take artist-rigged characters ([`DatasetOptions::rigged_train`]) and
 //! MakeHuman bodies, each driven by the training clips like a generated body and brought to
 //! the same face budget. They come after the generated bodies, so adding them changes no
@@ -28,6 +32,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::artist_clip::clip_sequences;
 use super::body::{Beta, Body, BodyOptions, Variant, sample_beta};
 use super::makehuman::{MacroParams, MakeHuman, MakeHumanBody};
 use super::rigged::RiggedCharacter;
@@ -53,6 +58,8 @@ pub enum Split {
     /// Held-out MakeHuman bodies x held-out clips.
     #[serde(rename = "test_makehuman")]
     TestMakeHuman,
+    /// Rigged, animated characters x their own clips.
+    TestAnimated,
 }
 
 impl Split {
@@ -64,6 +71,7 @@ impl Split {
             Split::TestVariant => "test_variant",
             Split::TestRigged => "test_rigged",
             Split::TestMakeHuman => "test_makehuman",
+            Split::TestAnimated => "test_animated",
         }
     }
 
@@ -75,6 +83,7 @@ impl Split {
             Split::TestVariant,
             Split::TestRigged,
             Split::TestMakeHuman,
+            Split::TestAnimated,
         ]
         .into_iter()
         .find(|s| s.name() == name)
@@ -120,6 +129,9 @@ pub struct DatasetOptions {
     /// (rigged or MakeHuman), drawn from the seed per character; `None`: all of them. Many
     /// characters on a share of the clips each keep the training set's size in hand.
     pub clips_per_character: Option<usize>,
+    /// Rigged glTF characters with animations of their own: every clip, sampled through
+    /// the character's own skin, into the `test_animated` split.
+    pub animated: Vec<PathBuf>,
     /// Also drive the training bodies with every training clip mirrored left/right
     /// ([`mirror_training_clips`]): twice the training poses from the same captures.
     /// Held-out clips are never mirrored.
@@ -153,6 +165,7 @@ impl Default for DatasetOptions {
             makehuman: None,
             makehuman_bodies: 0,
             clips_per_character: None,
+            animated: Vec::new(),
             mirror: false,
             pose_noise_degrees: 0.0,
             repair_pops: None,
@@ -214,6 +227,47 @@ pub struct MakeHumanEntry {
     pub vertices: usize,
     /// Faces of the rest mesh.
     pub faces: usize,
+}
+
+/// The `test_animated` sequences of one animated character: each of its clips through its
+/// own skin, written to the dataset's folder.
+fn animated_sequences(path: &Path, out: &Path) -> Result<Vec<SequenceEntry>, SynthError> {
+    let clips = clip_sequences(path, CANONICAL_FPS)?;
+    let mut entries = Vec::with_capacity(clips.len());
+    for (name, mut seq) in clips {
+        let lower = |s: &str| -> String {
+            s.chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() {
+                        c.to_ascii_lowercase()
+                    } else {
+                        '_'
+                    }
+                })
+                .collect()
+        };
+        let body = format!("animated_{}", lower(&seq.ids.body));
+        seq.ids.body = body.clone();
+        seq.ids.category = lower(name.rsplit('|').next().unwrap_or(&name));
+        seq.ids.split = Split::TestAnimated.name().to_string();
+        let check = check_frames(seq.frames(), 3);
+        let poisson_error = seq.poisson_error(&check)?;
+        let file = format!("sequences/{}__{}.safetensors", body, seq.ids.clip);
+        seq.save(&out.join(&file))?;
+        entries.push(SequenceEntry {
+            file,
+            body,
+            clip: seq.ids.clip.clone(),
+            category: seq.ids.category.clone(),
+            split: Split::TestAnimated,
+            frames: seq.frames(),
+            vertices: seq.vertex_count(),
+            faces: seq.face_count(),
+            max_soft_offset: seq.max_soft_offset,
+            poisson_error,
+        });
+    }
+    Ok(entries)
 }
 
 /// A training character whose own Jacobians, integrated back through the placement, land
@@ -863,6 +917,16 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         })
         .collect::<Result<_, SynthError>>()?;
     bar.finish_and_clear();
+    let mut entries = entries;
+    let driven_count = entries.len();
+    for path in &options.animated {
+        entries.extend(animated_sequences(path, &options.out)?);
+    }
+    let total_frames = total_frames
+        + entries[driven_count..]
+            .iter()
+            .map(|e| e.frames)
+            .sum::<usize>();
 
     let mut splits = BTreeMap::new();
     for e in &entries {

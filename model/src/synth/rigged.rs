@@ -503,8 +503,6 @@ impl RiggedCharacter {
             .iter()
             .map(|j| norm.apply_point(j.position))
             .collect();
-        // Parents before children, whatever order the file lists the joints in.
-        let order = topological(skin)?;
 
         // Per surface vertex, the weights of the imported vertex welded to it nearest to it
         // (the first of them on a tie): copies along a seam may sit a little apart.
@@ -587,33 +585,11 @@ impl RiggedCharacter {
             .map(|k| stick_of.iter().position(|s| *s == Some(k)))
             .collect();
 
-        // 1. World swings to the T-pose, parents first; FK of the joint positions.
-        let mut swing = vec![DQuat::IDENTITY; joints_n];
-        let mut tpose_joints = bind_joints.clone();
-        for &k in &order {
-            let parent = skin.joints[k].parent;
-            let inherited = parent.map_or(DQuat::IDENTITY, |p| swing[p]);
-            swing[k] = match rig_of[k].and_then(|j| mapped_descendant(j, &stick_of)) {
-                // The pelvis keeps its orientation: facing is the normalisation's business.
-                Some(_) if rig_of[k] == Some(0) => DQuat::IDENTITY,
-                // The stick figure's foot joint is the ball of the foot, an artist's toe joint
-                // need not be: feet keep their own angle to the shin.
-                Some(_) if matches!(rig_of[k], Some(j) if KEEP_ANGLE.contains(&j)) => inherited,
-                Some((d, kd)) => {
-                    let from = bind_joints[kd] - bind_joints[k];
-                    let to = stick_rest[d] - stick_rest[rig_of[k].unwrap_or(0)];
-                    if from.length() < 1e-9 || to.length() < 1e-9 {
-                        inherited
-                    } else {
-                        DQuat::from_rotation_arc(from.normalize(), to.normalize())
-                    }
-                }
-                None => inherited,
-            };
-            if let Some(p) = parent {
-                tpose_joints[k] = tpose_joints[p] + swing[p] * (bind_joints[k] - bind_joints[p]);
-            }
-        }
+        // 1. World swings to the T-pose and where they take the joints.
+        let TPose {
+            swing,
+            joints: tpose_joints,
+        } = tpose(skin, &stick_of, &bind_joints, &stick_rest)?;
         let tposed: Vec<DVec3> = surface
             .positions
             .iter()
@@ -736,6 +712,76 @@ impl RiggedCharacter {
             beta,
         }
     }
+}
+
+/// A rig turned to the stick figure's T-pose: per rig joint, its world swing and where it
+/// lands.
+pub(crate) struct TPose {
+    /// World rotation of each rig joint from its bind pose to the T-pose.
+    pub swing: Vec<DQuat>,
+    /// Each rig joint's position in the T-pose.
+    pub joints: Vec<DVec3>,
+}
+
+/// Turns a rig to the T-pose of `stick_rest` (any height: only directions count), `bind`
+/// its joints' positions. Each mapped joint with a mapped joint further down its chain
+/// swings its bone onto the stick figure's by the shortest rotation; the pelvis keeps its
+/// orientation (facing is the normalisation's business) and the ankles their angle to the
+/// shin (the stick figure's foot joint is the ball of the foot, an artist's toe joint need
+/// not be). A mapped joint hangs off the nearest mapped joint above it in the stick figure,
+/// turned by that one's swing, not off its parent in the rig: an IK foot parented to the
+/// rig's root must still follow the shin. Unmapped joints follow their rig parent.
+pub(crate) fn tpose(
+    skin: &ImportedSkin,
+    stick_of: &[Option<usize>; JOINT_COUNT],
+    bind: &[DVec3],
+    stick_rest: &[DVec3; JOINT_COUNT],
+) -> Result<TPose, SynthError> {
+    let n = skin.joints.len();
+    let mut swing = vec![DQuat::IDENTITY; n];
+    let mut joints = bind.to_vec();
+    let mut placed = vec![false; n];
+    // Stick parents come before their children in index order.
+    for j in 0..JOINT_COUNT {
+        let Some(k) = stick_of[j] else { continue };
+        let mut up = PARENTS[j];
+        while let Some(a) = up {
+            if stick_of[a].is_some() {
+                break;
+            }
+            up = PARENTS[a];
+        }
+        let above = up.and_then(|a| stick_of[a]);
+        let inherited = above.map_or(DQuat::IDENTITY, |ka| swing[ka]);
+        swing[k] = match mapped_descendant(j, stick_of) {
+            _ if j == 0 => DQuat::IDENTITY,
+            _ if KEEP_ANGLE.contains(&j) => inherited,
+            Some((d, kd)) => {
+                let from = bind[kd] - bind[k];
+                let to = stick_rest[d] - stick_rest[j];
+                if from.length() < 1e-9 || to.length() < 1e-9 {
+                    inherited
+                } else {
+                    DQuat::from_rotation_arc(from.normalize(), to.normalize())
+                }
+            }
+            None => inherited,
+        };
+        if let Some(ka) = above {
+            joints[k] = joints[ka] + swing[ka] * (bind[k] - bind[ka]);
+        }
+        placed[k] = true;
+    }
+    for &k in &topological(skin)? {
+        if placed[k] {
+            continue;
+        }
+        if let Some(p) = skin.joints[k].parent {
+            swing[k] = swing[p];
+            joints[k] = joints[p] + swing[p] * (bind[k] - bind[p]);
+        }
+    }
+    Ok(TPose { swing, joints })
 }
 
 /// The nearest stick joint below `j` along its primary chain that the map names, with its

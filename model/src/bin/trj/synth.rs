@@ -60,6 +60,10 @@ pub struct Args {
     /// MakeHuman's data folder (default: the shared one).
     #[arg(long)]
     pub makehuman: Option<PathBuf>,
+    /// Rigged glTF characters with animations of their own (files or folders): every clip,
+    /// through the character's own skin, into the `test_animated` split.
+    #[arg(long, num_args = 1..)]
+    pub animated: Vec<PathBuf>,
     /// Drive each training character that is not a generated body (`--rigged-train`,
     /// MakeHuman) by this many of the training clips, drawn per character (default: all).
     #[arg(long)]
@@ -114,6 +118,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         makehuman: makehuman_dir(args)?,
         makehuman_bodies: args.makehuman_bodies,
         clips_per_character: args.clips_per_character,
+        animated: rigged_files(&args.animated)?,
         mirror: args.mirror,
         pose_noise_degrees: args.pose_noise,
         repair_pops: args.repair_pops,
