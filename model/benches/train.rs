@@ -4,7 +4,7 @@
 //! (`trj::layers::fused_kernels`) against candle's plain operations, in the same run.
 //!
 //! Run with `cargo bench -p trj --bench train` (`-- --quick` for fewer runs). Training runs
-//! one thread per process (the README runs three trainings side by side), so this bench does
+//! one thread per process (docs/TRAINING.md runs three trainings side by side), so this bench does
 //! too unless `RAYON_NUM_THREADS` says otherwise.
 
 use candle_core::{Device, Tensor};

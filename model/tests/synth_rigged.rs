@@ -310,7 +310,7 @@ fn with_node_rotation(bytes: &[u8], node: &str, rotation: [f64; 4]) -> Vec<u8> {
 
 #[test]
 fn a_skinned_mesh_is_imported_in_the_pose_of_the_files_nodes() {
-    // The README and `trj inspect` say so: the pose a viewer shows with no animation playing,
+    // docs/INTEGRATION.md and `trj inspect` say so: the pose a viewer shows with no animation playing,
     // not the bind pose the inverse bind matrices record.
     let bytes = std::fs::read(avatar("CesiumMan.glb")).unwrap();
     let dir = std::env::temp_dir().join(format!("trj_node_pose_{}", std::process::id()));
