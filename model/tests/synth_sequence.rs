@@ -938,7 +938,7 @@ fn artist_characters_and_makehuman_bodies_train_or_are_held_out_by_character() {
         assert_eq!(rest, manifest.sequences);
         assert!(own.len() >= 15, "{} clips", own.len());
         assert!(own.iter().all(|s| s.body == "animated_platformercharacter"));
-        assert!(own.iter().any(|s| s.category == "walk"));
+        assert!(own.iter().any(|s| s.category == "platformercharacter_walk"));
         let mut categories: Vec<_> = own.iter().map(|s| s.category.as_str()).collect();
         categories.dedup();
         assert_eq!(categories.len(), own.len(), "one category per clip");

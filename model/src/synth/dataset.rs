@@ -12,7 +12,8 @@
 //!
 //! - `test_animated`: rigged, animated characters ([`DatasetOptions::animated`]) x their own
 //!   clips, the artist's skinning as ground truth and the clip mapped to the stick figure
-//!   as the source ([`clip_sequences`]); each clip is its own category.
+//!   as the source ([`clip_sequences`]); each clip is its own category
+//!   (`<character>_<clip>`).
 //!
 //! Training may also take artist-rigged characters ([`DatasetOptions::rigged_train`]) and
 //! MakeHuman bodies, each driven by the training clips like a generated body and brought to
@@ -234,7 +235,7 @@ pub struct MakeHumanEntry {
 fn animated_sequences(path: &Path, out: &Path) -> Result<Vec<SequenceEntry>, SynthError> {
     let clips = clip_sequences(path, CANONICAL_FPS)?;
     let mut entries = Vec::with_capacity(clips.len());
-    for (name, mut seq) in clips {
+    for (_, mut seq) in clips {
         let lower = |s: &str| -> String {
             s.chars()
                 .map(|c| {
@@ -248,7 +249,9 @@ fn animated_sequences(path: &Path, out: &Path) -> Result<Vec<SequenceEntry>, Syn
         };
         let body = format!("animated_{}", lower(&seq.ids.body));
         seq.ids.body = body.clone();
-        seq.ids.category = lower(name.rsplit('|').next().unwrap_or(&name));
+        // Each clip its own category, named with its character (`cyberpunkcharacter_walk`):
+        // the tables then report every clip.
+        seq.ids.category = seq.ids.clip.clone();
         seq.ids.split = Split::TestAnimated.name().to_string();
         let check = check_frames(seq.frames(), 3);
         let poisson_error = seq.poisson_error(&check)?;

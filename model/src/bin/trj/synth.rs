@@ -280,6 +280,13 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
         let path = args.out.join("preview_makehuman.png");
         preview::save_png(&image, &path)?;
         println!("wrote {}", path.display());
+        // Their T-posed rest meshes, for `trj bake` and viewers.
+        for body in &bodies {
+            let path = args.out.join(format!("preview_{}.obj", body.character.name));
+            std::fs::write(&path, body.character.mesh.to_obj())
+                .with_context(|| format!("writing {}", path.display()))?;
+            println!("wrote {}", path.display());
+        }
     }
 
     for file in &rigged_files(&args.rigged)? {
