@@ -282,7 +282,9 @@ fn write_previews(args: &Args, options: &DatasetOptions) -> anyhow::Result<()> {
         println!("wrote {}", path.display());
         // Their T-posed rest meshes, for `trj bake` and viewers.
         for body in &bodies {
-            let path = args.out.join(format!("preview_{}.obj", body.character.name));
+            let path = args
+                .out
+                .join(format!("preview_{}.obj", body.character.name));
             std::fs::write(&path, body.character.mesh.to_obj())
                 .with_context(|| format!("writing {}", path.display()))?;
             println!("wrote {}", path.display());
