@@ -203,6 +203,15 @@ fn the_file_round_trips_and_damage_is_a_typed_error() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Two builds of one dataset hold the same bytes: the manifest and every sequence file.
+fn assert_same_bytes(a: &Path, b: &Path, manifest: &dataset::Manifest) {
+    let read = |dir: &Path, file: &str| std::fs::read(dir.join(file)).unwrap();
+    assert_eq!(read(a, "manifest.json"), read(b, "manifest.json"));
+    for s in &manifest.sequences {
+        assert_eq!(read(a, &s.file), read(b, &s.file), "{}", s.file);
+    }
+}
+
 /// Copies shared clips into a clip folder; false (skip) when one is missing.
 fn copy_clips(dir: &Path, clips: &[&str]) -> bool {
     for c in clips {
@@ -320,18 +329,7 @@ fn the_dataset_is_deterministic_and_holds_out_bodies_and_clips() {
     assert_eq!(seq.variant, "rigged");
     let again = dataset::build(&options("b")).unwrap();
     assert_eq!(again, manifest);
-    assert_eq!(
-        std::fs::read(root.join("a/manifest.json")).unwrap(),
-        std::fs::read(root.join("b/manifest.json")).unwrap()
-    );
-    for s in &manifest.sequences {
-        assert_eq!(
-            std::fs::read(root.join("a").join(&s.file)).unwrap(),
-            std::fs::read(root.join("b").join(&s.file)).unwrap(),
-            "{}",
-            s.file
-        );
-    }
+    assert_same_bytes(&root.join("a"), &root.join("b"), &manifest);
     // Mirroring adds every training clip reflected, only for training bodies, and leaves
     // every other sequence as it was.
     let mut mirrored = options("m");
@@ -908,18 +906,7 @@ fn artist_characters_and_makehuman_bodies_train_or_are_held_out_by_character() {
     );
     // Deterministic for a seed, byte for byte.
     dataset::build(&options("b")).unwrap();
-    assert_eq!(
-        std::fs::read(root.join("a/manifest.json")).unwrap(),
-        std::fs::read(root.join("b/manifest.json")).unwrap()
-    );
-    for s in &manifest.sequences {
-        assert_eq!(
-            std::fs::read(root.join("a").join(&s.file)).unwrap(),
-            std::fs::read(root.join("b").join(&s.file)).unwrap(),
-            "{}",
-            s.file
-        );
-    }
+    assert_same_bytes(&root.join("a"), &root.join("b"), &manifest);
     // An animated character's own clips: a split of their own, a category per clip, and
     // nothing else changed.
     if let Some(platformer) =

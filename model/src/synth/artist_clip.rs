@@ -262,16 +262,7 @@ impl ArtistCharacter {
         let clip = self.motion(animation, fps)?;
         let frames = self.frames(animation, &clip.times);
         let short = clip.animation.name.rsplit('|').next().unwrap_or_default();
-        let clip_id: String = format!("{}_{short}", self.character.name)
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() {
-                    c.to_ascii_lowercase()
-                } else {
-                    '_'
-                }
-            })
-            .collect();
+        let clip_id = id_of(&format!("{}_{short}", self.character.name));
         let ids = SequenceIds {
             body: self.character.name.clone(),
             clip: clip_id,
@@ -281,6 +272,19 @@ impl ArtistCharacter {
         let seq = Sequence::from_mesh_frames(&self.character.mesh, &frames, &clip.motion, ids)?;
         Ok((clip, seq))
     }
+}
+
+/// `text` as a dataset id: lower case, every character but ASCII letters and digits `_`.
+pub(crate) fn id_of(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 /// Every clip of a rigged, animated character as a ground-truth sequence at `fps` (see

@@ -33,7 +33,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::artist_clip::clip_sequences;
+use super::artist_clip::{clip_sequences, id_of};
 use super::body::{Beta, Body, BodyOptions, Variant, sample_beta};
 use super::makehuman::{MacroParams, MakeHuman, MakeHumanBody};
 use super::rigged::RiggedCharacter;
@@ -236,18 +236,7 @@ fn animated_sequences(path: &Path, out: &Path) -> Result<Vec<SequenceEntry>, Syn
     let clips = clip_sequences(path, CANONICAL_FPS)?;
     let mut entries = Vec::with_capacity(clips.len());
     for (_, mut seq) in clips {
-        let lower = |s: &str| -> String {
-            s.chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() {
-                        c.to_ascii_lowercase()
-                    } else {
-                        '_'
-                    }
-                })
-                .collect()
-        };
-        let body = format!("animated_{}", lower(&seq.ids.body));
+        let body = format!("animated_{}", id_of(&seq.ids.body));
         seq.ids.body = body.clone();
         // Each clip its own category, named with its character (`cyberpunkcharacter_walk`):
         // the tables then report every clip.
