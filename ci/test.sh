@@ -8,3 +8,8 @@ bash ci/install-demo-deps.sh || true
 # A one-off build keeps no incremental state (it would only take disk).
 export CARGO_INCREMENTAL=0
 cargo test --workspace --locked
+# The docs build without warnings (missing docs, broken links). bevy_trj alone first: that
+# also builds `trj` the way a game gets it, without the `tools` feature.
+export RUSTDOCFLAGS="-D warnings"
+cargo doc --no-deps --locked -p bevy_trj
+cargo doc --no-deps --locked -p trj

@@ -10,7 +10,7 @@ use candle_core::{Device, Tensor};
 use std::path::Path;
 use std::time::Instant;
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{CharacterGeometry, TrjModel, WindowState};
+use trj::nn::model::{CharacterGeometry, TrjModel, WindowState};
 
 // candle allocates every intermediate tensor; glibc hands large blocks back to the system and
 // faults them in again on every window, which mimalloc avoids (about 1.3x per window, see
@@ -55,7 +55,7 @@ fn matmul_rate(m: usize, k: usize, n: usize, runs: usize) -> f64 {
 
 fn main() {
     // SAFETY: no other thread exists yet.
-    unsafe { trj::threads::prefer_rayon_threads() };
+    unsafe { trj::runtime::threads::prefer_rayon_threads() };
     let quick = std::env::args().any(|a| a == "--quick");
     let runs = if quick { 1 } else { 11 };
     let device = Device::Cpu;

@@ -8,10 +8,10 @@
 
 use glam::DMat3;
 use std::time::Instant;
-use trj::jacobians::JacobianOperator;
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::poisson::PoissonSolver;
-use trj::wks::{self, WksOptions};
+use trj::spatial::jacobians::JacobianOperator;
+use trj::spatial::poisson::PoissonSolver;
+use trj::spatial::wks::{self, WksOptions};
 
 // As in the `trj` tool and the demo: glibc hands large blocks back to the system and faults
 // them in again on every call (the 32-frame batch took twice as long under it).
@@ -32,7 +32,7 @@ fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
 
 fn main() {
     // SAFETY: no other thread exists yet.
-    unsafe { trj::threads::prefer_rayon_threads() };
+    unsafe { trj::runtime::threads::prefer_rayon_threads() };
     // `cargo bench` passes `--bench`; a name filter may follow.
     let quick = std::env::args().any(|a| a == "--quick");
     println!("threads: {}", rayon::current_num_threads());

@@ -1,7 +1,7 @@
 //! Speed of training: one optimiser step on one 32-frame window (forward, backward through
 //! the Poisson solve, Adam) of a training-sized body, for the NJF baseline's step (which is
 //! also TRJ's primary-only step) and TRJ's full step, with the fused kernels
-//! (`trj::layers::fused_kernels`) against candle's plain operations, in the same run.
+//! (`trj::nn::layers::fused_kernels`) against candle's plain operations, in the same run.
 //!
 //! Run with `cargo bench -p trj --bench train` (`-- --quick` for fewer runs). Training runs
 //! one thread per process (docs/TRAINING.md runs three trainings side by side), so this bench does
@@ -9,9 +9,9 @@
 
 use candle_core::{Device, Tensor};
 use std::time::Instant;
+use trj::learn::train::{Sample, TrainOptions, Trainer};
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{CharacterGeometry, ModelConfig, ModelKind};
-use trj::train::{Sample, TrainOptions, Trainer};
+use trj::nn::model::{CharacterGeometry, ModelConfig, ModelKind};
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -27,7 +27,7 @@ fn main() {
         if std::env::var_os("RAYON_NUM_THREADS").is_none() {
             std::env::set_var("RAYON_NUM_THREADS", "1");
         }
-        trj::threads::prefer_rayon_threads();
+        trj::runtime::threads::prefer_rayon_threads();
     }
     let quick = std::env::args().any(|a| a == "--quick");
     let runs = if quick { 3 } else { 9 };
@@ -81,7 +81,7 @@ fn main() {
         let mut trainer = Trainer::new(config, TrainOptions::default(), &device).unwrap();
         let samples = std::slice::from_ref(&sample);
         let mut step = |fused: bool| {
-            trj::layers::set_fused_kernels(fused);
+            trj::nn::layers::set_fused_kernels(fused);
             let s = Instant::now();
             trainer.epoch(samples, 0, None, |_| {}).unwrap();
             s.elapsed().as_secs_f64()
@@ -104,5 +104,5 @@ fn main() {
             plain / fused
         );
     }
-    trj::layers::set_fused_kernels(cfg!(not(debug_assertions)));
+    trj::nn::layers::set_fused_kernels(cfg!(not(debug_assertions)));
 }

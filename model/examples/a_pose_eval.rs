@@ -1,7 +1,7 @@
 //! The shipped TRJ on the held-out bodies of a dataset modelled in an A-pose, and on
 //! CesiumMan in its own bind pose: what a character not modelled in the T-pose costs, and
 //! how much of it the measured rest pose ([`RestPose`]) wins back, taken out of the
-//! networks' inputs (the faces turned back to the T-pose, what [`trj::inference::Animator`]
+//! networks' inputs (the faces turned back to the T-pose, what [`trj::runtime::inference::Animator`]
 //! does) or put into the motion ([`RestPose::retarget`]). The last column gives the
 //! networks the true T-posed mesh's inputs: the most that turning the faces back can win.
 //!
@@ -12,19 +12,18 @@
 
 use candle_core::Device;
 use glam::DVec3;
-use trj::eval::{metrics, rollout};
-use trj::model::TrjModel;
+use trj::learn::eval::{metrics, rollout};
+use trj::learn::train::{Sample, pose_tensor};
 use trj::motion::skeleton::JOINT_COUNT;
 use trj::motion::{RestPose, Skeleton};
 use trj::synth::{Body, BodyOptions, Dataset, RiggedCharacter, Sequence, Split};
-use trj::train::{Sample, pose_tensor};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let data = args.next().unwrap_or_else(|| "data/noise8".into());
     let degrees: f64 = args.next().map_or(Ok(45.0), |s| s.parse())?;
     let device = Device::Cpu;
-    let (model, _) = TrjModel::load("model/weights/trj.safetensors".as_ref(), &device)?;
+    let (model, _) = trj::weights::Shipped::Trj.load(&device)?;
     let dataset = Dataset::open(&data)?;
     let a_pose = RestPose::arms_down(degrees)?;
     let cesium = RiggedCharacter::load("assets/avatars/CesiumMan.glb", None)?;

@@ -12,21 +12,20 @@
 //! body of the training generator's size (1500 faces) it never saw.
 
 use candle_core::{Device, Tensor};
-use trj::eval::{metrics, oracle, rollout};
-use trj::model::TrjModel;
+use trj::learn::eval::{metrics, oracle, rollout};
+use trj::learn::train::{Sample, pose_tensor};
 use trj::motion::library::{Library, LibraryOptions};
+use trj::spatial::wks::{self, WksOptions};
 use trj::synth::sequence::SequenceIds;
 use trj::synth::skin::cut_at_joints;
 use trj::synth::{Beta, Body, BodyOptions, Sequence, SequenceOptions};
-use trj::train::{Sample, pose_tensor};
-use trj::wks::{self, WksOptions};
 
 fn main() -> anyhow::Result<()> {
     let mocap = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "../shared/data/mocap".into());
     let device = Device::Cpu;
-    let (model, _) = TrjModel::load("model/weights/trj.safetensors".as_ref(), &device)?;
+    let (model, _) = trj::weights::Shipped::Trj.load(&device)?;
     let library = Library::load(&mocap, &LibraryOptions::default())?;
     let body = Body::generate(&BodyOptions {
         beta: Beta::default(),

@@ -1,5 +1,5 @@
 //! The oracle of the placement of parts: each character's ground-truth Jacobians through the
-//! Poisson solve and [`trj::placement::Placement`], against the ground truth, on characters
+//! Poisson solve and [`trj::spatial::placement::Placement`], against the ground truth, on characters
 //! made of separate pieces driven by their own skins. What the placement alone costs, before
 //! any network: no network can win it back.
 //!
@@ -12,7 +12,7 @@
 
 use std::path::{Path, PathBuf};
 
-use trj::eval::OracleError;
+use trj::learn::eval::OracleError;
 use trj::motion::Motion;
 use trj::motion::library::{Library, LibraryOptions};
 use trj::synth::sequence::SequenceIds;

@@ -13,11 +13,12 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 use trj::mesh::{ImportedSkin, PrepareOptions, Surface};
+use trj::motion::JointMap;
 use trj::motion::skeleton::Joint;
 use trj::motion::{RestEstimate, RestPose, Skeleton};
-use trj::proxy::Proxy;
+use trj::runtime::proxy::Proxy;
 use trj::synth::body::sample_beta;
-use trj::synth::{Body, BodyOptions, JointMap, Variant};
+use trj::synth::{Body, BodyOptions, Variant};
 
 /// The plugin's default face budget (`bevy_trj::DEFAULT_FACE_BUDGET`).
 const FACE_BUDGET: usize = 5_000;
@@ -63,7 +64,7 @@ fn main() -> anyhow::Result<()> {
     let show_bodies = args.iter().any(|a| a == "--bodies");
     args.retain(|a| a != "--joints" && a != "--bodies");
     let files: Vec<PathBuf> = if args.is_empty() {
-        let Some(data) = trj::data::shared_data_dir() else {
+        let Some(data) = trj::learn::data::shared_data_dir() else {
             anyhow::bail!("no shared data folder (set TRJ_SHARED_DATA)");
         };
         let characters = data.join("characters");

@@ -9,7 +9,7 @@ fn trj() -> Command {
 
 #[test]
 fn inspect_reports_a_mesh() {
-    let Some(path) = trj::data::shared_file("characters/Fox.glb") else {
+    let Some(path) = trj::learn::data::shared_file("characters/Fox.glb") else {
         return;
     };
     let out = trj()

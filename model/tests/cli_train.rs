@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use trj::model::TrjModel;
+use trj::nn::model::TrjModel;
 
 fn trj(args: &[&str]) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_trj"))
@@ -166,7 +166,7 @@ fn a_trj_training_starts_its_primary_network_from_njf_weights() {
     let (a_tensors, a) = weights(&njf);
     let (b_tensors, b) = weights(&trj_out);
     let (_, meta) = TrjModel::load(&trj_out, &candle_core::Device::Cpu).unwrap();
-    assert_eq!(meta.config.kind, trj::model::ModelKind::Trj);
+    assert_eq!(meta.config.kind, trj::nn::model::ModelKind::Trj);
     assert_eq!(b["epochs_done"], 2);
     assert_eq!(b["primary_from"], a, "the NJF run's record is kept whole");
     assert!(b["resumed_from"].is_null());

@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 
 use glam::{DMat4, DQuat, DVec3};
 use trj::mesh::{GltfAnimations, SampleRate};
+use trj::motion::JointMap;
 use trj::motion::gltf_clip::{ClipMotion, ClipOptions, GltfClipError};
 use trj::motion::{Frame, JOINT_COUNT, Joint, Motion, PARENTS, RootTransform, Skeleton};
-use trj::synth::{ArtistCharacter, ArtistRig, JointMap};
+use trj::synth::{ArtistCharacter, ArtistRig};
 
 /// The animated characters of the shared data with their expected clip counts.
 fn animated_characters() -> Vec<(PathBuf, usize)> {
@@ -18,7 +19,7 @@ fn animated_characters() -> Vec<(PathBuf, usize)> {
         ("characters/quaternius/animated/PlatformerCharacter.glb", 18),
         ("characters/CesiumMan.glb", 1),
     ] {
-        if let Some(p) = trj::data::shared_file(file) {
+        if let Some(p) = trj::learn::data::shared_file(file) {
             out.push((p, clips));
         }
     }
@@ -486,7 +487,7 @@ fn b_a_rigs_t_pose_is_zero_rotations_and_its_a_pose_rest_the_turn_to_it() {
 #[test]
 fn c_the_ground_truth_frame_is_the_characters_own_skinning() {
     let Some(path) =
-        trj::data::shared_file("characters/quaternius/animated/CyberpunkCharacter.glb")
+        trj::learn::data::shared_file("characters/quaternius/animated/CyberpunkCharacter.glb")
     else {
         return;
     };
@@ -625,7 +626,7 @@ fn e_bad_inputs_give_errors_that_say_what_and_where() {
     assert!(matches!(e, GltfClipError::BadMap { .. }), "{e}");
     assert!(text(e).contains("no_such_joint"));
     // The real files: the Fox's quadruped rig, a missing file.
-    if let Some(fox) = trj::data::shared_file("characters/Fox.glb") {
+    if let Some(fox) = trj::learn::data::shared_file("characters/Fox.glb") {
         let e = ArtistRig::load(&fox, None).unwrap_err();
         assert!(matches!(e, GltfClipError::UnmappableSkeleton { .. }), "{e}");
         println!("{e}");

@@ -5,13 +5,13 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use glam::DVec3;
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{
+use trj::motion::RotationEncoding;
+use trj::nn::model::{
     CharacterGeometry, ModelConfig, ModelKind, TrjModel, WeightsMetadata, WindowState,
     save_weights, seed_variables,
 };
-use trj::motion::RotationEncoding;
-use trj::primary::PrimaryOutput;
-use trj::residual_ode::integrate;
+use trj::nn::primary::PrimaryOutput;
+use trj::nn::residual_ode::integrate;
 
 fn tiny_config(kind: ModelKind) -> ModelConfig {
     ModelConfig {
@@ -205,7 +205,7 @@ fn window_equals_the_frame_by_frame_reference_for(config: ModelConfig) {
     for k in 0..8 {
         let js: Vec<_> = jac[k * f * 9..(k + 1) * f * 9]
             .chunks_exact(9)
-            .map(trj::poisson::mat3_from_row_major)
+            .map(trj::spatial::poisson::mat3_from_row_major)
             .collect();
         let x = geo.solver.solve(&js, DVec3::ZERO);
         for (i, p) in x.iter().enumerate() {
@@ -228,7 +228,7 @@ fn inference_in_face_chunks_equals_the_whole_surface() {
     let (trained, varmap) = live(config.clone(), 11);
     let surface = Surface::prepare(&shapes::icosphere(3, 0.5), &PrepareOptions::default()).unwrap();
     let geo = CharacterGeometry::new(surface, &config, &Device::Cpu).unwrap();
-    assert!(geo.face_count() > trj::model::FACE_CHUNK);
+    assert!(geo.face_count() > trj::nn::model::FACE_CHUNK);
     let weights: std::collections::HashMap<String, Tensor> = varmap
         .data()
         .lock()
@@ -338,7 +338,7 @@ fn poisson_op_gradient_matches_finite_differences() {
     let w = Tensor::from_vec(w, (2, v, 3), &Device::Cpu).unwrap();
     let loss_of = |j: &Tensor| -> Tensor {
         let x = j
-            .apply_op1(trj::poisson::PoissonOp {
+            .apply_op1(trj::spatial::poisson::PoissonOp {
                 solver: geo.solver.clone(),
             })
             .unwrap();
@@ -394,7 +394,7 @@ fn same_seed_same_model_and_weights_round_trip() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("tiny.safetensors");
     let meta = WeightsMetadata {
-        format_version: trj::model::WEIGHTS_FORMAT_VERSION,
+        format_version: trj::nn::model::WEIGHTS_FORMAT_VERSION,
         config: a.config.clone(),
         training: serde_json::json!({"test": true}),
     };
@@ -442,9 +442,10 @@ fn animator_windows_equal_the_rollout() {
     let (model, _vm) = live_model(ModelKind::Trj, 21);
     let geo = geometry(&model.config);
     let model = std::sync::Arc::new(model);
-    let mut animator = trj::inference::Animator::new(model.clone(), geo.surface.clone()).unwrap();
+    let mut animator =
+        trj::runtime::inference::Animator::new(model.clone(), geo.surface.clone()).unwrap();
     let poses = poses(20, 0.2);
-    let sample = trj::train::Sample {
+    let sample = trj::learn::train::Sample {
         name: "x".into(),
         category: "x".into(),
         geometry: geo.clone(),
@@ -458,7 +459,7 @@ fn animator_windows_equal_the_rollout() {
         jacobians: Tensor::zeros((20, geo.face_count(), 9), DType::F32, &Device::Cpu).unwrap(),
         beta: None,
     };
-    let reference: Vec<f32> = trj::eval::rollout(&model, &sample, &poses)
+    let reference: Vec<f32> = trj::learn::eval::rollout(&model, &sample, &poses)
         .unwrap()
         .positions
         .flatten_all()
@@ -499,9 +500,10 @@ fn animator_over_the_face_budget_runs_on_a_proxy_and_returns_the_whole_surface()
     let faces = full.faces.len();
     let rows: Vec<Vec<f32>> = poses(6, 0.3).to_vec2().unwrap();
     // Within the budget: no proxy, the same output as `new`.
-    let mut plain = trj::inference::Animator::new(model.clone(), full.clone()).unwrap();
+    let mut plain = trj::runtime::inference::Animator::new(model.clone(), full.clone()).unwrap();
     let mut within =
-        trj::inference::Animator::with_face_budget(model.clone(), full.clone(), faces).unwrap();
+        trj::runtime::inference::Animator::with_face_budget(model.clone(), full.clone(), faces)
+            .unwrap();
     assert!(within.proxy().is_none());
     assert_eq!(
         plain.next_window(&rows).unwrap(),
@@ -510,11 +512,13 @@ fn animator_over_the_face_budget_runs_on_a_proxy_and_returns_the_whole_surface()
     // Over it: the networks see about 300 faces, the caller still gets every vertex, and
     // the output is the proxy's own output carried by the wrap.
     let mut proxied =
-        trj::inference::Animator::with_face_budget(model.clone(), full.clone(), 300).unwrap();
+        trj::runtime::inference::Animator::with_face_budget(model.clone(), full.clone(), 300)
+            .unwrap();
     let proxy = proxied.proxy().unwrap().clone();
     assert!(proxied.geometry().face_count() <= 330);
     assert_eq!(proxied.surface().faces.len(), faces);
-    let mut on_proxy = trj::inference::Animator::new(model, proxy.surface.clone()).unwrap();
+    let mut on_proxy =
+        trj::runtime::inference::Animator::new(model, proxy.surface.clone()).unwrap();
     let out = proxied.next_window(&rows).unwrap();
     let expected = on_proxy.next_window(&rows).unwrap();
     assert_eq!(out.len(), 6);
@@ -627,7 +631,7 @@ fn configs_written_before_these_choices_read_as_euler_additive_and_without_leak(
 
 #[test]
 fn the_drift_sequence_replays_its_first_tenth_at_the_end_without_jumps() {
-    use trj::eval::drift_sequence;
+    use trj::learn::eval::drift_sequence;
     for (frames, length) in [(688, 2000), (180, 2000), (36, 2000), (2, 2000), (101, 1000)] {
         let idx = drift_sequence(frames, length);
         assert_eq!(idx.len(), length);
@@ -651,7 +655,7 @@ fn the_drift_sequence_replays_its_first_tenth_at_the_end_without_jumps() {
 
 #[test]
 fn v2v_by_region_groups_vertices_by_their_nearest_joint_and_averages_each_region() {
-    use trj::eval::{REGIONS, joint_region, region_v2v, vertex_regions};
+    use trj::learn::eval::{REGIONS, joint_region, region_v2v, vertex_regions};
     use trj::motion::skeleton::Joint;
     // Joints one metre apart on a line, a vertex 0.3 m past each: each takes its joint's
     // region.

@@ -1,15 +1,15 @@
-//! The placement of a character's separate pieces (`trj::placement`), through the oracle:
+//! The placement of a character's separate pieces (`trj::spatial::placement`), through the oracle:
 //! the ground truth's own Jacobians through the Poisson solve and the placement must give
 //! the ground truth back. A generated body cut into pieces at its joints (pieces moving with
 //! the skin, and pieces moving rigidly as a robot's), a piece that touches nothing, and a
 //! real multi-part character from shared/data driven by its own skin.
 
 use glam::{DMat3, DQuat, DVec3};
-use trj::jacobians::JacobianOperator;
 use trj::mesh::{PrepareOptions, Surface, TriMesh, shapes};
 use trj::motion::skeleton::Joint;
 use trj::motion::{Frame, Motion, Skeleton};
-use trj::poisson::PoissonSolver;
+use trj::spatial::jacobians::JacobianOperator;
+use trj::spatial::poisson::PoissonSolver;
 use trj::synth::sequence::SequenceIds;
 use trj::synth::skin::cut_at_joints;
 use trj::synth::{Body, BodyOptions, RiggedCharacter, Sequence, SequenceOptions};
@@ -215,7 +215,8 @@ fn the_placement_is_exact_under_a_rigid_motion_and_its_adjoint_is_the_transpose(
 
 #[test]
 fn a_clothed_multi_part_character_driven_by_its_skin_is_reassembled_by_the_oracle() {
-    let Some(file) = trj::data::shared_file("characters/quaternius/modular_men/Casual.glb") else {
+    let Some(file) = trj::learn::data::shared_file("characters/quaternius/modular_men/Casual.glb")
+    else {
         eprintln!("skipped: shared/data/characters/quaternius is absent");
         return;
     };
@@ -268,7 +269,7 @@ fn blob_in_halves() -> (TriMesh, Surface) {
 
 #[test]
 fn pieces_coupled_where_they_meet_have_the_whole_bodys_wave_kernel_signature() {
-    use trj::wks::{WksOptions, coupled_wks_faces, wks_faces};
+    use trj::spatial::wks::{WksOptions, coupled_wks_faces, wks_faces};
     let (whole, halves) = blob_in_halves();
     assert_eq!(halves.components.count(), 2);
     assert_eq!(halves.faces.len(), whole.triangles.len());

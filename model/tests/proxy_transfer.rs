@@ -5,7 +5,7 @@
 use glam::DVec3;
 use trj::mesh::{PrepareOptions, Surface};
 use trj::motion::{ImportOptions, retarget::import_bvh_file};
-use trj::proxy::{Proxy, transfer_error};
+use trj::runtime::proxy::{Proxy, transfer_error};
 use trj::synth::sequence::SequenceIds;
 use trj::synth::{Body, BodyOptions, Sequence, SequenceOptions, Variant, body::sample_beta};
 

@@ -5,11 +5,12 @@
 
 use glam::DVec3;
 use trj::mesh::{ImportedSkin, PrepareOptions, Surface};
+use trj::motion::JointMap;
 use trj::motion::rest_pose::MIN_ARM_DEGREES;
 use trj::motion::skeleton::Joint;
 use trj::motion::{RestEstimate, RestPose, Skeleton};
 use trj::synth::body::sample_beta;
-use trj::synth::{Body, BodyOptions, JointMap, Variant};
+use trj::synth::{Body, BodyOptions, Variant};
 
 /// Degrees below the horizontal of a direction.
 fn down(d: DVec3) -> f64 {
@@ -20,7 +21,7 @@ fn down(d: DVec3) -> f64 {
 /// rig's upper arms (shoulder joint to elbow joint) in degrees down, `[+X arm, -X arm]`.
 /// `None`, with a printed reason, when the data is absent.
 fn character(relative: &str) -> Option<(Surface, [f64; 2])> {
-    let path = trj::data::shared_file(relative)?;
+    let path = trj::learn::data::shared_file(relative)?;
     let imported = trj::mesh::load(&path).unwrap();
     let options = PrepareOptions {
         convention: imported.convention,
@@ -85,7 +86,7 @@ fn arms_hanging_down_on_a_stylised_character_are_not_the_t_pose() {
 
 #[test]
 fn every_rigged_humanoid_is_measured_within_5_degrees_or_unknown() {
-    let Some(data) = trj::data::shared_data_dir() else {
+    let Some(data) = trj::learn::data::shared_data_dir() else {
         eprintln!("SKIPPED: no shared data folder (set TRJ_SHARED_DATA)");
         return;
     };

@@ -3,11 +3,11 @@
 
 use faer::Mat;
 use glam::{DMat3, DVec3};
-use trj::geometry::{self, SparseMatrix};
-use trj::jacobians::JacobianOperator;
 use trj::mesh::{self, MeshError, PrepareOptions, Surface, TriMesh, shapes};
-use trj::poisson::PoissonSolver;
-use trj::wks::{self, WksOptions};
+use trj::spatial::geometry::{self, SparseMatrix};
+use trj::spatial::jacobians::JacobianOperator;
+use trj::spatial::poisson::PoissonSolver;
+use trj::spatial::wks::{self, WksOptions};
 
 /// A smooth non-rigid deformation: twist about Y, a bend in the XY plane, and a varying
 /// anisotropic scale. Defined on the canonical frame (about 1.7 m tall).
@@ -66,7 +66,7 @@ fn real_meshes_round_trip_and_import_as_one_main_part() {
         ("meshes/makehuman_base_hm08.obj", Some("body")),
     ];
     for (file, part) in cases {
-        let Some(path) = trj::data::shared_file(file) else {
+        let Some(path) = trj::learn::data::shared_file(file) else {
             return;
         };
         let imported = mesh::load(&path).unwrap();

@@ -302,8 +302,8 @@ fn the_rest_pose_of_the_arms_is_measured_without_a_rig() {
 fn an_a_posed_body_turned_back_face_by_face_lands_on_its_t_pose() {
     use candle_core::Device;
     use trj::mesh::{PrepareOptions, Surface};
-    use trj::model::{CharacterGeometry, ModelConfig};
     use trj::motion::{RestPose, Skeleton};
+    use trj::nn::model::{CharacterGeometry, ModelConfig};
     let body = Body::generate(&BodyOptions {
         beta: sample_beta(5, 0),
         variant: Variant::Human,

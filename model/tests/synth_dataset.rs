@@ -18,7 +18,7 @@ fn trial_keys_group_conversions_of_one_capture() {
 
 #[test]
 fn held_out_clips_are_unseen_captures_in_every_category() {
-    let Some(dir) = trj::data::shared_file("mocap") else {
+    let Some(dir) = trj::learn::data::shared_file("mocap") else {
         return;
     };
     let library = Library::load(&dir, &dataset::library_options()).unwrap();

@@ -3,12 +3,13 @@
 
 use glam::DVec3;
 use std::path::{Path, PathBuf};
+use trj::motion::JointMap;
 use trj::motion::{Joint, Skeleton};
 use trj::synth::makehuman::Target;
-use trj::synth::{JointMap, MacroParams, MakeHuman, SplitMix64};
+use trj::synth::{MacroParams, MakeHuman, SplitMix64};
 
 fn makehuman_dir() -> Option<PathBuf> {
-    trj::data::shared_file("makehuman/base.obj").map(|p| p.parent().unwrap().to_path_buf())
+    trj::learn::data::shared_file("makehuman/base.obj").map(|p| p.parent().unwrap().to_path_buf())
 }
 
 fn target_path(root: &Path, stem: &str) -> PathBuf {
@@ -190,7 +191,7 @@ fn each_naming_family_is_detected_on_a_real_rig_and_others_refused() {
         "game engine (Unreal)"
     );
     // Mixamo's names, from a real capture that uses them (with and without the prefix).
-    if let Some(bvh) = trj::data::shared_file("mocap/dance/rokoko_jesse_dance.bvh") {
+    if let Some(bvh) = trj::learn::data::shared_file("mocap/dance/rokoko_jesse_dance.bvh") {
         let bvh = trj::motion::bvh::Bvh::from_file(bvh).unwrap();
         let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
         let map = detect(&names).unwrap();
@@ -199,14 +200,14 @@ fn each_naming_family_is_detected_on_a_real_rig_and_others_refused() {
         let map = detect(&prefixed).unwrap();
         assert!(map.pairs.iter().all(|(_, n)| n.starts_with("mixamorig:")));
     }
-    if let Some(cesium) = trj::data::shared_file("characters/CesiumMan.glb") {
+    if let Some(cesium) = trj::learn::data::shared_file("characters/CesiumMan.glb") {
         let imported = trj::mesh::load(cesium).unwrap();
         let map = JointMap::detect(imported.skin.as_ref().unwrap()).unwrap();
         assert_eq!(map.name, "CesiumMan");
     }
     // A quadruped: refused, naming the stick joints the closest map misses and the rig's
     // own joints.
-    if let Some(fox) = trj::data::shared_file("characters/Fox.glb") {
+    if let Some(fox) = trj::learn::data::shared_file("characters/Fox.glb") {
         let imported = trj::mesh::load(fox).unwrap();
         let skin = imported.skin.as_ref().unwrap();
         let names: Vec<String> = skin.joints.iter().map(|j| j.name.clone()).collect();

@@ -6,10 +6,11 @@
 use std::path::{Path, PathBuf};
 
 use glam::{DQuat, DVec3};
+use trj::motion::JointMap;
 use trj::motion::skeleton::{JOINT_COUNT, Joint, PRIMARY_CHILD};
 use trj::motion::{Frame, Motion, Skeleton};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
-use trj::synth::{JointMap, RiggedCharacter, Sequence, SynthError};
+use trj::synth::{RiggedCharacter, Sequence, SynthError};
 
 fn avatar(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -238,9 +239,9 @@ fn rigs_it_cannot_drive_give_errors_that_say_why() {
 fn quaternius_characters_of_several_skins_and_pieces_are_retargeted() {
     let root = "characters/quaternius";
     let (Some(casual), Some(platformer), Some(adventurer)) = (
-        trj::data::shared_file(&format!("{root}/modular_men/Casual.glb")),
-        trj::data::shared_file(&format!("{root}/animated/PlatformerCharacter.glb")),
-        trj::data::shared_file(&format!("{root}/modular_women/Adventurer.glb")),
+        trj::learn::data::shared_file(&format!("{root}/modular_men/Casual.glb")),
+        trj::learn::data::shared_file(&format!("{root}/animated/PlatformerCharacter.glb")),
+        trj::learn::data::shared_file(&format!("{root}/modular_women/Adventurer.glb")),
     ) else {
         eprintln!("skipped: shared/data/characters/quaternius is absent");
         return;
@@ -380,7 +381,7 @@ fn a_character_decimated_to_a_budget_keeps_its_vertices_weights_and_size() {
 #[test]
 fn an_ik_foot_parented_to_the_rig_root_follows_the_shin_to_the_t_pose() {
     let Some(path) =
-        trj::data::shared_file("characters/quaternius/animated/CyberpunkCharacter.glb")
+        trj::learn::data::shared_file("characters/quaternius/animated/CyberpunkCharacter.glb")
     else {
         return;
     };

@@ -215,7 +215,7 @@ fn assert_same_bytes(a: &Path, b: &Path, manifest: &dataset::Manifest) {
 /// Copies shared clips into a clip folder; false (skip) when one is missing.
 fn copy_clips(dir: &Path, clips: &[&str]) -> bool {
     for c in clips {
-        let Some(src) = trj::data::shared_file(&format!("mocap/{c}")) else {
+        let Some(src) = trj::learn::data::shared_file(&format!("mocap/{c}")) else {
             return false;
         };
         let dst = dir.join(c);
@@ -792,8 +792,8 @@ fn artist_characters_and_makehuman_bodies_train_or_are_held_out_by_character() {
     let root = temp_dir("characters");
     let clips = root.join("clips");
     let (Some(beach), Some(makehuman)) = (
-        trj::data::shared_file("characters/quaternius/modular_men/Beach.glb"),
-        trj::data::shared_file("makehuman/base.obj"),
+        trj::learn::data::shared_file("characters/quaternius/modular_men/Beach.glb"),
+        trj::learn::data::shared_file("makehuman/base.obj"),
     ) else {
         return;
     };
@@ -910,7 +910,7 @@ fn artist_characters_and_makehuman_bodies_train_or_are_held_out_by_character() {
     // An animated character's own clips: a split of their own, a category per clip, and
     // nothing else changed.
     if let Some(platformer) =
-        trj::data::shared_file("characters/quaternius/animated/PlatformerCharacter.glb")
+        trj::learn::data::shared_file("characters/quaternius/animated/PlatformerCharacter.glb")
     {
         let with_clips = dataset::build(&DatasetOptions {
             animated: vec![platformer],

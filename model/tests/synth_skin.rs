@@ -154,8 +154,8 @@ fn bent_elbows_and_knees_do_not_collapse() {
     frame.rotations[Joint::RightKnee as usize] = DQuat::from_rotation_x(bend);
     let pose = b.rig.pose(&frame, b.rig.rest_root());
     let skinned = linear_blend(&b.mesh.positions, &b.weights, &b.rig, &pose);
-    let rest_areas = trj::geometry::face_areas(&b.mesh.positions, &b.mesh.triangles);
-    let bent_areas = trj::geometry::face_areas(&skinned, &b.mesh.triangles);
+    let rest_areas = trj::spatial::geometry::face_areas(&b.mesh.positions, &b.mesh.triangles);
+    let bent_areas = trj::spatial::geometry::face_areas(&skinned, &b.mesh.triangles);
     let worst = rest_areas
         .iter()
         .zip(&bent_areas)

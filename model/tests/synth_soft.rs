@@ -51,7 +51,7 @@ fn offsets(a: &Sequence, b: &Sequence) -> Vec<f64> {
 }
 
 fn clip(relative: &str) -> Option<Motion> {
-    let path = trj::data::shared_file(relative)?;
+    let path = trj::learn::data::shared_file(relative)?;
     Some(
         import_bvh_file(&path, &ImportOptions::default())
             .unwrap()

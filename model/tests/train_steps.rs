@@ -4,13 +4,13 @@
 
 use candle_core::{Device, Tensor};
 use glam::{DMat3, DVec3};
+use trj::learn::train::{PRIMARY_PREFIXES, Sample, TrainOptions, Trainer, warm_start};
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{
+use trj::nn::model::{
     CharacterGeometry, ModelConfig, ModelKind, WEIGHTS_FORMAT_VERSION, WeightsMetadata,
     save_weights,
 };
-use trj::poisson::mat3_to_row_major;
-use trj::train::{PRIMARY_PREFIXES, Sample, TrainOptions, Trainer, warm_start};
+use trj::spatial::poisson::mat3_to_row_major;
 
 fn config() -> ModelConfig {
     ModelConfig {
@@ -290,7 +290,7 @@ fn a_primary_rate_of_its_own_splits_the_step_and_nothing_else() {
 
 #[test]
 fn a_crop_is_a_seeded_stretch_of_the_asked_length_and_covers_the_clip_over_epochs() {
-    use trj::train::crop;
+    use trj::learn::train::crop;
     assert_eq!(crop(100, None, 7, 3), (0, 100));
     assert_eq!(
         crop(100, Some(100), 7, 3),
@@ -332,7 +332,7 @@ fn a_cropped_epoch_trains_on_the_stretch_it_chose() {
     let mut t = Trainer::new(c.clone(), options, &Device::Cpu).unwrap();
     let mut moved = 0;
     for epoch in 0..6 {
-        let (first, end) = trj::train::crop(16, Some(c.window), 11 + epoch as u64, 0);
+        let (first, end) = trj::learn::train::crop(16, Some(c.window), 11 + epoch as u64, 0);
         assert_eq!(end - first, c.window);
         moved += usize::from(first > 0);
         let mut windows = 0;

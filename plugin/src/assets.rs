@@ -1,14 +1,14 @@
 //! Assets: trained weights ([`TrjWeights`], `.safetensors`) and stick-figure motions
 //! ([`MotionClip`], `.bvh`), each with its [`AssetLoader`]. The shipped weights are embedded
-//! in the crate and always available as [`DEFAULT_WEIGHTS`].
+//! (in `trj`) and always available as [`DEFAULT_WEIGHTS`].
 
 use bevy::asset::{AssetLoader, LoadContext, io::Reader, uuid_handle};
 use bevy::prelude::*;
 use candle_core::Device;
 use std::sync::Arc;
-use trj::model::{TrjModel, WeightsMetadata};
 use trj::motion::retarget::{ImportReport, POP_DEGREES, import_bvh_str};
 use trj::motion::{ImportOptions, LoopOptions, Motion};
+use trj::nn::model::{TrjModel, WeightsMetadata};
 
 /// Trained TRJ (or NJF) weights, shared by every character that uses them.
 #[derive(Asset, TypePath, Clone, Debug)]
@@ -22,7 +22,7 @@ pub struct TrjWeights {
 impl TrjWeights {
     /// Reads weights from the bytes of a `.safetensors` file written by `trj train`; `name`
     /// says where they came from in errors.
-    pub fn from_bytes(bytes: Vec<u8>, name: &str) -> Result<Self, trj::model::ModelError> {
+    pub fn from_bytes(bytes: Vec<u8>, name: &str) -> Result<Self, trj::nn::model::ModelError> {
         let (model, metadata) = TrjModel::from_bytes(bytes, name, &Device::Cpu)?;
         Ok(Self {
             model: Arc::new(model),
@@ -30,14 +30,18 @@ impl TrjWeights {
         })
     }
 
-    /// The weights shipped in `model/weights/trj.safetensors`, embedded in this crate.
+    /// The shipped TRJ weights (`model/weights/trj.safetensors`), embedded in `trj`
+    /// ([`trj::weights::Shipped`]).
     pub fn shipped() -> Self {
-        Self::from_bytes(SHIPPED_WEIGHTS.to_vec(), "embedded trj.safetensors")
-            .expect("the embedded weights are read by the test suite")
+        let (model, metadata) = trj::weights::Shipped::Trj
+            .load(&Device::Cpu)
+            .expect("the embedded weights are read by the test suite");
+        Self {
+            model: Arc::new(model),
+            metadata: Arc::new(metadata),
+        }
     }
 }
-
-const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../model/weights/trj.safetensors");
 
 /// The shipped weights, inserted by [`crate::TemporalJacobianPlugin`]; the default `model` of
 /// every [`crate::TemporalJacobianAnimator`].
@@ -61,7 +65,7 @@ pub enum TrjAssetError {
     },
     /// The weights are not usable (wrong version, truncated, wrong architecture).
     #[error(transparent)]
-    Weights(#[from] trj::model::ModelError),
+    Weights(#[from] trj::nn::model::ModelError),
     /// The BVH could not be parsed or retargeted.
     #[error("{path}: {reason}")]
     Motion {

@@ -1,6 +1,6 @@
 //! From a Bevy entity hierarchy to one character: the meshes under an animator's entity,
 //! in its space, as one [`TriMesh`] (parts stay separate components there, placed together
-//! by `trj::placement`), plus the way back into each mesh's own local space.
+//! by `trj::spatial::placement`), plus the way back into each mesh's own local space.
 //!
 //! Skinned meshes are taken in the pose their skin gives them now: for a freshly spawned
 //! glTF scene, the pose of the file's nodes, as `trj::mesh::load` takes it (the bind pose

@@ -19,6 +19,42 @@
 //! }
 //! ```
 //!
+//! Without a window (a server, a test), the same plugin runs in a headless app; here a
+//! sphere follows a clip of the stick figure standing still, made in code:
+//!
+//! ```
+//! use bevy::mesh::MeshPlugin;
+//! use bevy::prelude::*;
+//! use bevy_trj::prelude::*;
+//! use trj::motion::{Motion, Skeleton};
+//!
+//! let mut app = App::new();
+//! app.add_plugins((
+//!     MinimalPlugins,
+//!     AssetPlugin::default(),
+//!     TransformPlugin,
+//!     MeshPlugin,
+//!     TemporalJacobianPlugin::default(),
+//! ));
+//! let motion = Motion::rest(Skeleton::canonical(), 30.0, 64)?;
+//! let clip = app.world_mut().resource_mut::<Assets<MotionClip>>().add(MotionClip::from_motion(motion));
+//! let player = app.world_mut().spawn(MotionPlayer::new(clip)).id();
+//! let sphere = bevy_trj::mesh_from_trimesh(&trj::mesh::shapes::icosphere(2, 0.5));
+//! let mesh = app.world_mut().resource_mut::<Assets<Mesh>>().add(sphere);
+//! let character = app
+//!     .world_mut()
+//!     .spawn((Mesh3d(mesh), TemporalJacobianAnimator::new(player)))
+//!     .id();
+//! // Preparation runs on a worker thread; the app ticks on meanwhile.
+//! let start = std::time::Instant::now();
+//! while app.world().get::<AnimatorStatus>(character) != Some(&AnimatorStatus::Ready) {
+//!     assert!(start.elapsed().as_secs() < 120, "still preparing");
+//!     app.update();
+//!     std::thread::sleep(std::time::Duration::from_millis(10));
+//! }
+//! # Ok::<(), trj::motion::MotionError>(())
+//! ```
+//!
 //! Each character is prepared on a worker thread (weld, differential operators, Poisson
 //! factorisation, shape features) while its rest pose shows. Then workers compute windows
 //! of 32 motion frames ahead of the playhead, one character's windows in order and
@@ -47,7 +83,7 @@ pub use trj::motion::{RestEstimate, RestPose};
 pub use worker::FrameData;
 
 /// Lets the plugin's workers compute characters side by side: candle leaves the
-/// parallelism to rayon ([`trj::threads::prefer_rayon_threads`]: `CANDLE_NUM_THREADS=1`, and
+/// parallelism to rayon ([`trj::runtime::threads::prefer_rayon_threads`]: `CANDLE_NUM_THREADS=1`, and
 /// `RAYON_NUM_THREADS` set to the cores, unless already set). Without it, candle's one shared
 /// thread pool takes one operation at a time, so a worker waits while another's operation
 /// runs. Measured with 8 characters on 2 cores: 206 ms per window against 234 ms, and a third
@@ -61,7 +97,7 @@ pub use worker::FrameData;
 /// writes the environment: true at the top of `main`.
 pub unsafe fn prefer_parallel_characters() {
     // SAFETY: the caller's guarantee, passed on.
-    unsafe { trj::threads::prefer_rayon_threads() };
+    unsafe { trj::runtime::threads::prefer_rayon_threads() };
 }
 
 /// Everything a game needs, for `use bevy_trj::prelude::*`.

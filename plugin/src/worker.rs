@@ -11,11 +11,11 @@ use std::ops::Range;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use trj::geometry::vertex_normals;
-use trj::inference::Animator;
 use trj::mesh::{PrepareOptions, Surface, TriMesh};
-use trj::model::TrjModel;
 use trj::motion::{RestEstimate, RestPose, RootTransform};
+use trj::nn::model::TrjModel;
+use trj::runtime::inference::Animator;
+use trj::spatial::geometry::vertex_normals;
 
 /// One deformed frame of a character, in the local space of each of its meshes,
 /// concatenated in target order.

@@ -11,8 +11,8 @@ use glam::{DQuat, DVec3};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use trj::inference::Animator;
 use trj::mesh::{CANONICAL_HEIGHT, PrepareOptions, Surface, TriMesh, shapes};
+use trj::runtime::inference::Animator;
 
 const TICK: f64 = 1.0 / 30.0;
 
@@ -43,7 +43,7 @@ fn app_with_budget(workers: usize, frames_ahead: usize, face_budget: usize) -> A
 }
 
 /// The networks of the shipped weights, as the plugin holds them.
-fn shipped_model(app: &App) -> Arc<trj::model::TrjModel> {
+fn shipped_model(app: &App) -> Arc<trj::nn::model::TrjModel> {
     app.world()
         .resource::<Assets<TrjWeights>>()
         .get(&DEFAULT_WEIGHTS)
@@ -764,7 +764,7 @@ fn clips_and_weights_load_through_the_asset_server() {
         .get(&weights)
         .unwrap()
         .clone();
-    assert_eq!(w.metadata.config.kind, trj::model::ModelKind::Njf);
+    assert_eq!(w.metadata.config.kind, trj::nn::model::ModelKind::Njf);
 }
 
 #[test]

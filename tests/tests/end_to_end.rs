@@ -5,14 +5,14 @@
 use candle_core::Device;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use trj::eval::{metrics, rollout};
-use trj::inference::Animator;
+use trj::learn::eval::{metrics, rollout};
+use trj::learn::train::Sample;
 use trj::mesh::{self, PrepareOptions, Surface};
-use trj::model::TrjModel;
 use trj::motion::{ImportOptions, retarget::import_bvh_file};
+use trj::nn::model::TrjModel;
+use trj::runtime::inference::Animator;
 use trj::synth::sequence::SequenceIds;
 use trj::synth::{Body, BodyOptions, Sequence, SequenceOptions, Variant, body::sample_beta};
-use trj::train::Sample;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -66,7 +66,7 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
     eprintln!("unseen body, shipped walk clip: {m:?}");
     // The rest pose itself is this far from the walking ground truth; the model must do
     // much better than standing still.
-    let still = trj::eval::Rollout {
+    let still = trj::learn::eval::Rollout {
         positions: sample
             .positions
             .get(0)
@@ -108,7 +108,7 @@ const V2V_BOUND_CM: f64 = 3.0;
 
 #[test]
 fn a_real_character_animates_through_the_inference_api() {
-    let Some(path) = trj::data::shared_file("characters/CesiumMan.glb") else {
+    let Some(path) = trj::learn::data::shared_file("characters/CesiumMan.glb") else {
         return;
     };
     let (model, _) = shipped("trj.safetensors");

@@ -220,7 +220,7 @@ pub fn cube_sphere(n: u32, radius: f64) -> TriMesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::face_normals;
+    use crate::spatial::geometry::face_normals;
 
     #[test]
     fn closed_shapes_have_outward_normals_and_the_advertised_size() {

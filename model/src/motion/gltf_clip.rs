@@ -1,7 +1,7 @@
 //! A glTF animation clip as a stick-figure [`Motion`].
 //!
 //! The file's first skin plays the source skeleton: a map from the 22 stick joints to skin
-//! joints (see [`crate::synth::JointMap`], which finds one by the joints' names) says which
+//! joints (see [`JointMap`](super::JointMap), which finds one by the joints' names) says which
 //! rig joint drives each stick joint. The conversion works on world rotations, as the BVH
 //! import does ([`super::retarget`]): with `Q_k(t)` rig joint `k`'s world rotation at time
 //! `t`, `Q_k` its rotation in the rig's own rest (the nodes' transforms, the pose the mesh
@@ -367,11 +367,11 @@ fn tpose(
     skin: &crate::mesh::ImportedSkin,
     stick_of: &[Option<usize>; JOINT_COUNT],
     rest: &[DVec3],
-) -> crate::synth::rigged::TPose {
+) -> super::rig_map::TPose {
     let stick_rest = Skeleton::canonical().rest_positions();
-    crate::synth::rigged::tpose(skin, stick_of, rest, &stick_rest).unwrap_or_else(|_| {
+    super::rig_map::tpose(skin, stick_of, rest, &stick_rest).unwrap_or_else(|_| {
         // Only a cycle in the joints, which a glTF node tree cannot hold.
-        crate::synth::rigged::TPose {
+        super::rig_map::TPose {
             swing: vec![DQuat::IDENTITY; skin.joints.len()],
             joints: rest.to_vec(),
         }

@@ -25,6 +25,7 @@ pub mod gltf_clip;
 pub mod library;
 pub mod rest_pose;
 pub mod retarget;
+pub mod rig_map;
 pub mod skeleton;
 
 pub use bvh::{Bvh, BvhError, BvhLimits};
@@ -34,6 +35,7 @@ pub use gltf_clip::{ClipMotion, ClipOptions, GltfClipError};
 pub use library::{Clip, Library, LibraryOptions};
 pub use rest_pose::{RestEstimate, RestPose, Turn};
 pub use retarget::{Family, ImportError, ImportOptions, ImportReport, Imported};
+pub use rig_map::{JointMap, REQUIRED_JOINTS, RigMapError};
 pub use skeleton::{JOINT_COUNT, JOINT_NAMES, Joint, PARENTS, Pose, Skeleton};
 
 /// Errors of motion editing operations.

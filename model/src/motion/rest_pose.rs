@@ -9,7 +9,7 @@
 //! (or says it cannot tell, [`RestEstimate::Unknown`]), and [`RestPose::face_turns`] gives each face the rigid turn that takes it back to the
 //! T-pose: the networks read the faces so turned, while the Poisson solve keeps the mesh's
 //! own shape (see
-//! [`CharacterGeometry::set_rest_pose`](crate::model::CharacterGeometry::set_rest_pose)).
+//! [`CharacterGeometry::set_rest_pose`](crate::nn::model::CharacterGeometry::set_rest_pose)).
 //! [`RestPose::retarget`] is the other way round, for a rig held in that pose: each bone's
 //! world rotation `G_j` becomes `G_j A_j^-1`, `A_j` the bone's world rotation in the rest
 //! pose, so the bone ends where the motion puts it.

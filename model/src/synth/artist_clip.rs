@@ -6,7 +6,7 @@
 //! each clip (linear blend skinning with the file's inverse bind matrices, at the nodes'
 //! sampled transforms, [`GltfAnimations`]), taken into the same canonical frame and onto the
 //! same welded vertices. The source motion is the clip on the stick figure
-//! ([`gltf_clip`](crate::motion::gltf_clip)) in that frame, its world rotations relative to
+//! ([`crate::motion::gltf_clip`]) in that frame, its world rotations relative to
 //! the very T-pose the rest mesh is in; its root is offset by the rest pelvis so that the
 //! in-place frames [`Sequence::from_mesh_frames`] makes line up with the rest mesh.
 
@@ -14,12 +14,12 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
-use super::rigged::REQUIRED_JOINTS;
 use super::sequence::SequenceIds;
-use super::{JointMap, RiggedCharacter, Sequence, SynthError};
+use super::{RiggedCharacter, Sequence, SynthError};
 use crate::mesh::{GltfAnimations, PrepareOptions, SampleRate, Surface};
 use crate::motion::gltf_clip::{self, ClipMotion, ClipOptions, GltfClipError};
 use crate::motion::{Frame, JOINT_COUNT, Motion};
+use crate::motion::{JointMap, REQUIRED_JOINTS};
 
 /// A skinned, animated glTF character with the map of its rig onto the stick figure.
 #[derive(Debug, Clone)]

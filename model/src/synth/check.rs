@@ -167,7 +167,7 @@ pub fn signed_volume(mesh: &TriMesh) -> f64 {
 
 /// Smallest triangle area relative to the mean triangle area.
 pub fn min_relative_area(mesh: &TriMesh) -> f64 {
-    let areas: Vec<f64> = crate::geometry::face_areas(&mesh.positions, &mesh.triangles);
+    let areas: Vec<f64> = crate::spatial::geometry::face_areas(&mesh.positions, &mesh.triangles);
     let mean = areas.iter().sum::<f64>() / areas.len().max(1) as f64;
     areas.iter().copied().fold(f64::INFINITY, f64::min) / mean
 }

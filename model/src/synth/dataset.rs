@@ -415,6 +415,39 @@ pub struct Manifest {
     pub pops: Vec<String>,
 }
 
+/// Where a body of the dataset came from: what a training run can be restricted to
+/// (`trj train --sources`), to measure what each kind of body adds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BodySource {
+    /// A body of the procedural generator ([`Manifest::bodies`]).
+    Generated,
+    /// A MakeHuman body ([`Manifest::makehuman`]).
+    MakeHuman,
+    /// An artist's rigged character driven by the dataset's clips ([`Manifest::characters`]).
+    Rigged,
+    /// An animated character on its own clips (the `test_animated` split).
+    Animated,
+}
+
+impl Manifest {
+    /// Where the body `id` came from, if the manifest has it.
+    pub fn source_of(&self, id: &str) -> Option<BodySource> {
+        if self.bodies.iter().any(|b| b.id == id) {
+            Some(BodySource::Generated)
+        } else if self.makehuman.iter().any(|b| b.id == id) {
+            Some(BodySource::MakeHuman)
+        } else if self.characters.iter().any(|b| b.id == id) {
+            Some(BodySource::Rigged)
+        } else {
+            self.sequences
+                .iter()
+                .any(|s| s.body == id && s.split == Split::TestAnimated)
+                .then_some(BodySource::Animated)
+        }
+    }
+}
+
 /// A planned body: index, id, variant, split and shape.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BodyPlan {

@@ -31,12 +31,13 @@ use glam::DVec3;
 use serde::Deserialize;
 
 use super::body::Beta;
-use super::rigged::{JointMap, RiggedCharacter};
+use super::rigged::RiggedCharacter;
 use super::sequence::Driven;
 use super::{SplitMix64, SynthError};
 use crate::mesh::{ImportedSkin, PrepareOptions, SkinJoint, TriMesh};
 use crate::motion::Joint;
-use crate::proxy::Subset;
+use crate::motion::JointMap;
+use crate::runtime::proxy::Subset;
 
 /// MakeHuman's units, metres per decimetre.
 const METRES_PER_UNIT: f64 = 0.1;

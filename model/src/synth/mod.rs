@@ -51,7 +51,7 @@
 //! `category`, `split`, `variant`, `fps` and `height`.
 //!
 //! Ground-truth Jacobians are not stored: they are a deterministic function of `positions`
-//! ([`JacobianOperator`](crate::jacobians::JacobianOperator) on the rest mesh, the exact
+//! ([`JacobianOperator`](crate::spatial::jacobians::JacobianOperator) on the rest mesh, the exact
 //! quantity the loss uses) and storing them would take six times the disk.
 //! [`Sequence::jacobians`] computes them; [`Sequence::poisson_error`] checks that they
 //! integrate back to the positions.
@@ -82,9 +82,9 @@ pub mod soft;
 
 pub use artist_clip::{ArtistCharacter, ArtistRig, clip_sequences};
 pub use body::{BETA_LEN, Beta, Body, BodyOptions, Variant};
-pub use dataset::{Dataset, DatasetOptions, Manifest, Split};
+pub use dataset::{BodySource, Dataset, DatasetOptions, Manifest, Split};
 pub use makehuman::{MacroParams, MakeHuman, MakeHumanBody};
-pub use rigged::{JointMap, RiggedCharacter};
+pub use rigged::RiggedCharacter;
 pub use sequence::{Driven, Sequence, SequenceOptions};
 pub use skin::SkinWeights;
 pub use soft::SoftTissue;
@@ -196,5 +196,11 @@ impl SplitMix64 {
     pub fn normalish(&mut self) -> f64 {
         let s: f64 = (0..4).map(|_| self.unit()).sum();
         (s - 2.0) * 3f64.sqrt()
+    }
+}
+
+impl From<crate::motion::RigMapError> for SynthError {
+    fn from(e: crate::motion::RigMapError) -> Self {
+        SynthError::InvalidOption(e.0)
     }
 }

@@ -18,12 +18,12 @@ use super::body::{BETA_LEN, Beta, Body, Rig};
 use super::skin::SkinWeights;
 use super::soft::{SoftParams, SoftTissue};
 use super::{FORMAT_VERSION, SynthError, skin};
-use crate::jacobians::JacobianOperator;
 use crate::mesh::{Components, TriMesh};
 use crate::motion::features::{self, RootTransform, RotationEncoding};
 use crate::motion::skeleton::JOINT_COUNT;
 use crate::motion::{Frame, Motion};
-use crate::poisson::PoissonSolver;
+use crate::spatial::jacobians::JacobianOperator;
+use crate::spatial::poisson::PoissonSolver;
 
 /// Length of one frame's pose features (Euler angles of joints 1..22).
 pub const POSE_FEATURES: usize = 3 * (JOINT_COUNT - 1);
@@ -496,15 +496,15 @@ impl Sequence {
         Ok(worst)
     }
 
-    /// The oracle of every frame ([`crate::eval::OracleError`]): the ground-truth Jacobians
+    /// The oracle of every frame ([`crate::learn::eval::OracleError`]): the ground-truth Jacobians
     /// through the Poisson solve and the placement of parts, against the ground truth.
-    pub fn oracle(&self) -> Result<crate::eval::OracleError, SynthError> {
+    pub fn oracle(&self) -> Result<crate::learn::eval::OracleError, SynthError> {
         let (solver, op) = self.poisson()?;
         let frames = (0..self.frames()).map(|t| {
             let x = self.frame_positions_f64(t);
             (op.jacobians(&x), x)
         });
-        Ok(crate::eval::oracle_frames(&solver, frames))
+        Ok(crate::learn::eval::oracle_frames(&solver, frames))
     }
 
     /// The Poisson solver and the Jacobian operator of the rest mesh.
@@ -850,7 +850,7 @@ pub fn components(positions: &[DVec3], faces: &[[u32; 3]]) -> Components {
     let mut counts = vec![0.0f64; ids.len()];
     for (t, a) in faces
         .iter()
-        .zip(crate::geometry::face_areas(positions, faces))
+        .zip(crate::spatial::geometry::face_areas(positions, faces))
     {
         counts[ids[&roots[t[0] as usize]]] += a;
     }

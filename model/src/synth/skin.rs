@@ -19,9 +19,9 @@ use glam::{DMat3, DQuat, DVec3};
 
 use super::SynthError;
 use super::body::{Rig, RigPose};
-use crate::geometry::{self, SparseMatrix};
 use crate::mesh::TriMesh;
-use crate::poisson::SparseCholesky;
+use crate::spatial::geometry::{self, SparseMatrix};
+use crate::spatial::poisson::SparseCholesky;
 
 /// Weights below this are dropped before renormalising (they only cost time).
 pub const MIN_WEIGHT: f64 = 0.01;

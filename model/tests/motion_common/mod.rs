@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-/// The shared data folder (see [`trj::data::shared_data_dir`]) when it holds the mocap clips;
+/// The shared data folder (see [`trj::learn::data::shared_data_dir`]) when it holds the mocap clips;
 /// `None` (with a printed reason) otherwise, so callers can skip.
 pub fn shared_data() -> Option<PathBuf> {
-    let dir = trj::data::shared_data_dir().filter(|d| d.join("mocap").is_dir());
+    let dir = trj::learn::data::shared_data_dir().filter(|d| d.join("mocap").is_dir());
     if dir.is_none() {
         eprintln!("SKIPPED: shared mocap data not found (set TRJ_SHARED_DATA to run this test)");
     }

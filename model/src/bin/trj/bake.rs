@@ -6,13 +6,12 @@ use candle_core::Device;
 use clap::Args as ClapArgs;
 use std::path::PathBuf;
 use std::sync::Arc;
-use trj::inference::Animator;
 use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
-use trj::model::TrjModel;
 use trj::motion::features::root_transform;
 use trj::motion::gltf_clip::ClipOptions;
 use trj::motion::retarget::import_bvh_file;
 use trj::motion::{ImportOptions, RestEstimate, RestPose};
+use trj::runtime::inference::Animator;
 use trj::synth::ArtistRig;
 use trj::synth::preview::{View, mesh_strip, save_png};
 
@@ -28,15 +27,19 @@ pub struct Args {
     /// The animation of a glTF/GLB motion file (its name, the part after `|`, or its index).
     #[arg(long, value_name = "NAME")]
     pub animation: Option<String>,
-    /// Trained weights.
-    #[arg(long, default_value = "model/weights/trj.safetensors")]
-    pub weights: PathBuf,
+    /// Trained weights: a `.safetensors` file, or `shipped:trj`, `shipped:njf`,
+    /// `shipped:vertex_ode` for those embedded in the tool.
+    #[arg(long, default_value = "shipped:trj")]
+    pub weights: crate::weights::WeightsArg,
     /// Output glTF binary.
     #[arg(long)]
     pub out: PathBuf,
     /// Also write a PNG strip of this many frames.
     #[arg(long, default_value_t = 8)]
     pub strip: usize,
+    /// Also write an animated GIF of the baked frames here (every other frame, looping).
+    #[arg(long)]
+    pub gif: Option<PathBuf>,
     /// At most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
@@ -75,7 +78,7 @@ fn rest_pose_choice(text: &str) -> anyhow::Result<Option<RestPose>> {
 
 /// Runs `trj bake`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let (model, _) = TrjModel::load(&args.weights, &Device::Cpu)?;
+    let (model, _) = args.weights.load(&Device::Cpu)?;
     let imported =
         mesh::load(&args.mesh).with_context(|| format!("cannot import {}", args.mesh.display()))?;
     let source = match &args.part {
@@ -152,7 +155,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             animator.to_imported(x, root.as_ref())
         })
         .collect();
-    trj::bake::write_glb(
+    trj::runtime::bake::write_glb(
         &args.out,
         &source.positions,
         &source.triangles,
@@ -165,6 +168,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         motion.fps(),
         source.positions.len()
     );
+    if let Some(path) = &args.gif {
+        write_gif(
+            path,
+            &canonical,
+            &animator.geometry().surface.faces,
+            motion.fps(),
+        )?;
+        println!("wrote {}", path.display());
+    }
     if args.strip > 0 {
         let picks: Vec<usize> = (0..args.strip)
             .map(|k| k * (count - 1) / args.strip.max(2).saturating_sub(1).max(1))
@@ -190,6 +202,51 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let png = args.out.with_extension("png");
         save_png(&image, &png)?;
         println!("wrote {}", png.display());
+    }
+    Ok(())
+}
+
+/// Writes every other frame as a looping GIF, one cell per frame at one scale, so the
+/// character's size stays put while it moves.
+fn write_gif(
+    path: &std::path::Path,
+    frames: &[Vec<glam::DVec3>],
+    faces: &[[u32; 3]],
+    fps: f64,
+) -> anyhow::Result<()> {
+    let shown: Vec<&Vec<glam::DVec3>> = frames.iter().step_by(2).collect();
+    let all: Vec<glam::DVec3> = shown.iter().flat_map(|f| f.iter().copied()).collect();
+    let (lo, hi) = trj::mesh::bounds(&all).context("no vertices")?;
+    let extent = hi - lo;
+    let cell = (320u32, 360u32);
+    let scale = (0.8 * cell.1 as f64 / extent.y).min(0.8 * cell.0 as f64 / extent.x.max(extent.z));
+    let view = View {
+        yaw: 0.5,
+        scale,
+        cell,
+    };
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut encoder = gif::Encoder::new(
+        std::io::BufWriter::new(file),
+        cell.0 as u16,
+        cell.1 as u16,
+        &[],
+    )?;
+    encoder.set_repeat(gif::Repeat::Infinite)?;
+    // GIF delays are in hundredths of a second: two motion frames each.
+    let delay = (200.0 / fps).round().max(2.0) as u16;
+    for frame in shown {
+        let image = mesh_strip(
+            &[(std::slice::from_ref(frame), [0.75, 0.7, 0.85])],
+            faces,
+            &view,
+        )?;
+        let mut rgba = image.data().to_vec();
+        let mut out =
+            gif::Frame::from_rgba_speed(image.width() as u16, image.height() as u16, &mut rgba, 10);
+        out.delay = delay;
+        encoder.write_frame(&out)?;
     }
     Ok(())
 }

@@ -7,14 +7,14 @@ use clap::Args as ClapArgs;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use trj::eval::{
+use trj::learn::eval::{
     Metrics, OracleError, REGIONS, Rollout, Summary, check_targets, drift_sequence, metrics,
     oracle, region_v2v, rollout, vertex_regions,
 };
-use trj::model::{ModelKind, TrjModel};
+use trj::learn::train::{Sample, pose_tensor};
+use trj::nn::model::ModelKind;
 use trj::synth::dataset::SequenceEntry;
 use trj::synth::{Dataset, Sequence, Split};
-use trj::train::{Sample, pose_tensor};
 
 /// Arguments of `trj eval`.
 #[derive(Debug, ClapArgs)]
@@ -24,9 +24,9 @@ pub struct Args {
     pub data: PathBuf,
     /// Models to compare, as NAME=WEIGHTS (the first is the method).
     #[arg(long, num_args = 1.., default_values = [
-        "TRJ=model/weights/trj.safetensors",
-        "NJF=model/weights/njf.safetensors",
-        "VertexODE=model/weights/vertex_ode.safetensors",
+        "TRJ=shipped:trj",
+        "NJF=shipped:njf",
+        "VertexODE=shipped:vertex_ode",
     ])]
     pub models: Vec<String>,
     /// Which split to measure (test, test_variant, test_rigged or test_makehuman).
@@ -157,7 +157,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let (name, path) = spec
             .split_once('=')
             .with_context(|| format!("{spec:?} is not NAME=WEIGHTS"))?;
-        match TrjModel::load(path.as_ref(), &device) {
+        let weights: crate::weights::WeightsArg =
+            path.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+        match weights.load(&device) {
             Ok((m, _)) if models.is_empty() && args.ablate_residual => {
                 anyhow::ensure!(
                     m.config.kind == ModelKind::Trj,

@@ -4,10 +4,10 @@ use anyhow::Context;
 use clap::Args as ClapArgs;
 use std::path::PathBuf;
 use std::time::Instant;
-use trj::jacobians::JacobianOperator;
 use trj::mesh::{self, Axis, AxisConvention, PrepareOptions, Surface};
-use trj::poisson::PoissonSolver;
-use trj::wks::{self, WksOptions};
+use trj::spatial::jacobians::JacobianOperator;
+use trj::spatial::poisson::PoissonSolver;
+use trj::spatial::wks::{self, WksOptions};
 
 /// Arguments of `trj inspect`.
 #[derive(Debug, ClapArgs)]

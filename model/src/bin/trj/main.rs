@@ -12,6 +12,7 @@ mod sequence;
 mod simplify;
 mod synth;
 mod train;
+mod weights;
 
 use clap::{Parser, Subcommand};
 
@@ -58,7 +59,7 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     // SAFETY: no other thread exists yet.
-    unsafe { trj::threads::prefer_rayon_threads() };
+    unsafe { trj::runtime::threads::prefer_rayon_threads() };
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Inspect(args) => inspect::run(args),

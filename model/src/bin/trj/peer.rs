@@ -9,14 +9,15 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Instant;
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{CharacterGeometry, TrjModel};
+use trj::nn::model::CharacterGeometry;
 
 /// Arguments of `trj peer`.
 #[derive(Debug, ClapArgs)]
 pub struct Args {
-    /// The weights to run.
-    #[arg(long, default_value = "model/weights/trj.safetensors")]
-    pub weights: PathBuf,
+    /// Trained weights: a `.safetensors` file, or `shipped:trj`, `shipped:njf`,
+    /// `shipped:vertex_ode` for those embedded in the tool.
+    #[arg(long, default_value = "shipped:trj")]
+    pub weights: crate::weights::WeightsArg,
     /// Subdivision of the benchmark blob (20: 4,800 faces).
     #[arg(long, default_value_t = 20)]
     pub blob: u32,
@@ -31,8 +32,10 @@ pub struct Args {
 /// Runs `trj peer`; prints one JSON line with the timings.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
-    let (model, meta) = TrjModel::load(&args.weights, &device)
-        .with_context(|| format!("loading {}", args.weights.display()))?;
+    let (model, meta) = args
+        .weights
+        .load(&device)
+        .with_context(|| format!("loading {}", args.weights))?;
     let surface = Surface::prepare(&shapes::blob(args.blob), &PrepareOptions::default())?;
     let geometry = CharacterGeometry::new(surface, &model.config, &device)?;
     let c = &model.config;

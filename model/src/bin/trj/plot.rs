@@ -8,7 +8,7 @@ use std::path::Path;
 pub const REST_POSE: &str = "rest pose";
 
 /// The project's bundled font (DejaVu Sans), so charts render the same on any machine.
-static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
 fn register_font() -> anyhow::Result<()> {
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)

@@ -14,12 +14,12 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
-use trj::inference::Animator;
 use trj::mesh::TriMesh;
 use trj::mesh::{PrepareOptions, Surface};
-use trj::model::TrjModel;
 use trj::motion::{ImportOptions, retarget::import_bvh_file};
-use trj::proxy::{Proxy, transfer_error};
+use trj::nn::model::TrjModel;
+use trj::runtime::inference::Animator;
+use trj::runtime::proxy::{Proxy, transfer_error};
 use trj::synth::sequence::SequenceIds;
 use trj::synth::{
     Body, BodyOptions, RiggedCharacter, Sequence, SequenceOptions, Variant, body::sample_beta,

@@ -9,16 +9,17 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
-use trj::inference::Animator;
 use trj::mesh::{PrepareOptions, Surface, shapes};
-use trj::model::{CharacterGeometry, TrjModel};
+use trj::nn::model::CharacterGeometry;
+use trj::runtime::inference::Animator;
 
 /// Arguments of `trj scaling`.
 #[derive(Debug, ClapArgs)]
 pub struct Args {
-    /// The weights to run.
-    #[arg(long, default_value = "model/weights/trj.safetensors")]
-    pub weights: PathBuf,
+    /// Trained weights: a `.safetensors` file, or `shipped:trj`, `shipped:njf`,
+    /// `shipped:vertex_ode` for those embedded in the tool.
+    #[arg(long, default_value = "shipped:trj")]
+    pub weights: crate::weights::WeightsArg,
     /// Subdivisions of the benchmark blob for the faces sweep (12 n^2 faces each).
     #[arg(long, value_delimiter = ',', default_values_t = [9u32, 13, 20, 29, 41])]
     pub blobs: Vec<u32>,
@@ -64,8 +65,10 @@ fn poses(frames: usize, dim: usize, phase: f32) -> Vec<Vec<f32>> {
 /// Runs `trj scaling`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
-    let (model, _) = TrjModel::load(&args.weights, &device)
-        .with_context(|| format!("loading {}", args.weights.display()))?;
+    let (model, _) = args
+        .weights
+        .load(&device)
+        .with_context(|| format!("loading {}", args.weights))?;
     let model = Arc::new(model);
     let (w, p) = (model.config.window, model.config.pose_dim);
     let budget_ms = 1e3 * w as f64 / 30.0;

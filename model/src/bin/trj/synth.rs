@@ -100,7 +100,7 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let clips = match &args.clips {
         Some(c) => c.clone(),
-        None => trj::data::shared_data_dir()
+        None => trj::learn::data::shared_data_dir()
             .map(|d| d.join("mocap"))
             .context("no --clips given and the shared data folder was not found")?,
     };
@@ -192,7 +192,7 @@ fn makehuman_dir(args: &Args) -> anyhow::Result<Option<PathBuf>> {
     }
     match &args.makehuman {
         Some(d) => Ok(Some(d.clone())),
-        None => trj::data::shared_data_dir()
+        None => trj::learn::data::shared_data_dir()
             .map(|d| Some(d.join("makehuman")))
             .context(
                 "--makehuman-bodies without --makehuman, and the shared data folder was not found",

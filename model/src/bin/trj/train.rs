@@ -8,13 +8,13 @@ use rayon::prelude::*;
 use sha2::Digest;
 use std::path::PathBuf;
 use std::time::Instant;
-use trj::model::{
+use trj::learn::train::{PRIMARY_PREFIXES, Sample, TrainOptions, Trainer, warm_start};
+use trj::motion::RotationEncoding;
+use trj::nn::model::{
     ModelConfig, ModelKind, TrjModel, WEIGHTS_FORMAT_VERSION, WeightsMetadata, save_weights,
 };
-use trj::motion::RotationEncoding;
-use trj::primary::PrimaryOutput;
-use trj::synth::{Dataset, Split};
-use trj::train::{PRIMARY_PREFIXES, Sample, TrainOptions, Trainer, warm_start};
+use trj::nn::primary::PrimaryOutput;
+use trj::synth::{BodySource, Dataset, Split};
 
 /// Arguments of `trj train`.
 #[derive(Debug, ClapArgs)]
@@ -62,6 +62,10 @@ pub struct Args {
     /// Use at most this many training sequences.
     #[arg(long)]
     pub max_sequences: Option<usize>,
+    /// Train only on the bodies of these sources (all when left out): what each kind of
+    /// body adds, measured by runs of the same budget on the same dataset.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub sources: Vec<Source>,
     /// Train on one stretch of this many frames per sequence and epoch, at a start the seed
     /// and the epoch choose (longer clips are then seen whole over the epochs, at the cost
     /// per epoch of clips cut to this length); whole sequences when left out.
@@ -98,6 +102,28 @@ pub struct Args {
     pub replot: Option<PathBuf>,
 }
 
+/// A kind of training body, for `--sources`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The procedural generator's bodies.
+    Generated,
+    /// MakeHuman bodies.
+    Makehuman,
+    /// Artists' rigged characters.
+    Rigged,
+}
+
+impl Source {
+    fn body_source(self) -> BodySource {
+        match self {
+            Source::Generated => BodySource::Generated,
+            Source::Makehuman => BodySource::MakeHuman,
+            Source::Rigged => BodySource::Rigged,
+        }
+    }
+}
+
 /// Runs `trj train`.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let device = Device::Cpu;
@@ -113,11 +139,29 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     let dataset = Dataset::open(&args.data)
         .with_context(|| format!("opening dataset {}", args.data.display()))?;
-    let mut entries: Vec<_> = dataset.sequences(Split::Train).cloned().collect();
+    let mut entries: Vec<_> = dataset
+        .sequences(Split::Train)
+        .filter(|e| {
+            args.sources.is_empty()
+                || dataset
+                    .manifest
+                    .source_of(&e.body)
+                    .is_some_and(|s| args.sources.iter().any(|a| a.body_source() == s))
+        })
+        .cloned()
+        .collect();
     if let Some(n) = args.max_sequences {
         entries.truncate(n);
     }
-    anyhow::ensure!(!entries.is_empty(), "the dataset has no training sequences");
+    anyhow::ensure!(
+        !entries.is_empty(),
+        "the dataset has no training sequences{}",
+        if args.sources.is_empty() {
+            ""
+        } else {
+            " from those --sources"
+        }
+    );
     anyhow::ensure!(
         args.primary_widths.len() == 3,
         "--primary-widths takes three widths, e.g. 64,64,32"
@@ -370,6 +414,7 @@ fn write(
             "seconds": record.seconds,
             "loss_history": history,
             "sequences": args.max_sequences,
+            "sources": args.sources,
             // The record of the run this one resumed (with its own command and options);
             // `epochs_done`, `seconds` and `loss_history` above count both.
             "resumed_from": record.earlier.filter(|_| args.resume.is_some()),

@@ -1,10 +1,10 @@
 //! Evaluation: roll a model over whole sequences and measure it the way the paper's Table 1
 //! does, plus what games need (design notes, section 6).
 
-use crate::geometry;
-use crate::model::{ModelError, TrjModel};
+use crate::learn::train::Sample;
 use crate::motion::skeleton::{JOINT_COUNT, Joint};
-use crate::train::Sample;
+use crate::nn::model::{ModelError, TrjModel};
+use crate::spatial::geometry;
 use candle_core::Tensor;
 use glam::DVec3;
 
@@ -204,7 +204,7 @@ pub fn oracle(sample: &Sample) -> Result<OracleError, ModelError> {
     let frames = (0..t).map(|k| {
         let js = j[k * f * 9..(k + 1) * f * 9]
             .chunks_exact(9)
-            .map(crate::poisson::mat3_from_row_major)
+            .map(crate::spatial::poisson::mat3_from_row_major)
             .collect();
         let xs = gt[k * v * 3..(k + 1) * v * 3]
             .chunks_exact(3)
@@ -218,7 +218,7 @@ pub fn oracle(sample: &Sample) -> Result<OracleError, ModelError> {
 /// The oracle over frames given as `(ground-truth Jacobians, ground-truth positions)`, each
 /// frame solved with its centroid where the ground truth's is.
 pub fn oracle_frames(
-    solver: &crate::poisson::PoissonSolver,
+    solver: &crate::spatial::poisson::PoissonSolver,
     frames: impl Iterator<Item = (Vec<glam::DMat3>, Vec<DVec3>)>,
 ) -> OracleError {
     let mut out = OracleError {

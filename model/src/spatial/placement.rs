@@ -28,10 +28,10 @@
 //! Every step is linear in the solved positions and the Jacobians, so the placement has an
 //! exact transpose ([`Placement::adjoint`]) and training runs through it. With the ground
 //! truth's own Jacobians, pieces that touch are placed exactly wherever they move alike at the
-//! contact; [`crate::eval`]'s oracle measures what remains.
+//! contact; [`crate::learn::eval`]'s oracle measures what remains.
 
-use crate::geometry;
 use crate::mesh::Components;
+use crate::spatial::geometry;
 use glam::{DMat3, DVec3};
 use rstar::RTree;
 use rstar::primitives::GeomWithData;

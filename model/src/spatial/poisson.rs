@@ -14,9 +14,9 @@
 //! The whole map `J -> X` is linear, and [`PoissonSolver::adjoint`] is its exact transpose:
 //! the same factorisation applied to the incoming gradient (`L` is symmetric).
 
-use crate::geometry::{self, SparseMatrix};
 use crate::mesh::{Components, MeshError};
-use crate::placement::Placement;
+use crate::spatial::geometry::{self, SparseMatrix};
+use crate::spatial::placement::Placement;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::SupernodalThreshold;

@@ -8,9 +8,9 @@
 //! `M^{1/2} (L + s M)^{-1} M^{1/2}`, whose largest eigenvalues `1 / (lambda + s)` are the
 //! smallest of the pencil; small meshes are solved densely.
 
-use crate::geometry::{self, SparseMatrix};
 use crate::mesh::MeshError;
-use crate::poisson::SparseCholesky;
+use crate::spatial::geometry::{self, SparseMatrix};
+use crate::spatial::poisson::SparseCholesky;
 use faer::sparse::Triplet;
 use faer::{Mat, MatMut, MatRef};
 use glam::DVec3;

@@ -43,7 +43,7 @@ pub struct Dense {
 
 impl Dense {
     /// Weights with candle's default initialisation (re-seeded by
-    /// [`seed_variables`](crate::model::seed_variables) for training).
+    /// [`seed_variables`](crate::nn::model::seed_variables) for training).
     pub fn new(input: usize, output: usize, vb: VarBuilder) -> Result<Self> {
         let bound = 1.0 / (input as f64).sqrt();
         let weight = vb.get_with_hints(

@@ -5,7 +5,7 @@
 //! face, together with the precomputed Wave Kernel Signature. The shape code `beta` is
 //! predicted from the global feature, so any mesh gets one.
 
-use crate::layers::Dense;
+use crate::nn::layers::Dense;
 use candle_core::Module;
 use candle_core::{D, Result, Tensor};
 use candle_nn::VarBuilder;

@@ -9,8 +9,8 @@
 //! edge). Detail therefore rotates and stretches with the surface instead of sliding, and
 //! because the normal is interpolated the frames agree across proxy edges (no creases).
 
-use crate::geometry::{face_normals, vertex_normals};
 use crate::mesh::{MeshError, PrepareOptions, Surface, TriMesh};
+use crate::spatial::geometry::{face_normals, vertex_normals};
 use glam::{DMat3, DVec3};
 use rstar::{AABB, PointDistance, RTree, RTreeObject};
 

@@ -11,7 +11,7 @@
 //! only input that changes from step to step. Time runs as in the residual ODE: `dt = 1 / W`
 //! per frame, the state carried across window boundaries.
 
-use crate::layers::Dense;
+use crate::nn::layers::Dense;
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;

@@ -3,9 +3,9 @@
 //! state. Training and evaluation run the same [`TrjModel::forward_window`].
 
 use crate::mesh::Surface;
-use crate::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
 use crate::motion::{RestEstimate, RestPose, RootTransform};
-use crate::proxy::Proxy;
+use crate::nn::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
+use crate::runtime::proxy::Proxy;
 use candle_core::Tensor;
 use glam::DVec3;
 use std::sync::Arc;
@@ -62,7 +62,7 @@ impl Animator {
 
     /// Like [`new`](Self::new), but a surface with more than `face_budget` faces is animated
     /// through a decimated proxy of about that many faces, its motion carried back to every
-    /// vertex by a wrap deformer ([`crate::proxy`]). Positions still come back for the whole
+    /// vertex by a wrap deformer ([`crate::runtime::proxy`]). Positions still come back for the whole
     /// surface.
     pub fn with_face_budget(
         model: Arc<TrjModel>,

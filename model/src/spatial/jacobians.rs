@@ -6,7 +6,7 @@
 //! `R B_i`, again a rotation. The deformation gradient acting on rest vectors is
 //! `F_i = J_i B_i^T`.
 
-use crate::geometry::{self, corners};
+use crate::spatial::geometry::{self, corners};
 use glam::{DMat3, DVec3};
 
 /// What the Jacobians of one mesh need to know about its rest pose.

@@ -6,19 +6,19 @@
 //! call [`TrjModel::forward_window`] on each 32-frame window of motion features with the
 //! carried [`WindowState`].
 
-use crate::attention::{WindowEncoder, time_encoding};
-use crate::geometry;
-use crate::jacobians::JacobianOperator;
 use crate::mesh::{MeshError, Surface};
 use crate::motion::Frame;
 use crate::motion::features::{RotationEncoding, pose_features};
 use crate::motion::rest_pose::{RestPose, Turn};
-use crate::pointnet::{BetaPredictor, PointNet, face_features};
-use crate::poisson::{PoissonOp, PoissonSolver, mat3_to_row_major};
-use crate::primary::{PrimaryNet, PrimaryOutput};
-use crate::residual_ode::{ResidualOde, integrate};
-use crate::vertex_ode::VertexOde;
-use crate::wks::{self, WksOptions};
+use crate::nn::attention::{WindowEncoder, time_encoding};
+use crate::nn::pointnet::{BetaPredictor, PointNet, face_features};
+use crate::nn::primary::{PrimaryNet, PrimaryOutput};
+use crate::nn::residual_ode::{ResidualOde, integrate};
+use crate::nn::vertex_ode::VertexOde;
+use crate::spatial::geometry;
+use crate::spatial::jacobians::JacobianOperator;
+use crate::spatial::poisson::{PoissonOp, PoissonSolver, mat3_to_row_major};
+use crate::spatial::wks::{self, WksOptions};
 use candle_core::{D, DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
@@ -27,7 +27,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 /// Faces per chunk (at most) when inference runs a per-face stage chunk by chunk
-/// ([`over_face_chunks`]): a chunk's widest activation, `32 x 512 x 64` floats, is 4 MiB.
+/// (`over_face_chunks`): a chunk's widest activation, `32 x 512 x 64` floats, is 4 MiB.
 /// 512 to 1,024 measured alike on 4,800 and 10,000 faces (BENCHMARKS.md); the whole surface
 /// at once was 1.6x slower on two cores.
 pub const FACE_CHUNK: usize = 512;

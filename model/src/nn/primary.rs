@@ -14,7 +14,7 @@
 //! instead of having to multiply its pose inputs with its `J_0` inputs itself, which a
 //! narrow ReLU MLP learns slowly.
 
-use crate::layers::{Dense, outer_sum_mlp};
+use crate::nn::layers::{Dense, outer_sum_mlp};
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -74,7 +74,7 @@ impl PrimaryNet {
         let [h1, h2] = &self.hidden;
         let delta = outer_sum_mlp(face_part, &pose, &[h1, h2, &self.out])?;
         debug_assert_eq!(delta.dims(), &[t, f, 9]);
-        if crate::layers::fused_kernels() || !delta.track_op() {
+        if crate::nn::layers::fused_kernels() || !delta.track_op() {
             // `D J_0` and `+ J_0` in one pass.
             return finish_output(&delta, j0, self.output);
         }
@@ -132,7 +132,7 @@ impl candle_core::CustomOp2 for FinishOutput {
         s2: &candle_core::CpuStorage,
         l2: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        let data = |s, l| crate::layers::contiguous_f32("primary_output", s, l);
+        let data = |s, l| crate::nn::layers::contiguous_f32("primary_output", s, l);
         let (delta, j0) = (data(s1, l1)?, data(s2, l2)?);
         let (t, f, nine) = l1.shape().dims3()?;
         if nine != 9 || j0.len() != f * 9 {
@@ -143,7 +143,7 @@ impl candle_core::CustomOp2 for FinishOutput {
             );
         }
         let mode = self.0;
-        let out = crate::layers::par_fill(t * f * 9, f * 9, |frame, o| {
+        let out = crate::nn::layers::par_fill(t * f * 9, f * 9, |frame, o| {
             let r = &delta[frame * f * 9..(frame + 1) * f * 9];
             for ((o, d), j) in o
                 .chunks_exact_mut(9)
@@ -180,7 +180,7 @@ impl candle_core::CustomOp2 for FinishOutput {
                 let (t, f, _) = grad.dims3()?;
                 let (g, j) = (grad.contiguous()?.flatten_all()?, j0.flatten_all()?);
                 let (g, j) = (g.to_vec1::<f32>()?, j.to_vec1::<f32>()?);
-                let out = crate::layers::par_fill(t * f * 9, f * 9, |frame, o| {
+                let out = crate::nn::layers::par_fill(t * f * 9, f * 9, |frame, o| {
                     let g = &g[frame * f * 9..(frame + 1) * f * 9];
                     for ((o, g), j) in o
                         .chunks_exact_mut(9)
@@ -205,7 +205,7 @@ impl candle_core::CustomOp2 for FinishOutput {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::poisson::{mat3_from_row_major, mat3_to_row_major};
+    use crate::spatial::poisson::{mat3_from_row_major, mat3_to_row_major};
     use candle_core::Device;
     use glam::{DMat3, DVec3};
 

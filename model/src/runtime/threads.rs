@@ -1,5 +1,5 @@
 //! How the CPU's cores are shared: inference runs its per-face stages chunk by chunk on
-//! rayon's pool ([`crate::model::FACE_CHUNK`]), and the engine runs characters side by side
+//! rayon's pool ([`crate::nn::model::FACE_CHUNK`]), and the engine runs characters side by side
 //! on its workers. Candle's own defaults work against both; [`prefer_rayon_threads`] turns
 //! them off.
 

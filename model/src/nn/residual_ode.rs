@@ -15,7 +15,7 @@
 //! of `f_R` to the carried state, and a small bias of `f_R` grows without bound over the
 //! minutes a game plays a character.
 
-use crate::layers::{Dense, outer_sum_mlp};
+use crate::nn::layers::{Dense, outer_sum_mlp};
 use candle_core::Module;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -58,7 +58,7 @@ impl ResidualOde {
 
 /// Explicit Euler over a window of `dJ^R/dt = v - leak J^R`: states `(T, F, 9)` before each
 /// step and the carry into the next window `(F, 9)`. At inference one pass over the
-/// velocities ([`EulerSteps`]); while gradients are tracked, candle's cumulative sum (no
+/// velocities (`EulerSteps`); while gradients are tracked, candle's cumulative sum (no
 /// leak) or the steps as one matrix product over time.
 pub fn integrate(
     velocity: &Tensor,
@@ -129,7 +129,7 @@ impl candle_core::CustomOp2 for EulerSteps {
         s2: &candle_core::CpuStorage,
         l2: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        let slice = |s, l| crate::layers::contiguous_f32("euler_steps", s, l);
+        let slice = |s, l| crate::nn::layers::contiguous_f32("euler_steps", s, l);
         let (t, f, n) = l1.shape().dims3()?;
         if l2.shape().dims2()? != (f, n) {
             candle_core::bail!(

@@ -15,7 +15,7 @@
 //! its own backward; debug builds train the plain form, whose candle operations are built
 //! optimised there.
 
-use crate::layers::Dense;
+use crate::nn::layers::Dense;
 use candle_core::Module;
 use candle_core::{D, Result, Tensor};
 use candle_nn::{LayerNorm, VarBuilder, layer_norm};
@@ -76,7 +76,7 @@ impl WindowEncoder {
     /// `jacobians (F, W, 9)` (any strides: a window stored time-major is read through a
     /// transposed view), `times (W, te)` -> encodings `(F, dim)`.
     pub fn forward(&self, jacobians: &Tensor, times: &Tensor) -> Result<Tensor> {
-        if (self.is_trained() || jacobians.track_op()) && !crate::layers::fused_kernels() {
+        if (self.is_trained() || jacobians.track_op()) && !crate::nn::layers::fused_kernels() {
             self.forward_plain(jacobians, times)
         } else {
             self.forward_folded(jacobians, &self.fold(times)?)
@@ -300,7 +300,7 @@ impl candle_core::CustomOp3 for AttendFolded {
         l3: &candle_core::Layout,
     ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         use rayon::prelude::*;
-        let slice = |s, l| crate::layers::contiguous_f32("attend_folded", s, l);
+        let slice = |s, l| crate::nn::layers::contiguous_f32("attend_folded", s, l);
         let (g, c) = (slice(s2, l2)?, slice(s3, l3)?);
         let candle_core::CpuStorage::F32(j) = s1 else {
             candle_core::bail!("attend_folded: Jacobians must be f32");

@@ -3,10 +3,10 @@
 //! carried (and detached) across windows, as the reference implementation does.
 
 use crate::mesh::{PrepareOptions, Surface, TriMesh};
-use crate::model::{
+use crate::nn::model::{
     CharacterGeometry, ModelConfig, ModelError, ModelKind, TrjModel, WindowState, seed_variables,
 };
-use crate::poisson::mat3_to_row_major;
+use crate::spatial::poisson::mat3_to_row_major;
 use crate::synth::Sequence;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
@@ -387,7 +387,7 @@ impl Trainer {
         let len = (end - start).min(self.model.config.window);
         let mut ch = self.model.character(&sample.geometry)?;
         if self.options.freeze_primary {
-            ch = crate::model::CharacterTensors {
+            ch = crate::nn::model::CharacterTensors {
                 features: ch.features.detach(),
                 beta: ch.beta.detach(),
                 first_layer: ch.first_layer.detach(),
@@ -399,7 +399,7 @@ impl Trainer {
                 .model
                 .primary_jacobians(&sample.geometry, &ch, &poses)?;
             let positions = self.model.poisson_positions(&sample.geometry, &j)?;
-            let out = crate::model::WindowOutput {
+            let out = crate::nn::model::WindowOutput {
                 primary: j.clone(),
                 residual: j.zeros_like()?,
                 jacobians: j,

@@ -1,0 +1,13 @@
+//! The networks (paper eq. 4-11), one file each, as candle modules: the dense [`layers`],
+//! the per-face features and shape code ([`pointnet`]), primary posing `f_P` ([`primary`],
+//! also the NJF baseline), the attention encoders ([`attention`]), the temporal residual
+//! ([`residual_ode`]), the VertexODE baseline ([`vertex_ode`]), and the whole TRJ model with
+//! the differentiable Poisson op and the weights file format ([`model`]).
+
+pub mod attention;
+pub mod layers;
+pub mod model;
+pub mod pointnet;
+pub mod primary;
+pub mod residual_ode;
+pub mod vertex_ode;
