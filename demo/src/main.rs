@@ -26,8 +26,6 @@ use clap::Parser;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> AppExit {
-    // SAFETY: first thing in main, before any other thread exists.
-    unsafe { bevy_trj::prefer_parallel_characters() };
     let cli = cli::Cli::parse();
     let assets = cli.assets_dir();
     let mut app = App::new();

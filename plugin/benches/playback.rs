@@ -206,8 +206,6 @@ fn real_time(characters: usize, workers: usize) -> (bool, String) {
 }
 
 fn main() {
-    // SAFETY: first thing in main, before any other thread exists.
-    unsafe { bevy_trj::prefer_parallel_characters() };
     let quick = std::env::args().any(|a| a == "--quick");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("machine: {cores} cores");

@@ -5,8 +5,6 @@ use bevy::prelude::*;
 use bevy_trj::prelude::*;
 
 fn main() {
-    // SAFETY: before any other thread starts (lets characters compute side by side).
-    unsafe { bevy_trj::prefer_parallel_characters() };
     App::new()
         .add_plugins(DefaultPlugins.set(AssetPlugin {
             file_path: "../assets".into(),

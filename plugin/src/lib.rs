@@ -82,24 +82,6 @@ pub use player::{MotionPlayer, RootMotion, stick_figure_pose, timeline_frame};
 pub use trj::motion::{RestEstimate, RestPose};
 pub use worker::FrameData;
 
-/// Lets the plugin's workers compute characters side by side: candle leaves the
-/// parallelism to rayon ([`trj::runtime::threads::prefer_rayon_threads`]: `CANDLE_NUM_THREADS=1`, and
-/// `RAYON_NUM_THREADS` set to the cores, unless already set). Without it, candle's one shared
-/// thread pool takes one operation at a time, so a worker waits while another's operation
-/// runs. Measured with 8 characters on 2 cores: 206 ms per window against 234 ms, and a third
-/// of the stalls while they start (BENCHMARKS.md).
-///
-/// Call it first thing in `main`, before candle or any thread has started.
-///
-/// # Safety
-///
-/// It sets environment variables, which is only sound while no other thread reads or
-/// writes the environment: true at the top of `main`.
-pub unsafe fn prefer_parallel_characters() {
-    // SAFETY: the caller's guarantee, passed on.
-    unsafe { trj::runtime::threads::prefer_rayon_threads() };
-}
-
 /// Everything a game needs, for `use bevy_trj::prelude::*`.
 pub mod prelude {
     pub use crate::{

@@ -16,6 +16,7 @@
 //! optimised there.
 
 use crate::nn::layers::Dense;
+use crate::nn::layers::MatMul;
 use candle_core::Module;
 use candle_core::{D, Result, Tensor};
 use candle_nn::{LayerNorm, VarBuilder, layer_norm};
@@ -122,14 +123,14 @@ impl WindowEncoder {
         let nj = input.dim(1)? - times.dim(1)?;
         let dh = dim / self.heads;
         let w_j = input.narrow(1, 0, nj)?;
-        let mut time_part = times.matmul(&input.narrow(1, nj, times.dim(1)?)?.t()?)?;
+        let mut time_part = times.mm(&input.narrow(1, nj, times.dim(1)?)?.t()?)?;
         if let Some(b) = self.input.bias() {
             time_part = time_part.broadcast_add(b)?;
         }
         // Affine maps from the Jacobians (`A`, `(9, dim)`) and per-time offsets (`c`, `(W, dim)`).
         let fold = |layer: &Dense| -> Result<(Tensor, Tensor)> {
-            let a = w_j.t()?.matmul(&layer.weight().t()?)?;
-            let mut c = time_part.matmul(&layer.weight().t()?)?;
+            let a = w_j.t()?.mm(&layer.weight().t()?)?;
+            let mut c = time_part.mm(&layer.weight().t()?)?;
             if let Some(b) = layer.bias() {
                 c = c.broadcast_add(b)?;
             }
@@ -167,13 +168,13 @@ impl WindowEncoder {
             .narrow(1, 0, 1)?
             .squeeze(1)?
             .contiguous()?
-            .matmul(&window.first_input)?
+            .mm(&window.first_input)?
             .broadcast_add(&window.first_offset)?;
         let q = self.q.forward(&first)?;
         // Per head: g = A_k q (F, H, 9) and the time part of the scores c_k . q (F, H, W),
         // each one product with a block-diagonal matrix of the heads' maps.
-        let g = q.matmul(&window.scores_by_jacobian)?;
-        let c = q.matmul(&window.scores_by_time)?;
+        let g = q.mm(&window.scores_by_jacobian)?;
+        let c = q.mm(&window.scores_by_time)?;
         let (g, c) = (
             g.reshape((f, self.heads, nj))?.contiguous()?,
             c.reshape((f, self.heads, w))?.contiguous()?,
@@ -189,7 +190,7 @@ impl WindowEncoder {
         // out[f] per head = a c_v + (sum_t a J) A_v: one product with the heads' [c_v; A_v].
         let out = attended
             .reshape((f, self.heads * (w + nj)))?
-            .matmul(&window.values)?;
+            .mm(&window.values)?;
         self.finish(&first, &out)
     }
 
@@ -444,9 +445,9 @@ fn attend_products(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<T
         x.reshape((f, n, heads, dh))?.transpose(1, 2)?.contiguous()
     };
     let (q, k, v) = (split(q, 1)?, split(k, w)?, split(v, w)?);
-    let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
+    let scores = (q.mm(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
     let attn = softmax_last(&scores)?;
-    attn.matmul(&v)?.transpose(1, 2)?.reshape((f, dim))
+    attn.mm(&v)?.transpose(1, 2)?.reshape((f, dim))
 }
 
 /// The same as [`attend_products`] with elementwise products and sums: at inference this

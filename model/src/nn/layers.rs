@@ -125,7 +125,7 @@ impl Dense {
         let mut dims = x.dims().to_vec();
         let input = *dims.last().unwrap_or(&0);
         let rows = x.elem_count() / input.max(1);
-        let y = finish(x.reshape((rows, input))?.matmul(&self.weight.t()?)?, rows)?;
+        let y = finish(x.reshape((rows, input))?.mm(&self.weight.t()?)?, rows)?;
         if let Some(last) = dims.last_mut() {
             *last = self.weight.dim(0)?;
         }
@@ -672,6 +672,149 @@ impl candle_core::CustomOp2 for OuterSumRelu {
     }
 }
 
+/// Matrix products for inference that need nothing of the process environment.
+///
+/// Candle's CPU matmul asks for the number of physical cores before every product unless
+/// `RAYON_NUM_THREADS` is set (on Linux, a read of `/proc/cpuinfo`): with 8 characters on 2
+/// cores that made a window 110 ms where it takes 82-91 with the variable set
+/// (BENCHMARKS.md), and a library cannot set a variable for a game without `unsafe`. So
+/// untracked products go straight to candle's own kernels (`gemm`) with the thread count of
+/// the rayon pool they run in; while gradients are tracked it is candle's matmul as it is,
+/// so training does not change.
+pub trait MatMul {
+    /// `self.matmul(rhs)`: batched `(..., m, k) x (..., k, n)`, the same batch dims on both.
+    fn mm(&self, rhs: &Tensor) -> Result<Tensor>;
+}
+
+impl MatMul for Tensor {
+    fn mm(&self, rhs: &Tensor) -> Result<Tensor> {
+        let plain = |t: &Tensor| t.device().is_cpu() && t.dtype() == candle_core::DType::F32;
+        if self.track_op() || rhs.track_op() || !plain(self) || !plain(rhs) {
+            return self.matmul(rhs);
+        }
+        let collapsed = |t: &Tensor| -> Result<Tensor> {
+            Ok(if batch_stride(t.layout()).is_some() {
+                t.clone()
+            } else {
+                t.contiguous()?
+            })
+        };
+        collapsed(self)?.apply_op2_no_bwd(&collapsed(rhs)?, &Product)
+    }
+}
+
+/// The one stride that steps from matrix to matrix over all the batch dims of a layout of
+/// rank 2 or more, if there is one (0 for no batch).
+fn batch_stride(layout: &candle_core::Layout) -> Option<usize> {
+    let (dims, strides) = (layout.dims(), layout.stride());
+    let r = dims.len();
+    if r < 2 {
+        return None;
+    }
+    let mut step: Option<(usize, usize)> = None; // (stride, count so far)
+    for i in (0..r - 2).rev() {
+        if dims[i] == 1 {
+            continue;
+        }
+        step = match step {
+            None => Some((strides[i], dims[i])),
+            Some((s, count)) if strides[i] == s * count => Some((s, count * dims[i])),
+            Some(_) => return None,
+        };
+    }
+    Some(step.map_or(0, |(s, _)| s))
+}
+
+/// The product of [`MatMul::mm`].
+struct Product;
+
+impl candle_core::CustomOp2 for Product {
+    fn name(&self) -> &'static str {
+        "matmul"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (candle_core::CpuStorage::F32(a), candle_core::CpuStorage::F32(b)) = (s1, s2) else {
+            candle_core::bail!("matmul: f32 tensors only");
+        };
+        let (da, db) = (l1.dims(), l2.dims());
+        let r = da.len();
+        if r < 2 || db.len() != r || da[..r - 2] != db[..r - 2] || da[r - 1] != db[r - 2] {
+            candle_core::bail!(
+                "matmul: shapes {:?} and {:?} do not multiply",
+                l1.shape(),
+                l2.shape()
+            );
+        }
+        let (m, k, n) = (da[r - 2], da[r - 1], db[r - 1]);
+        let batch: usize = da[..r - 2].iter().product();
+        let (Some(ba), Some(bb)) = (batch_stride(l1), batch_stride(l2)) else {
+            candle_core::bail!("matmul: batch dims that do not collapse to one stride");
+        };
+        let (sa, sb) = (l1.stride(), l2.stride());
+        // The last element each operand's matrices reach, checked against its storage.
+        let last = |offset: usize, bs: usize, rows: usize, cols: usize, s: &[usize]| {
+            offset + (batch - 1) * bs + (rows - 1) * s[r - 2] + (cols - 1) * s[r - 1]
+        };
+        let mut dims = da[..r - 1].to_vec();
+        dims.push(n);
+        let mut out = vec![0f32; batch * m * n];
+        if batch * m * n == 0 || k == 0 {
+            return Ok((candle_core::CpuStorage::F32(out), dims.into()));
+        }
+        if last(l1.start_offset(), ba, m, k, sa) >= a.len()
+            || last(l2.start_offset(), bb, k, n, sb) >= b.len()
+        {
+            candle_core::bail!("matmul: a layout past its storage");
+        }
+        let threads = rayon::current_num_threads();
+        let parallelism = if threads > 1 {
+            gemm::Parallelism::Rayon(threads)
+        } else {
+            gemm::Parallelism::None
+        };
+        for (i, dst) in out.chunks_exact_mut(m * n).enumerate() {
+            let (lhs, rhs) = (
+                &a[l1.start_offset() + i * ba..],
+                &b[l2.start_offset() + i * bb..],
+            );
+            // SAFETY: `dst` is `m x n` row-major; every element of `lhs` (`m x k` at strides
+            // `sa`) and `rhs` (`k x n` at `sb`) is within its storage (checked above); `dst`
+            // is a fresh buffer overlapping neither.
+            unsafe {
+                gemm::gemm(
+                    m,
+                    n,
+                    k,
+                    dst.as_mut_ptr(),
+                    1,
+                    n as isize,
+                    false,
+                    lhs.as_ptr(),
+                    sa[r - 1] as isize,
+                    sa[r - 2] as isize,
+                    rhs.as_ptr(),
+                    sb[r - 1] as isize,
+                    sb[r - 2] as isize,
+                    0.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    parallelism,
+                );
+            }
+        }
+        Ok((candle_core::CpuStorage::F32(out), dims.into()))
+    }
+}
+
 impl Module for Dense {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.over_rows(x, |y, rows| {
@@ -693,6 +836,63 @@ mod tests {
     use crate::max_abs_diff;
     use candle_core::{DType, Device};
     use std::collections::HashMap;
+
+    #[test]
+    fn the_product_equals_candles_matmul_on_every_layout() {
+        let d = Device::Cpu;
+        let r = |dims: &[usize]| Tensor::randn(0f32, 1.0, dims, &d).unwrap();
+        let a4 = r(&[2, 3, 5, 7]);
+        let cases: Vec<(Tensor, Tensor)> = vec![
+            (r(&[5, 7]), r(&[7, 4])),
+            // A transposed right side, as a dense layer's weight is used.
+            (r(&[5, 7]), r(&[4, 7]).t().unwrap()),
+            (r(&[3, 5, 7]), r(&[3, 7, 4])),
+            // Attention's scores: transposed last dims of a 4-D tensor.
+            (
+                a4.clone(),
+                a4.transpose(2, 3).unwrap().contiguous().unwrap(),
+            ),
+            (a4.clone(), r(&[2, 3, 5, 7]).transpose(2, 3).unwrap()),
+            // A batch dim cut out of a bigger one: strides that do not collapse.
+            (r(&[2, 6, 5, 7]).narrow(1, 1, 3).unwrap(), r(&[2, 3, 7, 4])),
+            (r(&[1, 5, 7]), r(&[1, 7, 1])),
+        ];
+        for (a, b) in &cases {
+            let ours = a.mm(b).unwrap();
+            let theirs = a.contiguous().unwrap().matmul(b).unwrap();
+            assert_eq!(ours.dims(), theirs.dims());
+            assert!(
+                max_abs_diff(&ours, &theirs) < 1e-5,
+                "{:?} x {:?}",
+                a.dims(),
+                b.dims()
+            );
+        }
+        assert!(
+            r(&[5, 7]).mm(&r(&[6, 4])).is_err(),
+            "shapes that do not multiply"
+        );
+        // Tracked: candle's own product, so gradients flow.
+        let v = candle_core::Var::from_tensor(&r(&[5, 7])).unwrap();
+        let b = r(&[7, 4]);
+        let grads = v
+            .as_tensor()
+            .mm(&b)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let g = grads.get(v.as_tensor()).unwrap();
+        let expected = b
+            .sum(1)
+            .unwrap()
+            .unsqueeze(0)
+            .unwrap()
+            .broadcast_as((5, 7))
+            .unwrap();
+        assert!(max_abs_diff(g, &expected.contiguous().unwrap()) < 1e-5);
+    }
 
     #[test]
     fn the_fused_kernels_equal_the_plain_operations() {

@@ -11,6 +11,7 @@ use crate::motion::Frame;
 use crate::motion::features::{RotationEncoding, pose_features};
 use crate::motion::rest_pose::{RestPose, Turn};
 use crate::nn::attention::{WindowEncoder, time_encoding};
+use crate::nn::layers::MatMul;
 use crate::nn::pointnet::{BetaPredictor, PointNet, face_features};
 use crate::nn::primary::{PrimaryNet, PrimaryOutput};
 use crate::nn::residual_ode::{ResidualOde, integrate};
@@ -197,11 +198,9 @@ pub(crate) fn outer_sum(face: &Tensor, time: &Tensor) -> candle_core::Result<Ten
         return face.unsqueeze(0)?.broadcast_add(&time.unsqueeze(1)?);
     }
     let ones_t = Tensor::ones((t, 1), face.dtype(), face.device())?;
-    let a = ones_t
-        .matmul(&face.reshape((1, f * w))?)?
-        .reshape((t, f, w))?;
+    let a = ones_t.mm(&face.reshape((1, f * w))?)?.reshape((t, f, w))?;
     let ones_f = Tensor::ones((t, f, 1), time.dtype(), time.device())?;
-    let b = ones_f.matmul(&time.reshape((t, 1, w))?)?;
+    let b = ones_f.mm(&time.reshape((t, 1, w))?)?;
     a + b
 }
 
@@ -628,7 +627,7 @@ impl TrjModel {
             .centroid_weights
             .unsqueeze(0)?
             .broadcast_as((t, 1, geometry.rest.dim(0)?))?
-            .matmul(&states)?;
+            .mm(&states)?;
         let positions = states.broadcast_sub(&centroids)?;
         let frames = positions.detach().to_vec3::<f32>()?;
         let mut jacobians = Vec::with_capacity(t * geometry.face_count() * 9);

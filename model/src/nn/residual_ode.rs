@@ -15,6 +15,7 @@
 //! of `f_R` to the carried state, and a small bias of `f_R` grows without bound over the
 //! minutes a game plays a character.
 
+use crate::nn::layers::MatMul;
 use crate::nn::layers::{Dense, outer_sum_mlp};
 use candle_core::Module;
 use candle_core::{Result, Tensor};
@@ -95,7 +96,7 @@ pub fn integrate(
         let steps = Tensor::from_vec(steps, (t + 1, t), device)?;
         let powers = Tensor::from_vec(powers, (t + 1, 1), device)?;
         let all = steps
-            .matmul(&velocity.reshape((t, f * n))?)?
+            .mm(&velocity.reshape((t, f * n))?)?
             .broadcast_add(&powers.broadcast_mul(&carry.reshape((1, f * n))?)?)?
             .reshape((t + 1, f, n))?;
         return Ok((all.narrow(0, 0, t)?, all.get(t)?));

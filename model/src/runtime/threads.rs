@@ -1,7 +1,10 @@
-//! How the CPU's cores are shared: inference runs its per-face stages chunk by chunk on
-//! rayon's pool ([`crate::nn::model::FACE_CHUNK`]), and the engine runs characters side by side
-//! on its workers. Candle's own defaults work against both; [`prefer_rayon_threads`] turns
-//! them off.
+//! How the CPU's cores are shared. Inference runs its per-face stages chunk by chunk on
+//! rayon's pool ([`crate::nn::model::FACE_CHUNK`]), its matrix products at that pool's
+//! thread count ([`crate::nn::layers::MatMul`]), and the engine runs characters side by
+//! side on its workers: an engine needs to set nothing. Training still goes through candle's
+//! own matmul, which asks the OS for the number of physical cores before every product unless
+//! `RAYON_NUM_THREADS` is set; the `trj` tool and the benches call [`prefer_rayon_threads`]
+//! at the top of their `main` for that.
 
 /// Makes candle leave the parallelism to rayon, unless the variables are already set:
 ///
