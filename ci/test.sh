@@ -13,3 +13,5 @@ cargo test --workspace --locked
 export RUSTDOCFLAGS="-D warnings"
 cargo doc --no-deps --locked -p bevy_trj
 cargo doc --no-deps --locked -p trj
+# The library crates package for crates.io (what they include is theirs: weights, font).
+cargo package --no-verify --locked -p trj -p bevy_trj
