@@ -414,7 +414,7 @@ fn malformed_meshes_give_their_errors() {
         }),
         ("truncated_json.gltf", |e| matches!(e, MeshError::Gltf(_))),
         ("bad_header.glb", |e| matches!(e, MeshError::Gltf(_))),
-        ("not_a_mesh.gltf", |e| matches!(e, MeshError::Gltf(_))),
+        ("not_a_mesh.gltf", |e| matches!(e, MeshError::NotGltf { .. })),
         ("accessor_overrun.gltf", |e| {
             matches!(e, MeshError::Truncated { .. })
         }),
@@ -574,5 +574,86 @@ fn the_eigensolver_returns_for_the_models_eigenpair_count() {
             "{:?}",
             &pairs.values[..3]
         );
+    }
+}
+
+/// A glTF document of one tetrahedron, its buffer given by `uri` (none for a GLB's own),
+/// whose default scene is the second: the first lists no `nodes`, as the spec allows.
+fn tetrahedron_gltf(uri: Option<&str>) -> (String, Vec<u8>) {
+    let positions: [[f32; 3]; 4] = [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.7, 0.0],
+        [0.0, 0.0, 0.5],
+    ];
+    let indices: [u16; 12] = [0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3];
+    let mut bin: Vec<u8> = positions.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+    bin.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
+    let uri = uri.map(|u| format!(r#""uri": "{u}", "#)).unwrap_or_default();
+    let json = format!(
+        r#"{{"asset": {{"version": "2.0"}}, "scene": 1, "scenes": [{{"name": "empty"}}, {{"nodes": [0]}}],
+  "nodes": [{{"mesh": 0}}], "meshes": [{{"primitives": [{{"attributes": {{"POSITION": 0}}, "indices": 1}}]}}],
+  "buffers": [{{{uri}"byteLength": {len}}}],
+  "bufferViews": [{{"buffer": 0, "byteLength": 48}}, {{"buffer": 0, "byteOffset": 48, "byteLength": 24}}],
+  "accessors": [
+    {{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1.7, 0.5]}},
+    {{"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"}}]}}"#,
+        len = bin.len()
+    );
+    (json, bin)
+}
+
+#[test]
+fn a_scene_without_nodes_is_read_and_files_that_are_not_gltf_are_named() {
+    // Text glTF, the buffer in a file beside it.
+    let dir = std::env::temp_dir().join(format!("trj_empty_scene_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (json, bin) = tetrahedron_gltf(Some("tetrahedron.bin"));
+    std::fs::write(dir.join("tetrahedron.bin"), &bin).unwrap();
+    let text = mesh::load_gltf_bytes(json.as_bytes(), Some(&dir)).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(text.mesh.triangles.len(), 4, "the default scene's tetrahedron");
+    // Binary glTF: header, JSON chunk padded with spaces, BIN chunk.
+    let (json, bin) = tetrahedron_gltf(None);
+    let mut json = json.into_bytes();
+    json.resize(json.len().next_multiple_of(4), b' ');
+    let mut glb = b"glTF".to_vec();
+    glb.extend(2u32.to_le_bytes());
+    glb.extend(((12 + 8 + json.len() + 8 + bin.len()) as u32).to_le_bytes());
+    glb.extend((json.len() as u32).to_le_bytes());
+    glb.extend(b"JSON");
+    glb.extend(&json);
+    glb.extend((bin.len() as u32).to_le_bytes());
+    glb.extend(b"BIN\0");
+    glb.extend(&bin);
+    let binary = mesh::load_gltf_bytes(&glb, None).unwrap();
+    assert_eq!(binary.mesh.positions, text.mesh.positions);
+    assert_eq!(binary.mesh.triangles, text.mesh.triangles);
+
+    // A web page saved under a glTF name is said to be no glTF at all.
+    let page = b"<!DOCTYPE html>\n<html><head><title>Download</title>";
+    match mesh::load_gltf_bytes(page, None) {
+        Err(e @ MeshError::NotGltf { .. }) => {
+            assert!(e.to_string().contains("<!DOCTYPE html>"), "{e}")
+        }
+        other => panic!("a web page gave {other:?}"),
+    }
+    // Broken JSON is still malformed glTF, not "not glTF".
+    assert!(matches!(
+        mesh::load_gltf_bytes(br#"{"asset": {"version": "2.0"}, "scenes": [{}"#, None),
+        Err(MeshError::Gltf(_))
+    ));
+}
+
+#[test]
+fn a_flat_card_is_refused_as_flat() {
+    // The tetrahedron's front face alone, every z zero: a card, not a character.
+    let card = TriMesh {
+        positions: vec![DVec3::ZERO, DVec3::X, DVec3::new(0.0, 1.7, 0.0)],
+        triangles: vec![[0, 1, 2]],
+    };
+    match Surface::prepare(&card, &PrepareOptions::default()) {
+        Err(e @ MeshError::Flat { .. }) => assert!(e.to_string().contains("flat"), "{e}"),
+        other => panic!("a card gave {:?}", other.map(|s| s.faces.len())),
     }
 }

@@ -29,6 +29,22 @@ pub enum MeshError {
     /// The glTF parser rejected the file.
     #[error("malformed glTF: {0}")]
     Gltf(String),
+    /// The file has a glTF name but is neither binary glTF nor glTF's JSON.
+    #[error("not a glTF file (it starts with {start:?}; glTF is JSON or binary starting \"glTF\")")]
+    NotGltf {
+        /// The file's first characters, as text.
+        start: String,
+    },
+    /// The mesh has no depth (or no width): a card or a line, not a character.
+    #[error(
+        "the mesh is flat (its thinnest side is {ratio:.1e} of its largest): a card or a line, not a character with depth"
+    )]
+    Flat {
+        /// Extent of the bounding box in the canonical frame.
+        extent: [f64; 3],
+        /// The thinnest side over the largest.
+        ratio: f64,
+    },
     /// A buffer, view or accessor claims more data than the file holds.
     #[error("glTF {what} claims {claimed} bytes but only {available} are present")]
     Truncated {

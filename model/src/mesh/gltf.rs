@@ -136,8 +136,7 @@ pub(crate) fn parse(
     bytes: &[u8],
     base: Option<&Path>,
 ) -> Result<(gltf::Document, Vec<gltf::buffer::Data>), MeshError> {
-    let gltf::Gltf { document, blob } =
-        gltf::Gltf::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
+    let gltf::Gltf { document, blob } = open(bytes)?;
     check_sizes(&document, blob.as_ref().map(|b| b.len()))?;
     let buffers = gltf::import_buffers(&document, base, blob).map_err(|e| match e {
         gltf::Error::BufferLength {
@@ -153,6 +152,57 @@ pub(crate) fn parse(
     })?;
     check_views(&document, &buffers)?;
     Ok((document, buffers))
+}
+
+/// The glTF parser's reading of `bytes`, with what it gets wrong put right: a file that is
+/// not glTF at all (a web page saved under a `.glb` name) is said to be so, not reported as
+/// a JSON syntax error, and a scene without `nodes` (an empty scene, which the glTF spec
+/// allows and the parser does not) is read as empty.
+fn open(bytes: &[u8]) -> Result<gltf::Gltf, MeshError> {
+    let error = match gltf::Gltf::from_slice(bytes) {
+        Ok(gltf) => return Ok(gltf),
+        Err(e) => e,
+    };
+    let text = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes);
+    let is_glb = bytes.starts_with(b"glTF");
+    if !is_glb && text.trim_ascii_start().first() != Some(&b'{') {
+        let start: String = String::from_utf8_lossy(&bytes[..bytes.len().min(40)])
+            .chars()
+            .map(|c| if c.is_control() { ' ' } else { c })
+            .collect();
+        return Err(MeshError::NotGltf {
+            start: start.trim().to_owned(),
+        });
+    }
+    let (json, blob) = if is_glb {
+        let glb = gltf::binary::Glb::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
+        (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
+    } else {
+        (text.to_vec(), None)
+    };
+    let Ok(mut value) = serde_json::from_slice::<serde_json::Value>(&json) else {
+        return Err(MeshError::Gltf(error.to_string()));
+    };
+    let mut mended = false;
+    for scene in value
+        .get_mut("scenes")
+        .and_then(|s| s.as_array_mut())
+        .into_iter()
+        .flatten()
+        .filter_map(|s| s.as_object_mut())
+    {
+        if !scene.contains_key("nodes") {
+            scene.insert("nodes".into(), serde_json::Value::Array(Vec::new()));
+            mended = true;
+        }
+    }
+    if !mended {
+        return Err(MeshError::Gltf(error.to_string()));
+    }
+    let root: gltf::json::Root =
+        serde_json::from_value(value).map_err(|e| MeshError::Gltf(e.to_string()))?;
+    let document = gltf::Document::from_json(root).map_err(|e| MeshError::Gltf(e.to_string()))?;
+    Ok(gltf::Gltf { document, blob })
 }
 
 /// Imports a glTF/GLB from memory, keeping the document, the buffers and the binding.

@@ -89,6 +89,10 @@ impl AxisConvention {
     }
 }
 
+/// A mesh thinner than this share of its size in some direction is flat (0.17 mm on a 1.7 m
+/// character).
+pub const FLAT_RATIO: f64 = 1e-4;
+
 /// The similarity `p -> scale * rotation * p + translation` into the canonical frame, kept
 /// so that results can be taken back to the avatar's own space.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,6 +135,14 @@ impl Normalization {
         if !(extent.y.is_finite() && extent.y > 0.0 && extent.y >= 1e-9 * extent.max_element()) {
             return Err(MeshError::DegenerateExtent {
                 extent: extent.to_array(),
+            });
+        }
+        // A card (every z the same) or a line: nothing for the networks to read as a body.
+        let ratio = extent.min_element() / extent.max_element();
+        if ratio < FLAT_RATIO {
+            return Err(MeshError::Flat {
+                extent: extent.to_array(),
+                ratio,
             });
         }
         let scale = height / extent.y;
@@ -200,6 +212,18 @@ mod tests {
             Normalization::fit(&flat, AxisConvention::default(), 1.7),
             Err(MeshError::DegenerateExtent { .. })
         ));
+        // A card facing forward, every z the same, and one as thin as paper: both flat.
+        let card = [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::new(1.0, 1.7, 0.0)];
+        let paper = [DVec3::ZERO, DVec3::X, DVec3::new(0.0, 1.7, 5e-5)];
+        for flat in [&card[..], &paper[..]] {
+            assert!(matches!(
+                Normalization::fit(flat, AxisConvention::default(), 1.7),
+                Err(MeshError::Flat { .. })
+            ));
+        }
+        // A millimetre of depth on a 1.7 m figure is thin, not flat.
+        let thin = [DVec3::ZERO, DVec3::X, DVec3::new(0.0, 1.7, 1e-3)];
+        assert!(Normalization::fit(&thin, AxisConvention::default(), 1.7).is_ok());
         assert!("up".parse::<Axis>().is_err());
         assert_eq!("-Z".parse::<Axis>(), Ok(Axis::NegZ));
     }
