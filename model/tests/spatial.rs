@@ -414,7 +414,9 @@ fn malformed_meshes_give_their_errors() {
         }),
         ("truncated_json.gltf", |e| matches!(e, MeshError::Gltf(_))),
         ("bad_header.glb", |e| matches!(e, MeshError::Gltf(_))),
-        ("not_a_mesh.gltf", |e| matches!(e, MeshError::NotGltf { .. })),
+        ("not_a_mesh.gltf", |e| {
+            matches!(e, MeshError::NotGltf { .. })
+        }),
         ("accessor_overrun.gltf", |e| {
             matches!(e, MeshError::Truncated { .. })
         }),
@@ -587,9 +589,15 @@ fn tetrahedron_gltf(uri: Option<&str>) -> (String, Vec<u8>) {
         [0.0, 0.0, 0.5],
     ];
     let indices: [u16; 12] = [0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3];
-    let mut bin: Vec<u8> = positions.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+    let mut bin: Vec<u8> = positions
+        .iter()
+        .flatten()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
     bin.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
-    let uri = uri.map(|u| format!(r#""uri": "{u}", "#)).unwrap_or_default();
+    let uri = uri
+        .map(|u| format!(r#""uri": "{u}", "#))
+        .unwrap_or_default();
     let json = format!(
         r#"{{"asset": {{"version": "2.0"}}, "scene": 1, "scenes": [{{"name": "empty"}}, {{"nodes": [0]}}],
   "nodes": [{{"mesh": 0}}], "meshes": [{{"primitives": [{{"attributes": {{"POSITION": 0}}, "indices": 1}}]}}],
@@ -612,7 +620,11 @@ fn a_scene_without_nodes_is_read_and_files_that_are_not_gltf_are_named() {
     std::fs::write(dir.join("tetrahedron.bin"), &bin).unwrap();
     let text = mesh::load_gltf_bytes(json.as_bytes(), Some(&dir)).unwrap();
     std::fs::remove_dir_all(&dir).ok();
-    assert_eq!(text.mesh.triangles.len(), 4, "the default scene's tetrahedron");
+    assert_eq!(
+        text.mesh.triangles.len(),
+        4,
+        "the default scene's tetrahedron"
+    );
     // Binary glTF: header, JSON chunk padded with spaces, BIN chunk.
     let (json, bin) = tetrahedron_gltf(None);
     let mut json = json.into_bytes();

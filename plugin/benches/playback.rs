@@ -2,7 +2,9 @@
 //! 1. main-thread time per character per tick (the plugin's systems: copy, interpolate,
 //!    upload) for 5k-vertex characters, against the 0.1 ms target;
 //! 2. how many 5k-face characters play in real time at 30 motion fps on this machine,
-//!    against the target of 8.
+//!    against the target of 8;
+//! 3. (first) the time to get 8 instances of one mesh ready against one, which share one
+//!    preparation.
 //!
 //! `cargo bench -p bevy_trj --bench playback` (add `-- --quick` for fewer characters).
 
@@ -205,10 +207,34 @@ fn real_time(characters: usize, workers: usize) -> (bool, String) {
     )
 }
 
+/// Seconds from spawning `characters` instances of one 4,800-face mesh (each its own Bevy
+/// mesh asset, equal by content) until all are ready, and the preparations made.
+fn prepare_instances(characters: usize, workers: usize) -> (f64, u64) {
+    let mesh = shapes::cube_sphere(20, 0.5);
+    let mut app = app(workers, true);
+    let start = Instant::now();
+    spawn(&mut app, &mesh, characters, true);
+    assert!(
+        tick_until(&mut app, Duration::from_secs(600), |app| {
+            all(app, characters, |s| s.status == AnimatorStatus::Ready)
+        }),
+        "the characters did not get ready"
+    );
+    let made = app.world().resource::<TemporalJacobianStats>().preparations;
+    (start.elapsed().as_secs_f64(), made)
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("machine: {cores} cores");
+    let (one, _) = prepare_instances(1, cores);
+    let (eight, made) = prepare_instances(8, cores);
+    println!(
+        "preparation: 1 character of 4800 faces ready in {one:.2} s, 8 instances of its mesh in \
+         {eight:.2} s ({made} preparation made): {:.2}x one (target at most 1.2x)",
+        eight / one
+    );
     main_thread_cost(if quick { 2 } else { 8 });
     let mut best = 0;
     for n in [1, 2, 4, 8] {

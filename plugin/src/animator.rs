@@ -160,6 +160,10 @@ pub struct TemporalJacobianStats {
     pub stalls: u64,
     /// Main-thread time of the plugin's systems in the last tick.
     pub main_thread: Duration,
+    /// Surfaces prepared since the app started. Characters of the same mesh (equal by
+    /// content, with the same weights and settings) share one preparation while any of them
+    /// lives, and count once.
+    pub preparations: u64,
 }
 
 /// The worker pool, as a resource.
@@ -798,8 +802,10 @@ pub(crate) fn restore_removed(
 /// Refreshes [`TemporalJacobianStats`].
 pub(crate) fn publish_stats(
     mut stats: ResMut<TemporalJacobianStats>,
+    workers: Res<Workers>,
     characters: Query<(Entity, &Runtime, &AnimatorStatus)>,
 ) {
+    stats.preparations = workers.0.preparations.made();
     stats.characters.clear();
     let mut stalls = 0;
     for (entity, runtime, status) in &characters {

@@ -220,3 +220,147 @@ impl Plugin for TemporalJacobianPlugin {
             .expect("UUID asset ids always insert");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::prelude::*;
+    use super::{animator::Workers, mesh_from_trimesh, worker::Job};
+    use bevy::mesh::{MeshPlugin, VertexAttributeValues};
+    use bevy::prelude::*;
+    use bevy::time::TimeUpdateStrategy;
+    use glam::DVec3;
+    use std::time::Duration;
+
+    fn positions(app: &App, entity: Entity) -> Vec<[f32; 3]> {
+        let handle = app.world().get::<Mesh3d>(entity).unwrap().0.clone();
+        let mesh = app.world().resource::<Assets<Mesh>>().get(&handle).unwrap();
+        match mesh.attribute(Mesh::ATTRIBUTE_POSITION).unwrap() {
+            VertexAttributeValues::Float32x3(v) => v.clone(),
+            _ => unreachable!(),
+        }
+    }
+
+    fn stats(app: &App, entity: Entity) -> super::CharacterStats {
+        app.world().resource::<TemporalJacobianStats>().characters[&entity].clone()
+    }
+
+    /// Ticks until `done`, letting the worker run between ticks; `None` if it never is (a
+    /// guard against hanging, not a measure of speed).
+    fn tick_until(app: &mut App, mut done: impl FnMut(&App) -> bool) -> Option<()> {
+        for _ in 0..60_000 {
+            if done(app) {
+                return Some(());
+            }
+            app.update();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    }
+
+    /// The main thread never waits for a worker, shown without a clock: the only worker is
+    /// held on a gate the test keeps shut while the app ticks through ten seconds of motion.
+    /// A tick that waited for it would never return (the watchdog that opens the gate after
+    /// two minutes would be caught having done so). The character plays what was computed,
+    /// then holds its last pose (counted as stalls), and moves again once the gate opens.
+    #[test]
+    fn a_held_worker_never_holds_up_the_main_thread() {
+        let mut app = App::new();
+        app.add_plugins((
+            MinimalPlugins,
+            AssetPlugin::default(),
+            TransformPlugin,
+            MeshPlugin,
+            TemporalJacobianPlugin {
+                worker_threads: 1,
+                frames_ahead: 64,
+                ..default()
+            },
+        ))
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(
+            1.0 / 30.0,
+        )));
+        let bvh = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../assets/motions/walk/cmu_02_01_walk.bvh"
+        );
+        let clip = MotionClip::from_bvh(&std::fs::read_to_string(bvh).unwrap(), "walk").unwrap();
+        let clip = app
+            .world_mut()
+            .resource_mut::<Assets<MotionClip>>()
+            .add(clip);
+        let player = app.world_mut().spawn(MotionPlayer::new(clip)).id();
+        let mut body = trj::mesh::shapes::icosphere(2, 1.0);
+        for p in &mut body.positions {
+            *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
+        }
+        let mesh = app
+            .world_mut()
+            .resource_mut::<Assets<Mesh>>()
+            .add(mesh_from_trimesh(&body));
+        let character = app
+            .world_mut()
+            .spawn((Mesh3d(mesh), TemporalJacobianAnimator::new(player)))
+            .id();
+        tick_until(&mut app, |app| {
+            app.world().get::<AnimatorStatus>(character) == Some(&AnimatorStatus::Ready)
+                && stats(app, character).frames_buffered >= 64
+        })
+        .expect("the character is ready with its frames ahead");
+
+        // The gate, and a watchdog that opens it if the test is stuck.
+        let (open, gate) = crossbeam_channel::bounded::<()>(1);
+        app.world().resource::<Workers>().0.submit(Job::Hold(gate));
+        let (done, finished) = crossbeam_channel::bounded::<()>(1);
+        let watchdog = {
+            let open = open.clone();
+            std::thread::spawn(move || {
+                let stuck = finished.recv_timeout(Duration::from_secs(120)).is_err();
+                if stuck {
+                    let _ = open.send(());
+                }
+                stuck
+            })
+        };
+        let stalls_before = stats(&app, character).stalls;
+        let computed = stats(&app, character).windows_computed;
+        // At most the 64 frames ahead and one window in flight when the hold began are left
+        // to play: after 300 ticks the character has held still for the last 100 at least.
+        let mut previous = positions(&app, character);
+        let mut last_move = 0;
+        for tick in 1..=300 {
+            app.update();
+            let now = positions(&app, character);
+            if now != previous {
+                last_move = tick;
+            }
+            previous = now;
+        }
+        done.send(()).unwrap();
+        assert!(
+            !watchdog.join().unwrap(),
+            "a tick waited for the held worker"
+        );
+        let s = stats(&app, character);
+        assert!(
+            last_move > 0,
+            "the computed frames play while the worker is held"
+        );
+        assert!(
+            last_move <= 200,
+            "the character moved at tick {last_move} of 300"
+        );
+        assert!(
+            s.stalls > stalls_before,
+            "running out of frames is a stall: {s:?}"
+        );
+
+        // Open the gate: windows come again, and the character moves on.
+        open.send(()).unwrap();
+        let held = positions(&app, character);
+        tick_until(&mut app, |app| {
+            stats(app, character).windows_computed > computed + 1
+                && positions(app, character) != held
+        })
+        .expect("the character moves again once the worker is free");
+    }
+}

@@ -9,7 +9,8 @@ use crossbeam_channel::{Receiver, Sender, unbounded};
 use glam::{DAffine3, DMat3, DVec3};
 use std::ops::Range;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 use std::time::{Duration, Instant};
 use trj::mesh::{PrepareOptions, Surface, TriMesh};
 use trj::motion::{RestEstimate, RestPose, RootTransform};
@@ -35,9 +36,70 @@ pub(crate) struct TargetSpace {
     pub root_to_local: DAffine3,
 }
 
+/// One preparation (weld, operators, factorisation, features, the networks' per-character
+/// tensors), shared by every character of the same mesh, weights and settings.
+type Prepared = OnceLock<Result<Animator, String>>;
+
+/// What makes two characters' preparations the same.
+struct PreparationKey {
+    /// The weights, by address: a live preparation holds them, so the address is theirs
+    /// while the entry can be found.
+    model: usize,
+    mesh: TriMesh,
+    options: PrepareOptions,
+    face_budget: usize,
+    rest_pose: Option<RestPose>,
+}
+
+impl PreparationKey {
+    fn same(&self, other: &Self) -> bool {
+        self.model == other.model
+            && self.face_budget == other.face_budget
+            && self.options == other.options
+            && self.rest_pose == other.rest_pose
+            && self.mesh == other.mesh
+    }
+}
+
+/// The preparations of the characters alive, found by their key: a character whose mesh is
+/// already prepared (or being prepared on another worker, which it then waits for) takes an
+/// instance of it. Entries go when the last character holding them does.
+#[derive(Default)]
+pub(crate) struct Preparations {
+    entries: Mutex<Vec<(PreparationKey, Weak<Prepared>)>>,
+    made: AtomicU64,
+}
+
+impl Preparations {
+    /// The preparation for `key`, new if none of the characters alive has it.
+    fn find(&self, key: PreparationKey) -> Arc<Prepared> {
+        let mut entries = self.entries.lock().unwrap_or_else(|e| e.into_inner());
+        entries.retain(|(_, cell)| cell.strong_count() > 0);
+        if let Some(cell) = entries
+            .iter()
+            .find(|(k, _)| k.same(&key))
+            .and_then(|(_, cell)| cell.upgrade())
+        {
+            return cell;
+        }
+        let cell = Arc::new(Prepared::new());
+        entries.push((key, Arc::downgrade(&cell)));
+        cell
+    }
+
+    /// Surfaces actually prepared since the app started (characters that shared one count
+    /// once).
+    pub fn made(&self) -> u64 {
+        self.made.load(Ordering::Relaxed)
+    }
+}
+
 /// A prepared character: the model's animator and how to lay its output out.
 pub(crate) struct Character {
     animator: Animator,
+    /// The preparation its animator is an instance of, held so that later characters of the
+    /// same mesh find it.
+    _prepared: Arc<Prepared>,
     targets: Vec<TargetSpace>,
     normal_maps: Vec<DMat3>,
     rest_pose_given: bool,
@@ -45,28 +107,44 @@ pub(crate) struct Character {
 
 impl Character {
     fn prepare(
+        preparations: &Preparations,
         model: Arc<TrjModel>,
-        mesh: &TriMesh,
-        options: &PrepareOptions,
-        face_budget: usize,
+        key: PreparationKey,
         targets: Vec<TargetSpace>,
-        rest_pose: Option<RestPose>,
     ) -> Result<Self, String> {
-        let surface = Surface::prepare(mesh, options).map_err(|e| e.to_string())?;
-        let mut animator =
-            Animator::with_face_budget(model, surface, face_budget).map_err(|e| e.to_string())?;
-        if let Some(pose) = rest_pose {
-            animator.set_rest_pose(pose).map_err(|e| e.to_string())?;
-        }
+        let rest_pose_given = key.rest_pose.is_some();
+        let (mesh, options, face_budget, rest_pose) = (
+            key.mesh.clone(),
+            key.options,
+            key.face_budget,
+            key.rest_pose,
+        );
+        let prepared = preparations.find(key);
+        let animator = prepared
+            .get_or_init(|| {
+                preparations.made.fetch_add(1, Ordering::Relaxed);
+                let surface = Surface::prepare(&mesh, &options).map_err(|e| e.to_string())?;
+                let mut animator = Animator::with_face_budget(model, surface, face_budget)
+                    .map_err(|e| e.to_string())?;
+                if let Some(pose) = rest_pose {
+                    animator.set_rest_pose(pose).map_err(|e| e.to_string())?;
+                }
+                Ok(animator)
+            })
+            .as_ref()
+            .map_err(Clone::clone)?
+            .instance()
+            .map_err(|e| e.to_string())?;
         let normal_maps = targets
             .iter()
             .map(|t| t.root_to_local.matrix3.inverse().transpose())
             .collect();
         Ok(Self {
             animator,
+            _prepared: prepared,
             targets,
             normal_maps,
-            rest_pose_given: rest_pose.is_some(),
+            rest_pose_given,
         })
     }
 
@@ -182,6 +260,10 @@ pub(crate) enum Job {
         character: Box<Character>,
         request: WindowRequest,
     },
+    /// Holds the worker that takes it until the gate opens (or its sender is dropped): a
+    /// test's stand-in for inference slower than any clock.
+    #[cfg(test)]
+    Hold(crossbeam_channel::Receiver<()>),
 }
 
 pub(crate) enum Outcome {
@@ -212,7 +294,7 @@ fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
     format!("inference panicked: {text}")
 }
 
-fn run(job: Job) -> Outcome {
+fn run(job: Job, preparations: &Preparations) -> Outcome {
     let start = Instant::now();
     match job {
         Job::Prepare {
@@ -225,8 +307,15 @@ fn run(job: Job) -> Outcome {
             targets,
             rest_pose,
         } => {
+            let key = PreparationKey {
+                model: Arc::as_ptr(&model) as usize,
+                mesh,
+                options,
+                face_budget,
+                rest_pose,
+            };
             let result = catch_unwind(AssertUnwindSafe(|| {
-                Character::prepare(model, &mesh, &options, face_budget, targets, rest_pose)
+                Character::prepare(preparations, model, key, targets)
             }))
             .unwrap_or_else(|p| Err(panic_message(p)))
             .map(Box::new);
@@ -258,6 +347,8 @@ fn run(job: Job) -> Outcome {
                 elapsed: start.elapsed(),
             }
         }
+        #[cfg(test)]
+        Job::Hold(_) => unreachable!("the worker loop takes holds itself"),
     }
 }
 
@@ -266,26 +357,42 @@ fn run(job: Job) -> Outcome {
 pub(crate) struct WorkerPool {
     jobs: Sender<Job>,
     pub results: Receiver<Outcome>,
+    /// The preparations the workers share.
+    pub preparations: Arc<Preparations>,
 }
 
 impl WorkerPool {
     pub fn new(threads: usize) -> std::io::Result<Self> {
         let (jobs, inbox) = unbounded::<Job>();
         let (outbox, results) = unbounded::<Outcome>();
+        let preparations = Arc::new(Preparations::default());
         for i in 0..threads.max(1) {
             let inbox = inbox.clone();
             let outbox = outbox.clone();
+            let preparations = preparations.clone();
             std::thread::Builder::new()
                 .name(format!("trj-worker-{i}"))
                 .spawn(move || {
                     for job in inbox.iter() {
-                        if outbox.send(run(job)).is_err() {
+                        #[cfg(test)]
+                        let job = match job {
+                            Job::Hold(gate) => {
+                                let _ = gate.recv();
+                                continue;
+                            }
+                            job => job,
+                        };
+                        if outbox.send(run(job, &preparations)).is_err() {
                             break;
                         }
                     }
                 })?;
         }
-        Ok(Self { jobs, results })
+        Ok(Self {
+            jobs,
+            results,
+            preparations,
+        })
     }
 
     /// Queues a job (never blocks: the channel is unbounded, and each character has at most

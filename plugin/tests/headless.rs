@@ -279,9 +279,12 @@ fn follows_direct_inference(face_budget: Option<usize>) {
 }
 
 #[test]
-fn slow_inference_holds_the_pose_and_never_blocks_the_main_thread() {
-    // One worker for two large characters: far slower than the timeline, which advances a
-    // thirtieth of a second per tick whatever the wall time.
+fn slow_inference_holds_the_pose_and_every_character_gets_ready() {
+    // One worker for four large characters: far slower than the timeline, which advances a
+    // thirtieth of a second per tick whatever the wall time, ticking as fast as it can
+    // (32 ticks take a fraction of one window's compute). (That the main thread never
+    // waits for a worker is shown without a clock by the plugin's own test
+    // `a_held_worker_never_holds_up_the_main_thread`.)
     let mut app = app(1, 64);
     let (player, _) = spawn_player(&mut app, clip("jumping_jacks"), false);
     let mesh = capsule(3);
@@ -289,20 +292,18 @@ fn slow_inference_holds_the_pose_and_never_blocks_the_main_thread() {
     let others: Vec<Entity> = (1..4)
         .map(|i| spawn_character(&mut app, &mesh, player, Vec3::X * i as f32))
         .collect();
-    let mut ticks = Vec::new();
+    let mut ticks = 0;
     let mut changes = 0;
     let mut holds = 0;
     let mut previous = positions(&app, a);
     let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(20) || stats(&app, a).windows_computed < 3 {
+    while ticks < 2_000 || stats(&app, a).windows_computed < 3 {
         assert!(
-            start.elapsed() < Duration::from_secs(180),
+            start.elapsed() < Duration::from_secs(300),
             "no windows computed"
         );
-        let t = Instant::now();
         app.update();
-        ticks.push(t.elapsed());
-        std::thread::sleep(Duration::from_millis(1));
+        ticks += 1;
         let now = positions(&app, a);
         if max_distance(&now, &previous) > 0.0 {
             changes += 1;
@@ -312,13 +313,7 @@ fn slow_inference_holds_the_pose_and_never_blocks_the_main_thread() {
         previous = now;
     }
     let s = stats(&app, a);
-    ticks.sort();
-    let p99 = ticks[ticks.len() * 99 / 100];
-    let worst = *ticks.last().unwrap();
-    eprintln!(
-        "{} ticks: 99th percentile {p99:?}, worst {worst:?}; {s:?}; changes {changes}, holds {holds}",
-        ticks.len()
-    );
+    eprintln!("{ticks} ticks; {s:?}; changes {changes}, holds {holds}");
     for &o in &others {
         assert_eq!(status(&app, o), AnimatorStatus::Ready);
     }
@@ -327,13 +322,6 @@ fn slow_inference_holds_the_pose_and_never_blocks_the_main_thread() {
         "inference this slow must stall: {s:?}"
     );
     assert!(changes > 0, "the character moves when windows arrive");
-    // A window takes the worker far longer than a tick takes the main thread: the main
-    // thread does not wait for it.
-    assert!(
-        p99 * 4 < s.mean_window_compute,
-        "99th-percentile tick {p99:?} against {:?} per window",
-        s.mean_window_compute
-    );
 }
 
 #[test]
@@ -556,8 +544,9 @@ fn sixty_four_characters_play_and_half_despawn_cleanly() {
             for (i, &c) in kept.iter().enumerate() {
                 moved[i] |= max_distance(&positions(app, c), &before[i]) > 0.0;
             }
-            // Ours, the asset's, and the 32 characters still alive.
-            Arc::strong_count(&model) == 2 + 32 && moved.iter().all(|&m| m)
+            // Ours, the asset's, the 32 characters still alive and the one preparation of
+            // their mesh they share.
+            Arc::strong_count(&model) == 2 + 32 + 1 && moved.iter().all(|&m| m)
         },
     );
     for &c in kept {
@@ -865,4 +854,77 @@ fn a_character_modelled_in_an_a_pose_is_measured_unless_its_pose_is_given() {
     // The same mesh and frame, arms turned from different rests: the buffers differ.
     let apart = max_distance(&positions(&app, measured), &positions(&app, given));
     assert!(apart > 0.05, "{apart} m");
+}
+
+#[test]
+fn instances_of_one_mesh_share_one_preparation_and_play_their_own_clips() {
+    let mut app = app(2, 32);
+    let (walk, _) = spawn_player(&mut app, clip("walk"), true);
+    let (jacks, _) = spawn_player(&mut app, clip("jumping_jacks"), true);
+    let body = capsule(2);
+    // Three instances of one mesh, each its own Bevy mesh asset (equal by content), on two
+    // clips, and one other mesh.
+    let a = spawn_character(&mut app, &body, walk, Vec3::ZERO);
+    let b = spawn_character(&mut app, &body, walk, Vec3::X);
+    let c = spawn_character(&mut app, &body, jacks, Vec3::X * 2.0);
+    let other = spawn_character(&mut app, &capsule(1), jacks, Vec3::X * 3.0);
+    let all = [a, b, c, other];
+    let ready = |app: &mut App| {
+        all.iter().all(|&e| {
+            status(app, e) == AnimatorStatus::Ready && stats(app, e).frames_buffered >= 32
+        })
+    };
+    run_until(&mut app, Duration::from_secs(120), "four characters", ready);
+    let preparations = |app: &App| app.world().resource::<TemporalJacobianStats>().preparations;
+    assert_eq!(preparations(&app), 2, "two meshes, two preparations");
+    for player in [walk, jacks] {
+        unpause(&mut app, player);
+    }
+    for _ in 0..10 {
+        app.update();
+    }
+    // Same clip and time, same vertices (each in its own local space); another clip moves
+    // the same mesh otherwise.
+    assert_eq!(positions(&app, a), positions(&app, b));
+    let apart = max_distance(&positions(&app, a), &positions(&app, c));
+    assert!(apart > 0.05, "walk and jumping jacks {apart} m apart");
+
+    // A later instance takes the preparation of the ones alive.
+    let d = spawn_character(&mut app, &body, jacks, Vec3::X * 4.0);
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "a fifth character",
+        |app| status(app, d) == AnimatorStatus::Ready,
+    );
+    assert_eq!(preparations(&app), 2);
+    // Once every character of a mesh is gone, so is its preparation. Paused and with their
+    // frames ahead computed, none has a window on a worker (which would hold it a while).
+    for player in [walk, jacks] {
+        app.world_mut()
+            .get_mut::<MotionPlayer>(player)
+            .unwrap()
+            .paused = true;
+    }
+    run_until(&mut app, Duration::from_secs(120), "frames ahead", |app| {
+        [a, b, c, d]
+            .iter()
+            .all(|&e| stats(app, e).frames_buffered >= 32)
+    });
+    for e in [a, b, c, d] {
+        app.world_mut().despawn(e);
+    }
+    app.update();
+    let e = spawn_character(&mut app, &body, walk, Vec3::ZERO);
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "the mesh again",
+        |app| status(app, e) == AnimatorStatus::Ready,
+    );
+    assert_eq!(
+        preparations(&app),
+        3,
+        "prepared again after all its instances went"
+    );
 }

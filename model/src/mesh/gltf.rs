@@ -175,7 +175,8 @@ fn open(bytes: &[u8]) -> Result<gltf::Gltf, MeshError> {
         });
     }
     let (json, blob) = if is_glb {
-        let glb = gltf::binary::Glb::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
+        let glb =
+            gltf::binary::Glb::from_slice(bytes).map_err(|e| MeshError::Gltf(e.to_string()))?;
         (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
     } else {
         (text.to_vec(), None)

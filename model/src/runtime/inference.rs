@@ -141,6 +141,15 @@ impl Animator {
         Ok(())
     }
 
+    /// Another animator of the same character, sharing everything prepared (the surface, the
+    /// factorisation, the features and the networks' per-character tensors) and starting its
+    /// own motion from no residual state: instances of one mesh in a crowd are prepared once.
+    pub fn instance(&self) -> Result<Self, ModelError> {
+        let mut other = self.clone();
+        other.reset()?;
+        Ok(other)
+    }
+
     /// Forgets the residual state (a new sequence or a motion switch starts from the pose
     /// prediction alone).
     pub fn reset(&mut self) -> Result<(), ModelError> {
