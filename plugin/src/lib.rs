@@ -241,7 +241,12 @@ mod tests {
     }
 
     fn stats(app: &App, entity: Entity) -> super::CharacterStats {
-        app.world().resource::<TemporalJacobianStats>().characters[&entity].clone()
+        app.world()
+            .resource::<TemporalJacobianStats>()
+            .characters
+            .get(&entity)
+            .cloned()
+            .unwrap_or_default()
     }
 
     /// Ticks until `done`, letting the worker run between ticks; `None` if it never is (a
@@ -288,7 +293,14 @@ mod tests {
             .world_mut()
             .resource_mut::<Assets<MotionClip>>()
             .add(clip);
-        let player = app.world_mut().spawn(MotionPlayer::new(clip)).id();
+        // Paused until the hold: the frames ahead are then all computed and none in flight.
+        let player = app
+            .world_mut()
+            .spawn(MotionPlayer {
+                paused: true,
+                ..MotionPlayer::new(clip)
+            })
+            .id();
         let mut body = trj::mesh::shapes::icosphere(2, 1.0);
         for p in &mut body.positions {
             *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
@@ -302,8 +314,8 @@ mod tests {
             .spawn((Mesh3d(mesh), TemporalJacobianAnimator::new(player)))
             .id();
         tick_until(&mut app, |app| {
-            app.world().get::<AnimatorStatus>(character) == Some(&AnimatorStatus::Ready)
-                && stats(app, character).frames_buffered >= 64
+            let s = stats(app, character);
+            s.status == AnimatorStatus::Ready && s.frames_buffered >= 64 && s.windows_computed >= 2
         })
         .expect("the character is ready with its frames ahead");
 
@@ -321,10 +333,14 @@ mod tests {
                 stuck
             })
         };
+        app.world_mut()
+            .get_mut::<MotionPlayer>(player)
+            .unwrap()
+            .paused = false;
         let stalls_before = stats(&app, character).stalls;
         let computed = stats(&app, character).windows_computed;
-        // At most the 64 frames ahead and one window in flight when the hold began are left
-        // to play: after 300 ticks the character has held still for the last 100 at least.
+        // The 64 frames ahead are left to play: after 300 ticks the character has held still
+        // for the last 200 at least.
         let mut previous = positions(&app, character);
         let mut last_move = 0;
         for tick in 1..=300 {
@@ -346,7 +362,7 @@ mod tests {
             "the computed frames play while the worker is held"
         );
         assert!(
-            last_move <= 200,
+            last_move <= 100,
             "the character moved at tick {last_move} of 300"
         );
         assert!(
