@@ -281,8 +281,8 @@ fn follows_direct_inference(face_budget: Option<usize>) {
 #[test]
 fn slow_inference_holds_the_pose_and_every_character_gets_ready() {
     // One worker for four large characters: far slower than the timeline, which advances a
-    // thirtieth of a second per tick whatever the wall time, ticking as fast as it can
-    // (32 ticks take a fraction of one window's compute). (That the main thread never
+    // thirtieth of a second per tick whatever the wall time, a tick every millisecond or two
+    // (32 ticks take less than four windows' compute). (That the main thread never
     // waits for a worker is shown without a clock by the plugin's own test
     // `a_held_worker_never_holds_up_the_main_thread`.)
     let mut app = app(1, 64);
@@ -304,6 +304,7 @@ fn slow_inference_holds_the_pose_and_every_character_gets_ready() {
         );
         app.update();
         ticks += 1;
+        std::thread::sleep(Duration::from_millis(1));
         let now = positions(&app, a);
         if max_distance(&now, &previous) > 0.0 {
             changes += 1;
