@@ -41,6 +41,7 @@ pub(crate) struct TargetSpace {
 type Prepared = OnceLock<Result<Animator, String>>;
 
 /// What makes two characters' preparations the same.
+#[derive(Clone)]
 struct PreparationKey {
     /// The weights, by address: a live preparation holds them, so the address is theirs
     /// while the entry can be found.
@@ -72,18 +73,18 @@ pub(crate) struct Preparations {
 
 impl Preparations {
     /// The preparation for `key`, new if none of the characters alive has it.
-    fn find(&self, key: PreparationKey) -> Arc<Prepared> {
+    fn find(&self, key: &PreparationKey) -> Arc<Prepared> {
         let mut entries = self.entries.lock().unwrap_or_else(|e| e.into_inner());
         entries.retain(|(_, cell)| cell.strong_count() > 0);
         if let Some(cell) = entries
             .iter()
-            .find(|(k, _)| k.same(&key))
+            .find(|(k, _)| k.same(key))
             .and_then(|(_, cell)| cell.upgrade())
         {
             return cell;
         }
         let cell = Arc::new(Prepared::new());
-        entries.push((key, Arc::downgrade(&cell)));
+        entries.push((key.clone(), Arc::downgrade(&cell)));
         cell
     }
 
@@ -113,20 +114,15 @@ impl Character {
         targets: Vec<TargetSpace>,
     ) -> Result<Self, String> {
         let rest_pose_given = key.rest_pose.is_some();
-        let (mesh, options, face_budget, rest_pose) = (
-            key.mesh.clone(),
-            key.options,
-            key.face_budget,
-            key.rest_pose,
-        );
-        let prepared = preparations.find(key);
+        let prepared = preparations.find(&key);
         let animator = prepared
             .get_or_init(|| {
                 preparations.made.fetch_add(1, Ordering::Relaxed);
-                let surface = Surface::prepare(&mesh, &options).map_err(|e| e.to_string())?;
-                let mut animator = Animator::with_face_budget(model, surface, face_budget)
+                let surface =
+                    Surface::prepare(&key.mesh, &key.options).map_err(|e| e.to_string())?;
+                let mut animator = Animator::with_face_budget(model, surface, key.face_budget)
                     .map_err(|e| e.to_string())?;
-                if let Some(pose) = rest_pose {
+                if let Some(pose) = key.rest_pose {
                     animator.set_rest_pose(pose).map_err(|e| e.to_string())?;
                 }
                 Ok(animator)
