@@ -180,8 +180,10 @@ fn the_file_round_trips_and_damage_is_a_typed_error() {
     seq.save(&path).unwrap();
     let back = Sequence::load(&path).unwrap();
     assert!(back.max_soft_offset.is_nan());
+    assert!(back.max_swing.is_nan());
     let mut expected = seq.clone();
     expected.max_soft_offset = back.max_soft_offset;
+    expected.max_swing = back.max_swing;
     assert_eq!(format!("{back:?}"), format!("{expected:?}"));
 
     let bytes = std::fs::read(&path).unwrap();
@@ -201,6 +203,63 @@ fn the_file_round_trips_and_damage_is_a_typed_error() {
         Err(SynthError::Io { .. })
     ));
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_dynamics_dataset_gives_every_human_a_swinging_tail_and_a_split_of_its_own() {
+    let root = temp_dir("dynamics");
+    let clips = root.join("clips");
+    if !copy_clips(
+        &clips,
+        &["run/cmu_09_01_run_mb.bvh", "run/cmu_09_05_run_mb.bvh"],
+    ) {
+        return;
+    }
+    let options = |out: &str, dynamics| DatasetOptions {
+        clips: clips.clone(),
+        out: root.join(out),
+        bodies: 3,
+        variants: 0,
+        seed: 5,
+        faces: 600,
+        max_clip_seconds: 3.0,
+        check_frames: 2,
+        dynamics,
+        ..DatasetOptions::default()
+    };
+    let params = trj::synth::dangle::DangleParams::default();
+    let manifest = dataset::build(&options("swing", Some(params))).unwrap();
+    let splits: Vec<(Split, Variant)> = manifest
+        .bodies
+        .iter()
+        .map(|b| (b.split, b.variant))
+        .collect();
+    assert_eq!(
+        splits,
+        [
+            (Split::Train, Variant::Tail),
+            (Split::Train, Variant::Tail),
+            (Split::TestDynamics, Variant::Tail)
+        ]
+    );
+    assert_eq!(manifest.dynamics, Some(params));
+    // Every sequence swings (the clips run), within the saturated turn's reach.
+    for s in &manifest.sequences {
+        let swing = s.max_swing.unwrap();
+        assert!(swing > 0.01 && swing < 2.0, "{}: {swing}", s.file);
+    }
+    let opened = Dataset::open(root.join("swing")).unwrap();
+    let entry = opened.sequences(Split::TestDynamics).next().unwrap();
+    let seq = opened.load(entry).unwrap();
+    assert_eq!(seq.ids.split, "test_dynamics");
+    assert_eq!(seq.dynamic.len(), seq.vertex_count());
+    assert!(seq.dynamic.iter().any(|&w| w > 0.9));
+    // Without the option nothing of it is written: no tails, no field in the manifest.
+    let plain = dataset::build(&options("plain", None)).unwrap();
+    assert!(plain.bodies.iter().all(|b| b.variant == Variant::Human));
+    let text = std::fs::read_to_string(root.join("plain/manifest.json")).unwrap();
+    assert!(!text.contains("dynamics") && !text.contains("max_swing"));
+    let _ = std::fs::remove_dir_all(root);
 }
 
 /// Two builds of one dataset hold the same bytes: the manifest and every sequence file.

@@ -280,6 +280,7 @@ fn the_check_refuses_springs_that_would_ring_up() {
                 ..SoftParams::default()
             },
             soft_tissue: true,
+            dangle: None,
         },
     );
     assert!(refused.is_err());

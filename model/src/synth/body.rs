@@ -227,6 +227,9 @@ pub enum Driver {
     },
     /// Rigid on the parent.
     Fixed,
+    /// Rigid on the parent in [`Rig::pose`]; swung by a damped spring behind its parent's
+    /// motion when the sequence simulates dangling parts ([`Dangle`](super::dangle::Dangle)).
+    Dangle,
 }
 
 /// One bone of the generator's rig.
@@ -283,6 +286,12 @@ impl Rig {
     /// `root` (already scaled to this body). The rest frame gives back the rest heads
     /// exactly (the heads are propagated as rest offsets, which identity rotations keep).
     pub fn pose(&self, frame: &Frame, root: DVec3) -> RigPose {
+        self.pose_with(frame, root, &[])
+    }
+
+    /// [`pose`](Self::pose) with the local rotations of the [`Driver::Dangle`] bones taken
+    /// from `dangling` (indexed by bone; bones past its end, and an empty slice, stay rigid).
+    pub fn pose_with(&self, frame: &Frame, root: DVec3, dangling: &[DQuat]) -> RigPose {
         let n = self.bones.len();
         let mut heads = vec![DVec3::ZERO; n];
         let mut rotations = vec![DQuat::IDENTITY; n];
@@ -295,6 +304,7 @@ impl Rig {
                     DQuat::IDENTITY.slerp(q, amount).normalize()
                 }
                 Driver::Fixed => DQuat::IDENTITY,
+                Driver::Dangle => dangling.get(b).copied().unwrap_or(DQuat::IDENTITY),
             };
             match bone.parent {
                 None => {
@@ -962,7 +972,7 @@ fn build(beta: &Beta, variant: Variant) -> (Rig, Vec<Primitive>) {
                     parent: Some(parent),
                     head: points[k],
                     tail: points[k + 1],
-                    driver: Driver::Fixed,
+                    driver: Driver::Dangle,
                 });
                 add(
                     cone(points[k], points[k + 1], radii[k], radii[k + 1]),

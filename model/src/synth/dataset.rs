@@ -35,6 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use super::artist_clip::{clip_sequences, id_of};
 use super::body::{Beta, Body, BodyOptions, Variant, sample_beta};
+use super::dangle::DangleParams;
 use super::makehuman::{MacroParams, MakeHuman, MakeHumanBody};
 use super::rigged::RiggedCharacter;
 use super::sequence::{Sequence, SequenceIds, SequenceOptions};
@@ -61,6 +62,8 @@ pub enum Split {
     TestMakeHuman,
     /// Rigged, animated characters x their own clips.
     TestAnimated,
+    /// Held-out bodies with swinging parts x held-out clips ([`DatasetOptions::dynamics`]).
+    TestDynamics,
 }
 
 impl Split {
@@ -73,6 +76,7 @@ impl Split {
             Split::TestRigged => "test_rigged",
             Split::TestMakeHuman => "test_makehuman",
             Split::TestAnimated => "test_animated",
+            Split::TestDynamics => "test_dynamics",
         }
     }
 
@@ -85,6 +89,7 @@ impl Split {
             Split::TestRigged,
             Split::TestMakeHuman,
             Split::TestAnimated,
+            Split::TestDynamics,
         ]
         .into_iter()
         .find(|s| s.name() == name)
@@ -146,6 +151,11 @@ pub struct DatasetOptions {
     /// ([`ImportOptions::repair_pops`](crate::motion::ImportOptions::repair_pops)); `None`:
     /// the clips as captured, their pops only listed in [`Manifest::pops`].
     pub repair_pops: Option<f64>,
+    /// Secondary motion that only time explains: every generated human gets a tail that
+    /// swings on these springs behind the pelvis ([`Dangle`](super::dangle::Dangle)), the
+    /// held-out ones going to `test_dynamics`. `None`: no swinging parts (the non-human
+    /// tail variant's tail then stays rigid on the pelvis, as in datasets before this).
+    pub dynamics: Option<DangleParams>,
 }
 
 impl Default for DatasetOptions {
@@ -170,6 +180,7 @@ impl Default for DatasetOptions {
             mirror: false,
             pose_noise_degrees: 0.0,
             repair_pops: None,
+            dynamics: None,
         }
     }
 }
@@ -256,6 +267,7 @@ fn animated_sequences(path: &Path, out: &Path) -> Result<Vec<SequenceEntry>, Syn
             vertices: seq.vertex_count(),
             faces: seq.face_count(),
             max_soft_offset: seq.max_soft_offset,
+            max_swing: None,
             poisson_error,
         });
     }
@@ -360,6 +372,10 @@ pub struct SequenceEntry {
     pub faces: usize,
     /// Largest soft-tissue offset, metres.
     pub max_soft_offset: f64,
+    /// Largest displacement of a swinging part's tip from its rigid place, metres (only
+    /// with [`DatasetOptions::dynamics`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_swing: Option<f64>,
     /// Largest vertex error of the Jacobians integrated back (checked frames), metres.
     pub poisson_error: f64,
 }
@@ -413,6 +429,9 @@ pub struct Manifest {
     /// [`Manifest::repair_pops_degrees`] says (absent from datasets made before the field).
     #[serde(default)]
     pub pops: Vec<String>,
+    /// The swinging parts' springs ([`DatasetOptions::dynamics`]); absent without them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamics: Option<DangleParams>,
 }
 
 /// Where a body of the dataset came from: what a training run can be restricted to
@@ -742,6 +761,15 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         )));
     }
     let mut plans = plan_bodies(options.seed, options.bodies, options.variants)?;
+    if let Some(params) = &options.dynamics {
+        params.check(CANONICAL_FPS)?;
+        for p in plans.iter_mut().filter(|p| p.variant == Variant::Human) {
+            p.variant = Variant::Tail;
+            if p.split == Split::Test {
+                p.split = Split::TestDynamics;
+            }
+        }
+    }
     let mut import = library_options();
     import.import.repair_pops = options.repair_pops;
     let library = Library::load(&options.clips, &import)?;
@@ -897,6 +925,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
     let sequence_options = SequenceOptions {
         soft: options.soft,
         soft_tissue: true,
+        dangle: options.dynamics,
     };
     let entries: Vec<SequenceEntry> = pairs
         .par_iter()
@@ -937,6 +966,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
                 vertices: seq.vertex_count(),
                 faces: seq.face_count(),
                 max_soft_offset: seq.max_soft_offset,
+                max_swing: (!seq.dynamic.is_empty()).then_some(seq.max_swing),
                 poisson_error,
             })
         })
@@ -964,6 +994,7 @@ pub fn build(options: &DatasetOptions) -> Result<Manifest, SynthError> {
         mirror: options.mirror,
         pose_noise_degrees: options.pose_noise_degrees,
         repair_pops_degrees: options.repair_pops,
+        dynamics: options.dynamics,
         pops: library
             .clips
             .iter()

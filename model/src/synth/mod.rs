@@ -12,6 +12,8 @@
 //!   cotangent Laplacian) and linear blend skinning.
 //! - [`soft`]: secondary soft-tissue dynamics, per-vertex damped springs in the frame of the
 //!   driving bones with a softness map.
+//! - [`dangle`]: parts that swing on their own (a tail), chains of bones bent by a damped
+//!   spring behind the motion of the bone they hang from.
 //! - [`sequence`]: a body driven by a [`Motion`](crate::motion::Motion): in-place positions
 //!   per frame, root motion kept apart, pose features, the safetensors file of one sequence
 //!   and its ground-truth Jacobians.
@@ -44,6 +46,7 @@
 //! | `rest_root` | F32 | `[3]` | pelvis of the rest pose: the pivot of the root transform |
 //! | `beta` | F32 | `[10]` | shape parameters in their own units (see [`Beta`]) |
 //! | `beta_normalized` | F32 | `[10]` | the same mapped to `[-1, 1]` over the sampling ranges |
+//! | `dynamic` (optional) | F32 | `[V]` | each vertex's skin weight on parts that swing on their own ([`dangle`]); only in sequences that have them |
 //!
 //! World positions are `root_orientation * (p - rest_root) + root_translation` for every
 //! in-place point `p` (the same as [`RootTransform::apply`](crate::motion::RootTransform)).
@@ -72,6 +75,7 @@
 pub mod artist_clip;
 pub mod body;
 pub mod check;
+pub mod dangle;
 pub mod dataset;
 pub mod makehuman;
 pub mod preview;

@@ -15,6 +15,7 @@ use glam::{DMat3, DQuat, DVec3};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 use super::body::{BETA_LEN, Beta, Body, Rig};
+use super::dangle::{Dangle, DangleParams};
 use super::skin::SkinWeights;
 use super::soft::{SoftParams, SoftTissue};
 use super::{FORMAT_VERSION, SynthError, skin};
@@ -35,6 +36,8 @@ pub struct SequenceOptions {
     pub soft: SoftParams,
     /// Whether to add soft tissue at all (off gives plain skinning).
     pub soft_tissue: bool,
+    /// Swing the rig's dangling bones (a tail) on these springs; `None` keeps them rigid.
+    pub dangle: Option<DangleParams>,
 }
 
 impl Default for SequenceOptions {
@@ -42,6 +45,7 @@ impl Default for SequenceOptions {
         SequenceOptions {
             soft: SoftParams::default(),
             soft_tissue: true,
+            dangle: None,
         }
     }
 }
@@ -132,6 +136,12 @@ pub struct Sequence {
     pub beta_normalized: [f32; BETA_LEN],
     /// Largest soft-tissue offset over the sequence, metres (not stored in the file).
     pub max_soft_offset: f64,
+    /// How much each vertex belongs to a part that swings on its own (its skin weight on
+    /// dangling bones, `[V]` in `[0, 1]`); empty when the sequence has none.
+    pub dynamic: Vec<f32>,
+    /// Largest turn of a dangling bone's tip from its rigid place over the sequence,
+    /// metres (not stored in the file; 0 without dangling parts).
+    pub max_swing: f64,
 }
 
 fn f3(v: DVec3) -> [f32; 3] {
@@ -211,6 +221,31 @@ impl Sequence {
         }
         let (softness, scale) = body.softness.unwrap_or((&[], 0.0));
         let mut soft = SoftTissue::new(softness, scale, options.soft);
+        let mut dangle = match options.dangle {
+            Some(params) => {
+                params.check(motion.fps())?;
+                Some(Dangle::new(rig, params)).filter(|d| !d.is_empty())
+            }
+            None => None,
+        };
+        if let Some(d) = &mut dangle {
+            let second = &frames[1.min(t_count - 1)];
+            d.start(
+                rig,
+                (&frames[0], body_root(&frames[0])),
+                (second, body_root(second)),
+            );
+        }
+        let dynamic: Vec<f32> = match &dangle {
+            Some(d) => (0..n)
+                .map(|i| {
+                    let w: f64 = d.bones().map(|b| body.weights.weight(i, b)).sum();
+                    w.clamp(0.0, 1.0) as f32
+                })
+                .collect(),
+            None => Vec::new(),
+        };
+        let mut max_swing = 0.0f64;
 
         let mut positions = Vec::with_capacity(t_count * n);
         let mut joint_positions = Vec::with_capacity(t_count * JOINT_COUNT);
@@ -234,7 +269,15 @@ impl Sequence {
         let mut accel = vec![DVec3::ZERO; n];
         let mut offsets = Vec::with_capacity(n);
         for f in frames {
-            let (pose, x) = skinned(f);
+            let (pose, x) = match &mut dangle {
+                Some(d) => {
+                    let pose = d.step(rig, f, body_root(f), dt);
+                    max_swing = d.displacements().fold(max_swing, f64::max);
+                    let x = skin::linear_blend(rest, body.weights, rig, &pose);
+                    (pose, x)
+                }
+                None => skinned(f),
+            };
             let root = RootTransform {
                 translation: body_root(f),
                 orientation: f.rotations[0],
@@ -282,6 +325,8 @@ impl Sequence {
             beta: beta.map(|b| b as f32),
             beta_normalized: beta_n.map(|b| b as f32),
             max_soft_offset,
+            dynamic,
+            max_swing,
         })
     }
 
@@ -377,6 +422,8 @@ impl Sequence {
             beta: beta.to_array().map(|b| b as f32),
             beta_normalized: beta.normalized().map(|b| b as f32),
             max_soft_offset: 0.0,
+            dynamic: Vec::new(),
+            max_swing: 0.0,
         })
     }
 
@@ -534,7 +581,7 @@ impl Sequence {
             .flat_map(|x| x.to_le_bytes())
             .collect();
         let j = JOINT_COUNT;
-        let buffers: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = vec![
+        let mut buffers: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = vec![
             (
                 "rest_positions",
                 Dtype::F32,
@@ -593,6 +640,11 @@ impl Sequence {
                 flat(&self.beta_normalized),
             ),
         ];
+        // Written only when there are dangling parts, so files without them stay as they
+        // were byte for byte.
+        if !self.dynamic.is_empty() {
+            buffers.push(("dynamic", Dtype::F32, vec![n], flat(&self.dynamic)));
+        }
         let format_error = |detail: String| SynthError::Format {
             path: path.to_path_buf(),
             detail,
@@ -719,6 +771,13 @@ impl Sequence {
         let (_, rest_root) = get("rest_root", Dtype::F32, &[Some(3)])?;
         let (_, beta) = get("beta", Dtype::F32, &[Some(BETA_LEN)])?;
         let (_, beta_n) = get("beta_normalized", Dtype::F32, &[Some(BETA_LEN)])?;
+        let dynamic = match tensors.tensor("dynamic") {
+            Ok(_) => f32s(get("dynamic", Dtype::F32, &[Some(n)])?.1),
+            Err(_) => Vec::new(),
+        };
+        if dynamic.iter().any(|w| !(0.0..=1.0).contains(w)) {
+            return Err(err("tensor dynamic holds a weight outside [0, 1]".into()));
+        }
         let faces: Vec<[u32; 3]> = faces
             .chunks_exact(12)
             .map(|c| {
@@ -758,6 +817,8 @@ impl Sequence {
             beta: arr(beta),
             beta_normalized: arr(beta_n),
             max_soft_offset: f64::NAN,
+            dynamic,
+            max_swing: f64::NAN,
         };
         if seq.positions.iter().flatten().any(|x| !x.is_finite()) {
             return Err(err("positions hold a non-finite value".into()));

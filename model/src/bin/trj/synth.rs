@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args as ClapArgs;
+use trj::synth::dangle::DangleParams;
 use trj::synth::dataset::{self, DatasetOptions, Split};
 use trj::synth::preview::{self, View};
 use trj::synth::sequence::{SequenceIds, SequenceOptions};
@@ -94,6 +95,16 @@ pub struct Args {
     /// kept as captured and their pops (over 60 degrees) are only listed.
     #[arg(long, value_name = "DEGREES")]
     pub repair_pops: Option<f64>,
+    /// Secondary motion only time explains: give every generated human a tail that swings
+    /// behind the pelvis on damped springs, the held-out bodies going to `test_dynamics`.
+    #[arg(long)]
+    pub dynamics: bool,
+    /// Natural frequency of the swinging tail, Hz (with `--dynamics`).
+    #[arg(long, default_value_t = DangleParams::default().hz)]
+    pub swing_hz: f64,
+    /// Damping ratio of the swinging tail (with `--dynamics`; 1 is critical).
+    #[arg(long, default_value_t = DangleParams::default().damping)]
+    pub swing_damping: f64,
 }
 
 /// Runs `trj synth`.
@@ -122,6 +133,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         mirror: args.mirror,
         pose_noise_degrees: args.pose_noise,
         repair_pops: args.repair_pops,
+        dynamics: args.dynamics.then_some(DangleParams {
+            hz: args.swing_hz,
+            damping: args.swing_damping,
+            ..DangleParams::default()
+        }),
         soft: SoftParams {
             soft_hz: args.soft_hz,
             firm_hz: args.firm_hz,
@@ -167,6 +183,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             worst,
             soft * 100.0
         );
+        let mut swings: Vec<f64> = manifest
+            .sequences
+            .iter()
+            .filter_map(|s| s.max_swing)
+            .collect();
+        if !swings.is_empty() {
+            swings.sort_by(f64::total_cmp);
+            println!(
+                "  swinging tails: largest tip displacement {:.1} cm (median over sequences {:.1})",
+                100.0 * swings[swings.len() - 1],
+                100.0 * swings[swings.len() / 2],
+            );
+        }
         for f in &manifest.failures {
             println!("  {f}");
         }
