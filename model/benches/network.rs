@@ -125,7 +125,7 @@ fn main() {
                 }),
                 time_s(|| {
                     model
-                        .residual_jacobians(&geometry, &character, &primary, &state)
+                        .residual_jacobians(&geometry, &character, &primary, None, &state)
                         .unwrap();
                 }),
                 time_s(|| {

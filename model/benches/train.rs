@@ -76,6 +76,7 @@ fn main() {
                 .contiguous()
                 .unwrap(),
             beta: None,
+            dynamic: None,
             geometry,
         };
         let mut trainer = Trainer::new(config, TrainOptions::default(), &device).unwrap();

@@ -32,6 +32,7 @@ fn tiny_config(kind: ModelKind) -> ModelConfig {
         attention_ff: 8,
         time_dim: 4,
         window: 8,
+        residual_root_motion: false,
     }
 }
 
@@ -458,6 +459,7 @@ fn animator_windows_equal_the_rollout() {
         .unwrap(),
         jacobians: Tensor::zeros((20, geo.face_count(), 9), DType::F32, &Device::Cpu).unwrap(),
         beta: None,
+        dynamic: None,
     };
     let reference: Vec<f32> = trj::learn::eval::rollout(&model, &sample, &poses)
         .unwrap()
@@ -607,12 +609,62 @@ fn vertex_ode_baseline_starts_at_rest_and_carries_its_state_across_windows() {
 }
 
 #[test]
+fn a_residual_that_reads_the_root_takes_it_after_the_pose_and_only_its_residual_changes() {
+    use trj::motion::features::ROOT_MOTION_FEATURES;
+    let config = ModelConfig {
+        residual_root_motion: true,
+        ..tiny_config(ModelKind::Trj)
+    };
+    assert_eq!(config.input_dim(), 5 + ROOT_MOTION_FEATURES);
+    let (model, _vm) = live(config, 5);
+    let geo = geometry(&model.config);
+    let ch = model.character(&geo).unwrap();
+    let state = WindowState::start(geo.face_count(), &Device::Cpu).unwrap();
+    let root = |scale: f32| {
+        let v: Vec<f32> = (0..6 * ROOT_MOTION_FEATURES)
+            .map(|i| scale * (i as f32 * 0.11).cos())
+            .collect();
+        Tensor::from_vec(v, (6, ROOT_MOTION_FEATURES), &Device::Cpu).unwrap()
+    };
+    let inputs = |scale: f32| Tensor::cat(&[&poses(6, 0.3), &root(scale)], 1).unwrap();
+    let (still, _) = model
+        .forward_window(&geo, &ch, &inputs(0.0), &state)
+        .unwrap();
+    let (moving, _) = model
+        .forward_window(&geo, &ch, &inputs(1.0), &state)
+        .unwrap();
+    // The root's motion reaches the residual and nothing else.
+    assert_eq!(max_diff(&still.primary, &moving.primary), 0.0);
+    assert!(max_diff(&still.residual, &moving.residual) > 1e-4);
+    // The pose alone is refused with the widths named, not read as something else.
+    let err = model
+        .forward_window(&geo, &ch, &poses(6, 0.3), &state)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(&format!("{} input features", 5 + ROOT_MOTION_FEATURES)),
+        "{err}"
+    );
+    // Only TRJ reads it: the same flag on NJF changes nothing.
+    let njf = ModelConfig {
+        residual_root_motion: true,
+        ..tiny_config(ModelKind::Njf)
+    };
+    assert_eq!(njf.input_dim(), 5);
+    // The engine refuses such weights with the reason, rather than feeding them wrong.
+    let surface = geo.surface.clone();
+    let refused = trj::runtime::inference::Animator::new(std::sync::Arc::new(model), surface);
+    assert!(refused.unwrap_err().to_string().contains("root's motion"));
+}
+
+#[test]
 fn configs_written_before_these_choices_read_as_euler_additive_and_without_leak() {
     let mut json = serde_json::to_value(ModelConfig::default()).unwrap();
     let map = json.as_object_mut().unwrap();
     map.remove("pose_encoding");
     map.remove("primary_output");
     map.remove("residual_leak");
+    map.remove("residual_root_motion");
     map.insert("pose_dim".into(), 63.into());
     let old: ModelConfig = serde_json::from_value(json).unwrap();
     assert_eq!(old.pose_encoding, RotationEncoding::Euler);
@@ -621,6 +673,7 @@ fn configs_written_before_these_choices_read_as_euler_additive_and_without_leak(
         old.residual_leak, 0.0,
         "the paper's ODE, as those weights were trained"
     );
+    assert!(!old.residual_root_motion, "the paper's inputs");
     // The default for new training: body-frame 6-D rotations, left-multiplied output.
     let new = ModelConfig::default();
     assert_eq!(new.pose_encoding, RotationEncoding::BodySixD);

@@ -31,6 +31,7 @@ fn config() -> ModelConfig {
         attention_ff: 8,
         time_dim: 4,
         window: 8,
+        residual_root_motion: false,
     }
 }
 
@@ -74,6 +75,7 @@ fn sample(config: &ModelConfig) -> Sample {
         positions: Tensor::from_vec(xs, (frames, v, 3), &Device::Cpu).unwrap(),
         jacobians: Tensor::from_vec(js, (frames, f, 9), &Device::Cpu).unwrap(),
         beta: Some(Tensor::from_vec(vec![0.5f32, -0.5], (1, 2), &Device::Cpu).unwrap()),
+        dynamic: None,
         geometry,
     }
 }

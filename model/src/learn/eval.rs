@@ -65,8 +65,65 @@ pub struct Metrics {
     pub folded_faces: f64,
     /// The ground truth's own folded faces per frame.
     pub gt_folded_faces: f64,
+    /// Mean |velocity(pred) - velocity(GT)| per vertex, cm/frame: how well the motion
+    /// itself is followed, frame to frame ([`TimeErrors`]).
+    pub velocity_cm: f64,
+    /// v2v over the parts that swing on their own alone, cm (NaN without any).
+    pub dynamic_v2v_cm: f64,
+    /// [`velocity_cm`](Self::velocity_cm) over the swinging parts alone (NaN without any).
+    pub dynamic_velocity_cm: f64,
     /// Frames measured.
     pub frames: usize,
+}
+
+/// The errors of a motion in time: of each vertex's frame-to-frame velocity, and on the
+/// parts that swing on their own (tails: [`Sample::dynamic`]) apart, in cm and cm/frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimeErrors {
+    /// Mean |velocity(pred) - velocity(GT)| over vertices and frame pairs, cm/frame.
+    pub velocity_cm: f64,
+    /// Mean vertex-to-vertex error over the vertices at least half on swinging parts, cm;
+    /// NaN when there are none.
+    pub dynamic_v2v_cm: f64,
+    /// Their velocity error, cm/frame; NaN when there are none.
+    pub dynamic_velocity_cm: f64,
+}
+
+impl TimeErrors {
+    /// Of predicted and ground-truth positions `[T * V]`, frame-major, with each vertex's
+    /// share of swinging parts `dynamic` (`[V]`, or `None`).
+    pub fn of(pred: &[DVec3], gt: &[DVec3], vertices: usize, dynamic: Option<&[f64]>) -> Self {
+        let t = pred.len() / vertices.max(1);
+        let velocity_error = |k: usize, i: usize| {
+            let at = |p: &[DVec3]| p[k * vertices + i] - p[(k - 1) * vertices + i];
+            (at(pred) - at(gt)).length()
+        };
+        let pairs = t.saturating_sub(1);
+        let mean = |sum: f64, n: usize| match n {
+            0 => f64::NAN,
+            n => 100.0 * sum / n as f64,
+        };
+        let all: f64 = (1..t)
+            .flat_map(|k| (0..vertices).map(move |i| (k, i)))
+            .map(|(k, i)| velocity_error(k, i))
+            .sum();
+        let parts: Vec<usize> = dynamic
+            .map(|w| (0..vertices).filter(|&i| w[i] >= 0.5).collect())
+            .unwrap_or_default();
+        let v2v: f64 = (0..t)
+            .flat_map(|k| parts.iter().map(move |&i| k * vertices + i))
+            .map(|j| pred[j].distance(gt[j]))
+            .sum();
+        let velocity: f64 = (1..t)
+            .flat_map(|k| parts.iter().map(move |&i| (k, i)))
+            .map(|(k, i)| velocity_error(k, i))
+            .sum();
+        TimeErrors {
+            velocity_cm: mean(all, pairs * vertices),
+            dynamic_v2v_cm: mean(v2v, t * parts.len()),
+            dynamic_velocity_cm: mean(velocity, pairs * parts.len()),
+        }
+    }
 }
 
 /// Face-normal errors summed over frames ([`FaceCounts::add_frame`]).
@@ -156,7 +213,11 @@ pub fn metrics(
         .to_scalar::<f32>()? as f64;
     let tenth = (t / 10).max(1);
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let time = TimeErrors::of(&x, &g, v, sample.dynamic.as_deref());
     Ok(Metrics {
+        velocity_cm: time.velocity_cm,
+        dynamic_v2v_cm: time.dynamic_v2v_cm,
+        dynamic_velocity_cm: time.dynamic_velocity_cm,
         v2v_cm: 100.0 * mean(&frame_v2v),
         jacobian_l2: jd,
         normal_deg: counts.normal_deg / (t * faces.len()) as f64,
@@ -269,6 +330,11 @@ pub struct Summary {
     pub inverted_faces: f64,
     /// Mean of [`Metrics::inverted_unfolded_faces`].
     pub inverted_unfolded_faces: f64,
+    /// Mean of [`Metrics::velocity_cm`].
+    pub velocity_cm: f64,
+    /// Mean of [`Metrics::dynamic_v2v_cm`] over the sequences with swinging parts (NaN
+    /// without any).
+    pub dynamic_v2v_cm: f64,
     /// The drift ratio of the long sequence ([`drift_sequence`]).
     pub drift_ratio: f64,
 }
@@ -288,15 +354,25 @@ impl Summary {
             gt_acceleration: mean(|m| m.gt_acceleration),
             inverted_faces: mean(|m| m.inverted_faces),
             inverted_unfolded_faces: mean(|m| m.inverted_unfolded_faces),
+            velocity_cm: mean(|m| m.velocity_cm),
+            dynamic_v2v_cm: {
+                let with: Vec<f64> = per_sequence
+                    .iter()
+                    .map(|m| m.dynamic_v2v_cm)
+                    .filter(|d| !d.is_nan())
+                    .collect();
+                with.iter().sum::<f64>() / with.len() as f64
+            },
             drift_ratio,
         }
     }
 
     /// The metrics a method must beat its baselines on, lower being better in each:
     /// `(name, value)`.
-    pub fn compared(&self) -> [(&'static str, f64); 6] {
+    pub fn compared(&self) -> [(&'static str, f64); 7] {
         [
             ("v2v", self.v2v_cm),
+            ("velocity", self.velocity_cm),
             ("Jacobian L2", self.jacobian_l2),
             ("normal", self.normal_deg),
             ("jitter", self.jitter),
@@ -510,6 +586,8 @@ mod tests {
             gt_acceleration: 1.0,
             inverted_faces,
             inverted_unfolded_faces: inverted_faces / 2.0,
+            velocity_cm: 0.3,
+            dynamic_v2v_cm: f64::NAN,
             drift_ratio,
         }
     }
@@ -522,6 +600,7 @@ mod tests {
             jacobian_l2: 0.2,
             normal_deg: 5.0,
             jitter: 0.4,
+            velocity_cm: 0.2,
             ..summary(1.5, 0.0, 1.0)
         };
         let baseline = summary(1.6, 0.5, 1.01);
@@ -544,7 +623,7 @@ mod tests {
         assert_eq!(
             checks[0].measured,
             "not ahead on normal (6.000 against 6.000); \
-             ahead on v2v, Jacobian L2, jitter, inverted faces, drift"
+             ahead on v2v, velocity, Jacobian L2, jitter, inverted faces, drift"
         );
         let checks = check_targets(&worse, &[]);
         assert_eq!(met(&checks), [false, true, false, false]);
@@ -579,6 +658,42 @@ mod tests {
         ];
         let s = Summary::of(&per, 1.2);
         assert_eq!((s.v2v_cm, s.inverted_faces, s.drift_ratio), (2.0, 1.0, 1.2));
+    }
+
+    #[test]
+    fn time_errors_of_a_known_displacement() {
+        // Two vertices over three frames, the ground truth still. The prediction moves
+        // vertex 0 by 1 cm a frame along x (velocity error 1 cm/frame on it) and holds
+        // vertex 1, a swinging part, 2 cm off (v2v 2 cm there, no velocity error).
+        let gt = vec![DVec3::ZERO; 6];
+        let pred: Vec<DVec3> = (0..3)
+            .flat_map(|k| [DVec3::X * 0.01 * k as f64, DVec3::Y * 0.02])
+            .collect();
+        let e = TimeErrors::of(&pred, &gt, 2, Some(&[0.0, 1.0]));
+        assert!((e.velocity_cm - 0.5).abs() < 1e-12, "{e:?}");
+        assert!((e.dynamic_v2v_cm - 2.0).abs() < 1e-12, "{e:?}");
+        assert!(e.dynamic_velocity_cm.abs() < 1e-12, "{e:?}");
+        // Without swinging parts, or with weights under one half, those are NaN.
+        let none = TimeErrors::of(&pred, &gt, 2, None);
+        assert!(none.dynamic_v2v_cm.is_nan() && none.dynamic_velocity_cm.is_nan());
+        assert_eq!(none.velocity_cm, e.velocity_cm);
+        assert!(
+            TimeErrors::of(&pred, &gt, 2, Some(&[0.4, 0.4]))
+                .dynamic_v2v_cm
+                .is_nan()
+        );
+        // The summary's swinging-part v2v leaves out sequences without any.
+        let per = [
+            Metrics {
+                dynamic_v2v_cm: 3.0,
+                ..Metrics::default()
+            },
+            Metrics {
+                dynamic_v2v_cm: f64::NAN,
+                ..Metrics::default()
+            },
+        ];
+        assert_eq!(Summary::of(&per, 1.0).dynamic_v2v_cm, 3.0);
     }
 
     fn counts(c: &FaceCounts) -> (usize, usize, usize, usize) {

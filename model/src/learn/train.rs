@@ -30,6 +30,9 @@ pub struct Sample {
     pub jacobians: Tensor,
     /// Ground-truth shape code `(1, beta)`, when known.
     pub beta: Option<Tensor>,
+    /// How much each surface vertex belongs to a part that swings on its own
+    /// ([`Sequence::dynamic`]); `None` when the sequence has none.
+    pub dynamic: Option<Vec<f64>>,
 }
 
 impl Sample {
@@ -78,7 +81,18 @@ impl Sample {
         let beta = (known && seq.beta_normalized.len() == config.beta_dim)
             .then(|| Tensor::from_vec(seq.beta_normalized.to_vec(), (1, config.beta_dim), device))
             .transpose()?;
+        // Gathered like positions, so the weights follow the welded surface.
+        let dynamic = (!seq.dynamic.is_empty()).then(|| {
+            let as_points: Vec<DVec3> = seq.dynamic.iter().map(|&w| DVec3::X * w as f64).collect();
+            geometry
+                .surface
+                .gather(&as_points)
+                .iter()
+                .map(|p| p.x)
+                .collect()
+        });
         Ok(Self {
+            dynamic,
             name: format!("{}__{}", seq.ids.body, seq.ids.clip),
             category: seq.ids.category.clone(),
             poses: pose_tensor(seq, config, device)?,
@@ -95,7 +109,9 @@ impl Sample {
     }
 }
 
-/// The pose features `(T, pose_dim)` of a sequence's motion in `config`'s encoding.
+/// A window's inputs `(T, input_dim)` for a sequence: its motion's pose features in
+/// `config`'s encoding, then the root's motion when the residual reads it
+/// ([`ModelConfig::input_dim`]).
 pub fn pose_tensor(
     seq: &Sequence,
     config: &ModelConfig,
@@ -110,14 +126,36 @@ pub fn pose_tensor(
         )));
     }
     let t = seq.frames();
-    let mut poses = Vec::with_capacity(t * config.pose_dim);
+    let width = config.input_dim();
+    let root = match config.root_motion_dim() {
+        0 => Vec::new(),
+        _ => {
+            let d3 = |p: &[f32; 3]| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let q4 = |q: &[f32; 4]| {
+                glam::DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64)
+                    .normalize()
+            };
+            let translation: Vec<DVec3> = seq.root_translation.iter().map(d3).collect();
+            let orientation: Vec<glam::DQuat> = seq.root_orientation.iter().map(q4).collect();
+            crate::motion::features::root_motion_features(&translation, &orientation, seq.fps)
+        }
+    };
+    let mut poses = Vec::with_capacity(t * width);
     for k in 0..t {
         let frame = seq.motion_frame(k).ok_or_else(|| {
             ModelError::Input(format!("sequence has no joint rotations for frame {k}"))
         })?;
         poses.extend(config.pose_features(&frame));
+        if let Some(r) = root.get(k) {
+            poses.extend_from_slice(r);
+        }
     }
-    Ok(Tensor::from_vec(poses, (t, config.pose_dim), device)?)
+    if poses.len() != t * width {
+        return Err(ModelError::Input(format!(
+            "the sequence's root motion does not cover its {t} frames"
+        )));
+    }
+    Ok(Tensor::from_vec(poses, (t, width), device)?)
 }
 
 /// Training settings; recorded in the weights' metadata.
@@ -393,7 +431,8 @@ impl Trainer {
                 first_layer: ch.first_layer.detach(),
             };
         }
-        let poses = sample.poses.narrow(0, start, len)?;
+        let inputs = sample.poses.narrow(0, start, len)?;
+        let (poses, root) = self.model.split_inputs(&inputs)?;
         let (out, next) = if primary_only {
             let j = self
                 .model
@@ -413,10 +452,10 @@ impl Trainer {
                 .primary_jacobians(&sample.geometry, &ch, &poses)?
                 .detach();
             self.model
-                .window_from_primary(&sample.geometry, &ch, primary, state)?
+                .window_from_primary(&sample.geometry, &ch, primary, root.as_ref(), state)?
         } else {
             self.model
-                .forward_window(&sample.geometry, &ch, &poses, state)?
+                .forward_window(&sample.geometry, &ch, &inputs, state)?
         };
         let gt_x = sample.positions.narrow(0, start, len)?;
         let gt_j = sample.jacobians.narrow(0, start, len)?;

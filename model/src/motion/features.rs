@@ -150,6 +150,74 @@ pub fn frame_from_features(
     Ok(Frame { root, rotations })
 }
 
+/// Frames back at which [`root_motion_features`] samples the pelvis' motion: the last 0.6 s
+/// at 30 fps, about a swing of a 2 Hz tail and its decay.
+pub const ROOT_LAGS: [usize; 7] = [0, 3, 6, 9, 12, 15, 18];
+
+/// Width of [`root_motion_features`]: per lag, the acceleration and the angular velocity.
+pub const ROOT_MOTION_FEATURES: usize = 6 * ROOT_LAGS.len();
+
+/// What the pelvis' own motion does to what hangs from it, per frame: at each lag of
+/// [`ROOT_LAGS`], the pelvis' acceleration (m/s^2, over 10) and angular velocity (rad/s,
+/// over 3), each in the pelvis' frame at that time, which is how a spring riding on it
+/// feels them. `M_t` zeroes the root, so without these no network can know that the body
+/// is running, turning or stopping. Before the first frame the body is taken to move on at
+/// its first velocity and turn rate (no acceleration), as the ground truth's springs start.
+/// `translation` and `orientation` are the pelvis' per frame, at `fps`.
+pub fn root_motion_features(
+    translation: &[DVec3],
+    orientation: &[DQuat],
+    fps: f64,
+) -> Vec<[f32; ROOT_MOTION_FEATURES]> {
+    let n = translation.len().min(orientation.len());
+    if n == 0 {
+        return Vec::new();
+    }
+    let step = |i: usize| if n > 1 { translation[1] - translation[0] } else { DVec3::ZERO } * i as f64;
+    // Positions with two extrapolated frames before the first.
+    let p = |i: isize| match i {
+        i if i < 0 => translation[0] - step(i.unsigned_abs()),
+        i => translation[i as usize],
+    };
+    let turn = |a: DQuat, b: DQuat| {
+        let d = (a.inverse() * b).normalize();
+        let d = if d.w < 0.0 { -d } else { d };
+        d.to_scaled_axis() * fps
+    };
+    let first_turn = if n > 1 {
+        turn(orientation[0], orientation[1])
+    } else {
+        DVec3::ZERO
+    };
+    let acceleration: Vec<DVec3> = (0..n as isize)
+        .map(|i| {
+            let a = (p(i) - p(i - 1) * 2.0 + p(i - 2)) * fps * fps;
+            orientation[i as usize].inverse() * a
+        })
+        .collect();
+    let angular: Vec<DVec3> = (0..n)
+        .map(|i| match i {
+            0 => first_turn,
+            i => turn(orientation[i - 1], orientation[i]),
+        })
+        .collect();
+    (0..n)
+        .map(|k| {
+            let mut out = [0.0f32; ROOT_MOTION_FEATURES];
+            for (l, &lag) in ROOT_LAGS.iter().enumerate() {
+                let (a, w) = match k.checked_sub(lag) {
+                    Some(j) => (acceleration[j] / 10.0, angular[j] / 3.0),
+                    None => (DVec3::ZERO, first_turn / 3.0),
+                };
+                out[6 * l..6 * l + 6].copy_from_slice(&[
+                    a.x as f32, a.y as f32, a.z as f32, w.x as f32, w.y as f32, w.z as f32,
+                ]);
+            }
+            out
+        })
+        .collect()
+}
+
 /// The frame with its root orientation zeroed (identity), i.e. the pose the networks see.
 pub fn zero_root(frame: &Frame) -> Frame {
     let mut f = *frame;
@@ -205,5 +273,67 @@ fn height_ratio(motion: &Motion, target_height: f64) -> f64 {
         target_height / motion.skeleton().height()
     } else {
         1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn root_motion_of_known_accelerations_and_turns() {
+        let fps = 30.0;
+        let dt = 1.0 / fps;
+        // Gliding at 1 m/s along x, then accelerating at 3 m/s^2 along x, the pelvis turned
+        // 90 degrees about y.
+        let turned = DQuat::from_rotation_y(std::f64::consts::FRAC_PI_2);
+        let n = 40;
+        let translation: Vec<DVec3> = (0..n)
+            .map(|k| {
+                let t = k as f64 * dt;
+                let pushed = (k as f64 - 20.0).max(0.0) * dt;
+                DVec3::X * (t + 0.5 * 3.0 * pushed * pushed)
+            })
+            .collect();
+        let f = root_motion_features(&translation, &vec![turned; n], fps);
+        assert_eq!(f.len(), n);
+        let at = |k: usize, lag: usize| {
+            let l = ROOT_LAGS.iter().position(|&x| x == lag).unwrap();
+            let v = &f[k][6 * l..6 * l + 6];
+            (
+                DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64),
+                DVec3::new(v[3] as f64, v[4] as f64, v[5] as f64),
+            )
+        };
+        // A start in motion is no push, and gliding is none.
+        for k in 0..20 {
+            assert!(at(k, 0).0.length() < 1e-5, "frame {k}: {:?}", at(k, 0));
+        }
+        // Pushed: 3 m/s^2 along world x, seen in the pelvis frame.
+        let expected = turned.inverse() * DVec3::X * 3.0 / 10.0;
+        assert!((at(30, 0).0 - expected).length() < 1e-4, "{:?}", at(30, 0));
+        // The lags look back: 9 frames before frame 25 the body was still gliding.
+        assert!(at(25, 9).0.length() < 1e-5);
+        assert!((at(38, 9).0 - expected).length() < 1e-4);
+        // No turn at all.
+        assert!((0..n).all(|k| at(k, 0).1.length() < 1e-6));
+
+        // Turning at 2 rad/s about the vertical, standing: the same turn rate at every
+        // lag, before the first frame too.
+        let orientation: Vec<DQuat> = (0..n)
+            .map(|k| DQuat::from_rotation_y(2.0 * k as f64 * dt))
+            .collect();
+        let f = root_motion_features(&vec![DVec3::ZERO; n], &orientation, fps);
+        for k in [0, 5, 39] {
+            for l in 0..ROOT_LAGS.len() {
+                let w = &f[k][6 * l + 3..6 * l + 6];
+                assert!(
+                    (w[1] as f64 - 2.0 / 3.0).abs() < 1e-5,
+                    "frame {k} lag {l}: {w:?}"
+                );
+                assert!(w[0].abs() < 1e-6 && w[2].abs() < 1e-6);
+            }
+        }
+        assert!(root_motion_features(&[], &[], fps).is_empty());
     }
 }

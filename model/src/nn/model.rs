@@ -144,6 +144,13 @@ pub struct ModelConfig {
     pub time_dim: usize,
     /// Frames per window.
     pub window: usize,
+    /// Whether `f_R` also reads the pelvis' motion over the last 0.6 s
+    /// ([`root_motion_features`](crate::motion::features::root_motion_features)) beside
+    /// the time: a departure from the paper, whose `M_t` zeroes the root, for parts that
+    /// swing behind the body's own motion. The window's inputs then carry these columns
+    /// after `M_t` ([`input_dim`](Self::input_dim)). Weights from before this field: off.
+    #[serde(default)]
+    pub residual_root_motion: bool,
 }
 
 impl Default for ModelConfig {
@@ -171,6 +178,7 @@ impl Default for ModelConfig {
             attention_ff: 32,
             time_dim: 8,
             window: 32,
+            residual_root_motion: false,
         }
     }
 }
@@ -183,6 +191,21 @@ impl ModelConfig {
 
     fn features_dim(&self) -> usize {
         2 * self.pointnet_out + self.wks_energies
+    }
+
+    /// Width of one frame of a window's inputs: `M_t`, then the root's motion when the
+    /// residual reads it ([`residual_root_motion`](Self::residual_root_motion)).
+    pub fn input_dim(&self) -> usize {
+        self.pose_dim + self.root_motion_dim()
+    }
+
+    /// Width of the root-motion columns of a window's inputs (0 when `f_R` does not read
+    /// them).
+    pub fn root_motion_dim(&self) -> usize {
+        match self.residual_root_motion && self.kind == ModelKind::Trj {
+            true => crate::motion::features::ROOT_MOTION_FEATURES,
+            false => 0,
+        }
     }
 }
 
@@ -459,7 +482,7 @@ impl TrjModel {
             residual: if trj {
                 Some(ResidualOde::new(
                     9 + 2 * c.attention_dim + c.beta_dim,
-                    c.time_dim,
+                    c.time_dim + c.root_motion_dim(),
                     c.residual_widths,
                     vb.pp("residual"),
                 )?)
@@ -547,17 +570,32 @@ impl TrjModel {
         state: &WindowState,
     ) -> Result<(WindowOutput, WindowState), ModelError> {
         let (t, p) = poses.dims2()?;
-        if p != self.config.pose_dim || t == 0 || t > self.config.window {
+        if p != self.config.input_dim() || t == 0 || t > self.config.window {
             return Err(ModelError::Input(format!(
-                "expected 1..={} frames of {} pose features, got ({t}, {p})",
-                self.config.window, self.config.pose_dim
+                "expected 1..={} frames of {} input features, got ({t}, {p})",
+                self.config.window,
+                self.config.input_dim()
             )));
         }
+        let (poses, root) = self.split_inputs(poses)?;
         if let Some(vertex) = &self.vertex {
-            return self.vertex_window(vertex, geometry, character, poses, state);
+            return self.vertex_window(vertex, geometry, character, &poses, state);
         }
-        let primary = self.primary_jacobians(geometry, character, poses)?;
-        self.window_from_primary(geometry, character, primary, state)
+        let primary = self.primary_jacobians(geometry, character, &poses)?;
+        self.window_from_primary(geometry, character, primary, root.as_ref(), state)
+    }
+
+    /// A window's inputs `(T, input_dim)` split into `M_t (T, pose_dim)` and the root's
+    /// motion `(T, root_motion_dim)`, `None` when the model does not read it.
+    pub fn split_inputs(&self, inputs: &Tensor) -> Result<(Tensor, Option<Tensor>), ModelError> {
+        let (p, r) = (self.config.pose_dim, self.config.root_motion_dim());
+        if r == 0 {
+            return Ok((inputs.clone(), None));
+        }
+        Ok((
+            inputs.narrow(1, 0, p)?.contiguous()?,
+            Some(inputs.narrow(1, p, r)?.contiguous()?),
+        ))
     }
 
     /// The rest of a window once `J^P (T, F, 9)` is known: the residual (paper eq. 6-9),
@@ -568,9 +606,11 @@ impl TrjModel {
         geometry: &CharacterGeometry,
         character: &CharacterTensors,
         primary: Tensor,
+        root: Option<&Tensor>,
         state: &WindowState,
     ) -> Result<(WindowOutput, WindowState), ModelError> {
-        let (residual, next) = self.residual_jacobians(geometry, character, &primary, state)?;
+        let (residual, next) =
+            self.residual_jacobians(geometry, character, &primary, root, state)?;
         let jacobians = (&primary + &residual)?;
         let positions = self.poisson_positions(geometry, &jacobians)?;
         Ok((
@@ -667,6 +707,7 @@ impl TrjModel {
         geometry: &CharacterGeometry,
         character: &CharacterTensors,
         primary: &Tensor,
+        root: Option<&Tensor>,
         state: &WindowState,
     ) -> Result<(Tensor, WindowState), ModelError> {
         let (Some(enc_p), Some(enc_r), Some(ode)) =
@@ -681,6 +722,16 @@ impl TrjModel {
             None => Tensor::zeros((self.config.window, f, 9), DType::F32, &self.device)?,
         };
         let previous_times = self.window_times(previous.dim(0)?)?;
+        // `f_R`'s per-time input: the time, and the root's motion when it reads it.
+        let ode_times = match (self.config.root_motion_dim(), root) {
+            (0, _) => times.clone(),
+            (r, Some(root)) if root.dims() == [t, r] => Tensor::cat(&[&times, root], 1)?,
+            (r, _) => {
+                return Err(ModelError::Input(format!(
+                    "this residual reads {r} root-motion features per frame for {t} frames"
+                )));
+            }
+        };
         let tracked = primary.track_op() || character.beta.track_op();
         // Both windows are time-major `(T, F, 9)`; the encoders read them through transposed
         // views and copy each chunk once, into the layout they need.
@@ -692,7 +743,7 @@ impl TrjModel {
             let beta = character.beta.broadcast_as((n, self.config.beta_dim))?;
             let j0 = geometry.j0.narrow(0, a, n)?;
             let face_inputs = Tensor::cat(&[&j0, &e_p, &e_r, &beta], D::Minus1)?;
-            let velocity = ode.velocity(&face_inputs, &times)?;
+            let velocity = ode.velocity(&face_inputs, &ode_times)?;
             let carry = state.carry.narrow(0, a, n)?;
             let dt = 1.0 / self.config.window as f64;
             Ok(integrate(&velocity, &carry, dt, self.config.residual_leak)?.into())

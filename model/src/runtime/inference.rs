@@ -39,6 +39,13 @@ impl Animator {
     /// overrides it. A pose that cannot be measured reads the mesh as it is, and
     /// [`rest_estimate`](Self::rest_estimate) says so.
     pub fn new(model: Arc<TrjModel>, surface: Surface) -> Result<Self, ModelError> {
+        if model.config.root_motion_dim() > 0 {
+            return Err(ModelError::Input(
+                "these weights' residual reads the root's motion (`trj train --root-motion`), \
+                 which the engine does not feed yet: use weights trained without it"
+                    .into(),
+            ));
+        }
         let measured = RestPose::estimate(&surface.positions, &surface.faces);
         let rest_pose = measured.pose();
         let mut geometry = CharacterGeometry::new(surface, &model.config, model.device())?;

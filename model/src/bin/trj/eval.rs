@@ -62,6 +62,17 @@ pub struct Args {
     /// Rows of the tables: one per motion category, or one per body (character).
     #[arg(long, value_enum, default_value_t = GroupBy::Category)]
     pub by: GroupBy,
+    /// Also draw the first sequence whose name (`body__clip`) contains this text as a PNG
+    /// strip: the ground truth above, each model below it in the order given.
+    #[arg(long, value_name = "NAME")]
+    pub strip: Option<String>,
+    /// Frames of the strip: `START:STEP:COUNT` (e.g. `60:4:10`).
+    #[arg(long, default_value = "0:6:10")]
+    pub strip_frames: String,
+    /// The strip's view: turn about the vertical, degrees (0 looks at the front, 180 from
+    /// behind).
+    #[arg(long, default_value_t = 135.0)]
+    pub strip_yaw: f64,
 }
 
 /// What a row of the tables gathers.
@@ -184,6 +195,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     type RegionTable = BTreeMap<String, Vec<[f64; REGIONS.len()]>>;
     let mut by_region: Vec<RegionTable> = vec![BTreeMap::new(); models.len()];
     let mut oracles: BTreeMap<String, Vec<OracleError>> = BTreeMap::new();
+    let strip_picks = parse_strip_frames(&args.strip_frames)?;
+    let mut strip: Option<(String, Vec<Vec<Vec<glam::DVec3>>>)> = None;
+    let mut strip_faces = Vec::new();
     for n in 0..source.len() {
         let seq = source.load(n)?;
         let sample = Sample::from_sequence(&seq, &models[0].1.config, &device)?;
@@ -209,17 +223,39 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             let poses = pose_tensor(&seq, &model.config, &device)?;
             let pred = rollout(model, &sample, &poses)?;
             let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
+            let wanted = args
+                .strip
+                .as_ref()
+                .is_some_and(|s| sample.name.contains(s.as_str()));
+            if wanted && strip.as_ref().is_none_or(|(name, _)| *name == sample.name) {
+                let entry = strip.get_or_insert_with(|| {
+                    strip_faces = sample.geometry.surface.faces.clone();
+                    (sample.name.clone(), Vec::new())
+                });
+                if entry.1.is_empty() {
+                    entry.1.push(frames_of(&sample.positions, &strip_picks)?);
+                }
+                entry.1.push(frames_of(&pred.positions, &strip_picks)?);
+            }
             if let Some(regions) = &regions {
                 let per = region_v2v(&sample.positions, &pred.positions, regions)?;
                 by_region[m].entry(group.clone()).or_default().push(per);
             }
+            let swinging = match r.dynamic_v2v_cm.is_nan() {
+                true => String::new(),
+                false => format!(
+                    "  swinging parts v2v {:.2} cm, velocity {:.3} cm/frame",
+                    r.dynamic_v2v_cm, r.dynamic_velocity_cm
+                ),
+            };
             println!(
                 "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}  \
-                 inverted {:.2} ({:.2} where the GT is not folded)",
+                 velocity {:.3}  inverted {:.2} ({:.2} where the GT is not folded){swinging}",
                 sample.name,
                 r.v2v_cm,
                 r.normal_deg,
                 r.jitter,
+                r.velocity_cm,
                 r.inverted_faces,
                 r.inverted_unfolded_faces
             );
@@ -267,7 +303,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mean =
         |v: &[Metrics], f: fn(&Metrics) -> f64| v.iter().map(f).sum::<f64>() / v.len() as f64;
     type Column = (&'static str, fn(&Metrics) -> f64);
-    let columns: [Column; 9] = [
+    let mut columns: Vec<Column> = vec![
         ("v2v (cm)", |m| m.v2v_cm),
         ("Jacobian L2", |m| m.jacobian_l2),
         ("normal (deg)", |m| m.normal_deg),
@@ -279,7 +315,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }),
         ("folded faces/frame", |m| m.folded_faces),
         ("GT folded faces/frame", |m| m.gt_folded_faces),
+        ("velocity error (cm/frame)", |m| m.velocity_cm),
     ];
+    // Only data with parts that swing on their own (a `--dynamics` dataset) has these.
+    if table[0]
+        .values()
+        .flatten()
+        .any(|m| !m.dynamic_v2v_cm.is_nan())
+    {
+        columns.push(("v2v on the swinging parts (cm)", |m| m.dynamic_v2v_cm));
+        columns.push(("velocity error on the swinging parts (cm/frame)", |m| {
+            m.dynamic_velocity_cm
+        }));
+    }
     let mut md = String::new();
     if args.sequences.is_empty() {
         writeln!(md, "# Evaluation on split `{label}`\n")?;
@@ -386,7 +434,73 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         )?;
     }
     println!("wrote {} and charts", md_path.display());
+    match (&args.strip, strip) {
+        (Some(_), Some((name, rows))) => {
+            let palette = [
+                [0.55, 0.55, 0.58],
+                [0.85, 0.45, 0.25],
+                [0.30, 0.55, 0.85],
+                [0.35, 0.70, 0.40],
+                [0.70, 0.40, 0.75],
+            ];
+            let rows: Vec<(&[Vec<glam::DVec3>], [f32; 3])> = rows
+                .iter()
+                .enumerate()
+                .map(|(k, r)| (r.as_slice(), palette[k % palette.len()]))
+                .collect();
+            let view = trj::synth::preview::View {
+                yaw: args.strip_yaw.to_radians(),
+                ..Default::default()
+            };
+            let image = trj::synth::preview::mesh_strip(&rows, &strip_faces, &view)?;
+            let path = args.out.join(format!("strip_{label}.png"));
+            trj::synth::preview::save_png(&image, &path)?;
+            let order: Vec<&str> = std::iter::once("ground truth")
+                .chain(models.iter().map(|(n, _)| n.as_str()))
+                .collect();
+            println!(
+                "wrote {} ({name}; rows from the top: {})",
+                path.display(),
+                order.join(", ")
+            );
+        }
+        (Some(s), None) => eprintln!("no sequence's name contains {s:?}: no strip drawn"),
+        _ => {}
+    }
     Ok(())
+}
+
+/// `START:STEP:COUNT` as frame indices.
+fn parse_strip_frames(spec: &str) -> anyhow::Result<Vec<usize>> {
+    let parts: Vec<usize> = spec
+        .split(':')
+        .map(|p| p.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--strip-frames {spec:?} is not START:STEP:COUNT"))?;
+    let [start, step, count] = parts[..] else {
+        anyhow::bail!("--strip-frames {spec:?} is not START:STEP:COUNT");
+    };
+    anyhow::ensure!(
+        step > 0 && count > 0,
+        "--strip-frames needs a step and a count"
+    );
+    Ok((0..count).map(|k| start + k * step).collect())
+}
+
+/// The frames `picks` (those inside it) of positions `(T, V, 3)`.
+fn frames_of(positions: &Tensor, picks: &[usize]) -> anyhow::Result<Vec<Vec<glam::DVec3>>> {
+    let (t, v, _) = positions.dims3()?;
+    let flat: Vec<f32> = positions.flatten_all()?.to_vec1()?;
+    Ok(picks
+        .iter()
+        .filter(|&&k| k < t)
+        .map(|&k| {
+            flat[k * v * 3..(k + 1) * v * 3]
+                .chunks_exact(3)
+                .map(|c| glam::DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64))
+                .collect()
+        })
+        .collect())
 }
 
 /// The sequences' rows of one category, or of all of them for `"all"`.

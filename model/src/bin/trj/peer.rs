@@ -50,7 +50,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let ch = model.character(&geometry)?;
     let window = || -> anyhow::Result<(Tensor, Tensor)> {
         let primary = model.primary_jacobians(&geometry, &ch, &poses)?;
-        let (residual, _) = model.residual_jacobians(&geometry, &ch, &primary, &start)?;
+        let (residual, _) = model.residual_jacobians(&geometry, &ch, &primary, None, &start)?;
         Ok((primary, residual))
     };
     let (primary, residual) = window()?;

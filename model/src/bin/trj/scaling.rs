@@ -103,7 +103,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         for _ in 0..runs {
             let (jp, a) = timed(|| Ok(model.primary_jacobians(&geometry, &ch, &poses)?))?;
             let ((jr, _), b) =
-                timed(|| Ok(model.residual_jacobians(&geometry, &ch, &jp, &state)?))?;
+                timed(|| Ok(model.residual_jacobians(&geometry, &ch, &jp, None, &state)?))?;
             let j = (&jp + &jr)?;
             let (_, c) = timed(|| Ok(model.poisson_positions(&geometry, &j)?))?;
             for (s, v) in stages.iter_mut().zip([a, b, c]) {

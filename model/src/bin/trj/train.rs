@@ -83,9 +83,9 @@ pub struct Args {
     /// record and loss curve carry on, so the recorded time counts both runs.
     #[arg(long, conflicts_with_all = ["resume", "njf", "vertex_ode"])]
     pub primary_from: Option<PathBuf>,
-    /// With `--primary-from`: hold the networks it sets as they are, and train only the
-    /// encoders and the residual.
-    #[arg(long, requires = "primary_from")]
+    /// With `--primary-from` (or `--resume` of a TRJ): hold the networks it sets as they
+    /// are, and train only the encoders and the residual.
+    #[arg(long)]
     pub freeze_primary: bool,
     /// TRJ: train the shared networks (the per-face features, the shape code and `f_P`)
     /// at this learning rate, and the encoders and the residual at `--lr`, both under
@@ -97,6 +97,11 @@ pub struct Args {
     /// or `--primary-from` only; resuming keeps the weights' own.
     #[arg(long, default_value_t = ModelConfig::default().residual_leak)]
     pub residual_leak: f64,
+    /// TRJ: `f_R` also reads the pelvis' motion over the last 0.6 s beside the time (a
+    /// departure from the paper, for parts that swing behind the body; see
+    /// `ModelConfig::residual_root_motion`). The engine does not run such weights yet.
+    #[arg(long)]
+    pub root_motion: bool,
     /// Only redraw the loss curve of these weights (from their training record) and exit.
     #[arg(long)]
     pub replot: Option<PathBuf>,
@@ -186,6 +191,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             ModelConfig {
                 kind: ModelKind::Trj,
                 residual_leak: args.residual_leak,
+                residual_root_motion: args.root_motion,
                 ..meta.config
             }
         }
@@ -216,6 +222,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 },
                 pose_encoding,
                 residual_leak: args.residual_leak,
+                residual_root_motion: args.root_motion,
                 ..Default::default()
             }
         }
@@ -225,6 +232,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "--residual-leak takes 0 to {} (the steps in a window), not {}",
         config.window,
         config.residual_leak
+    );
+    anyhow::ensure!(
+        !args.freeze_primary
+            || (config.kind == ModelKind::Trj
+                && (args.primary_from.is_some() || args.resume.is_some())),
+        "--freeze-primary holds the primary network of --primary-from, or of a resumed TRJ"
+    );
+    anyhow::ensure!(
+        !args.root_motion || config.kind == ModelKind::Trj,
+        "--root-motion is for TRJ's residual; {} has none",
+        kind_name(config.kind)
     );
     anyhow::ensure!(
         args.primary_lr.is_none() || config.kind == ModelKind::Trj,
