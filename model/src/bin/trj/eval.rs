@@ -337,7 +337,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     writeln!(
         md,
         "Produced by `{}`.\n",
-        std::env::args().collect::<Vec<_>>().join(" ")
+        crate::command_line()
     )?;
     writeln!(
         md,

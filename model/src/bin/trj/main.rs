@@ -16,6 +16,19 @@ mod weights;
 
 use clap::{Parser, Subcommand};
 
+/// The command line as typed, for the records a command writes: the tool named `trj`
+/// wherever it was run from (no machine's path in a committed table), an argument with
+/// spaces quoted.
+pub fn command_line() -> String {
+    std::iter::once("trj".to_string())
+        .chain(std::env::args().skip(1).map(|a| match a.contains(' ') {
+            true => format!("{a:?}"),
+            false => a,
+        }))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 // candle allocates every intermediate tensor; glibc hands large blocks back to the system and
 // faults them in again on every window, which mimalloc avoids (about 1.3x per window, see
 // BENCHMARKS.md).

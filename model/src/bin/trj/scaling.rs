@@ -78,7 +78,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     writeln!(
         md,
         "# Scaling\n\nProduced by `{}` ({} cores, {} rayon threads, CANDLE_NUM_THREADS={}).\n",
-        std::env::args().collect::<Vec<_>>().join(" "),
+        crate::command_line(),
         std::thread::available_parallelism().map_or(1, |n| n.get()),
         candle_core::utils::get_num_threads(),
         std::env::var("CANDLE_NUM_THREADS").unwrap_or_default()

@@ -424,7 +424,7 @@ fn write(
         format_version: WEIGHTS_FORMAT_VERSION,
         config: config.clone(),
         training: serde_json::json!({
-            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "command": crate::command_line(),
             "options": options,
             "dataset_manifest_sha256": format!("{:x}", sha2::Sha256::digest(&manifest)),
             "dataset_seed": dataset.manifest.seed,
