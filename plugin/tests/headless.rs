@@ -21,11 +21,21 @@ fn app(workers: usize, frames_ahead: usize) -> App {
 }
 
 fn app_with_budget(workers: usize, frames_ahead: usize, face_budget: usize) -> App {
+    app_at(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/.."),
+        workers,
+        frames_ahead,
+        face_budget,
+    )
+}
+
+/// An app whose assets are read from the folder `root`.
+fn app_at(root: &str, workers: usize, frames_ahead: usize, face_budget: usize) -> App {
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         AssetPlugin {
-            file_path: concat!(env!("CARGO_MANIFEST_DIR"), "/..").into(),
+            file_path: root.into(),
             ..default()
         },
         TransformPlugin,
@@ -928,4 +938,173 @@ fn instances_of_one_mesh_share_one_preparation_and_play_their_own_clips() {
         3,
         "prepared again after all its instances went"
     );
+}
+
+#[test]
+fn faults_through_the_real_paths_fail_alone_and_lose_nothing() {
+    // Damaged weights and clips as a player drops them into a game's asset folder.
+    let root = std::env::temp_dir().join(format!("trj_faults_{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../model/weights/njf.safetensors");
+    let good = std::fs::read(&weights).unwrap();
+    let header = |bytes: &[u8]| 8 + u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    // The same bytes with one piece of the header's text swapped for another as long.
+    let edited = |from: &str, to: &str| {
+        assert_eq!(from.len(), to.len());
+        let mut bytes = good.clone();
+        let end = header(&bytes);
+        let at = bytes[8..end]
+            .windows(from.len())
+            .position(|w| w == from.as_bytes())
+            .unwrap_or_else(|| panic!("{from} is not in the header"));
+        bytes[8 + at..8 + at + from.len()].copy_from_slice(to.as_bytes());
+        bytes
+    };
+    let files: [(&str, Vec<u8>); 5] = [
+        ("good.safetensors", good.clone()),
+        ("truncated.safetensors", good[..good.len() / 2].to_vec()),
+        (
+            "version.safetensors",
+            edited("\"format_version\":\"1\"", "\"format_version\":\"7\""),
+        ),
+        (
+            "shape.safetensors",
+            edited("pose_dim\\\":126", "pose_dim\\\":127"),
+        ),
+        (
+            "nan.bvh",
+            std::fs::read(
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../model/tests/data/bvh_bad/nan_value.bvh"),
+            )
+            .unwrap(),
+        ),
+    ];
+    for (name, bytes) in &files {
+        std::fs::write(root.join(name), bytes).unwrap();
+    }
+    let mut app = app_at(root.to_str().unwrap(), 2, 64, bevy_trj::DEFAULT_FACE_BUDGET);
+    let assets = app.world().resource::<AssetServer>().clone();
+    let weights: Vec<Handle<TrjWeights>> =
+        files[..4].iter().map(|(n, _)| assets.load(*n)).collect();
+    let nan: Handle<MotionClip> = assets.load("nan.bvh");
+    run_until(&mut app, Duration::from_secs(60), "the files", |_| {
+        weights
+            .iter()
+            .all(|w| assets.is_loaded(w) || assets.load_state(w).is_failed())
+            && assets.load_state(&nan).is_failed()
+    });
+    assert!(assets.is_loaded(&weights[0]));
+    let reason = |h: &Handle<TrjWeights>| match assets.load_state(h) {
+        bevy::asset::LoadState::Failed(e) => e.to_string(),
+        other => panic!("{other:?}"),
+    };
+    assert!(
+        reason(&weights[1]).contains("truncated.safetensors"),
+        "{}",
+        reason(&weights[1])
+    );
+    assert!(
+        reason(&weights[2]).contains("format version 7"),
+        "{}",
+        reason(&weights[2])
+    );
+    assert!(
+        reason(&weights[3]).contains("does not match its architecture"),
+        "{}",
+        reason(&weights[3])
+    );
+
+    // Characters: one on the weights loaded through the asset server, one whose mesh has
+    // no faces at all, one whose animator is taken away while it is being prepared, and one
+    // on the damaged weights.
+    let (player, _) = spawn_player(&mut app, clip("walk"), false);
+    let served = spawn_character(&mut app, &capsule(1), player, Vec3::ZERO);
+    app.world_mut()
+        .get_mut::<TemporalJacobianAnimator>(served)
+        .unwrap()
+        .model = weights[0].clone();
+    let empty = app.world_mut().resource_mut::<Assets<Mesh>>().add(
+        Mesh::new(
+            PrimitiveTopology::TriangleList,
+            RenderAssetUsages::default(),
+        )
+        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, Vec::<[f32; 3]>::new()),
+    );
+    let faceless = app
+        .world_mut()
+        .spawn((
+            Mesh3d(empty.clone()),
+            Transform::default(),
+            TemporalJacobianAnimator::new(player),
+        ))
+        .id();
+    let abandoned = spawn_character(&mut app, &capsule(2), player, Vec3::X);
+    let abandoned_mesh = app.world().get::<Mesh3d>(abandoned).unwrap().0.clone();
+    let broken = spawn_character(&mut app, &capsule(1), player, Vec3::NEG_X);
+    app.world_mut()
+        .get_mut::<TemporalJacobianAnimator>(broken)
+        .unwrap()
+        .model = weights[1].clone();
+    let mut cursor = app
+        .world()
+        .resource::<Messages<AnimatorFailed>>()
+        .get_cursor();
+    let mut failures = Vec::new();
+    run_until(
+        &mut app,
+        Duration::from_secs(60),
+        "the preparation to start",
+        |app| status(app, abandoned) == AnimatorStatus::Preparing,
+    );
+    app.world_mut()
+        .entity_mut(abandoned)
+        .remove::<TemporalJacobianAnimator>();
+    let before = positions(&app, served);
+    run_until(
+        &mut app,
+        Duration::from_secs(120),
+        "the served weights to play",
+        |app| {
+            let messages = app.world().resource::<Messages<AnimatorFailed>>();
+            failures.extend(cursor.read(messages).map(|m| (m.entity, m.reason.clone())));
+            stats(app, served).windows_computed >= 3
+                && max_distance(&positions(app, served), &before) > 0.0
+        },
+    );
+    for _ in 0..30 {
+        app.update();
+    }
+    let messages = app.world().resource::<Messages<AnimatorFailed>>();
+    failures.extend(cursor.read(messages).map(|m| (m.entity, m.reason.clone())));
+    let mut failed: Vec<Entity> = failures.iter().map(|f| f.0).collect();
+    failed.sort();
+    let mut want = vec![faceless, broken];
+    want.sort();
+    assert_eq!(failed, want, "{failures:?}");
+    let said = |e: Entity| failures.iter().find(|f| f.0 == e).unwrap().1.clone();
+    assert!(
+        said(broken).contains("weights did not load"),
+        "{}",
+        said(broken)
+    );
+    assert!(!said(faceless).is_empty());
+    assert!(matches!(status(&app, broken), AnimatorStatus::Failed(_)));
+    assert!(matches!(status(&app, faceless), AnimatorStatus::Failed(_)));
+    assert_eq!(status(&app, served), AnimatorStatus::Ready);
+    // The abandoned character lost nothing: its entity and its own mesh are as they were,
+    // and nothing of it is counted any more.
+    assert_eq!(
+        app.world().get::<Mesh3d>(abandoned).unwrap().0,
+        abandoned_mesh
+    );
+    assert!(
+        app.world()
+            .resource::<Assets<Mesh>>()
+            .get(&abandoned_mesh)
+            .is_some()
+    );
+    let stats = app.world().resource::<TemporalJacobianStats>();
+    assert!(!stats.characters.contains_key(&abandoned));
+    std::fs::remove_dir_all(&root).ok();
 }
