@@ -753,3 +753,36 @@ fn v2v_by_region_groups_vertices_by_their_nearest_joint_and_averages_each_region
     assert!(region_v2v(&gt, &pred.narrow(0, 0, 2).unwrap(), &regions).is_err());
     assert!(region_v2v(&gt, &pred, &vec![REGIONS.len(); v]).is_err());
 }
+
+#[test]
+fn sizes_no_network_can_have_are_refused_with_the_field_named() {
+    assert!(ModelConfig::default().check().is_ok());
+    assert!(tiny_config(ModelKind::Trj).check().is_ok());
+    let refused = |c: ModelConfig| {
+        let varmap = VarMap::new();
+        TrjModel::new(c, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))
+            .unwrap_err()
+            .to_string()
+    };
+    // Zero heads divided by zero before the check (the weights_load fuzz target).
+    let e = refused(ModelConfig {
+        attention_heads: 0,
+        ..ModelConfig::default()
+    });
+    assert!(e.contains("attention_heads is 0"), "{e}");
+    let e = refused(ModelConfig {
+        attention_heads: 3,
+        ..ModelConfig::default()
+    });
+    assert!(e.contains("does not split"), "{e}");
+    let e = refused(ModelConfig {
+        primary_widths: [64, 1 << 20, 32],
+        ..ModelConfig::default()
+    });
+    assert!(e.contains("primary_widths[1]"), "{e}");
+    let e = refused(ModelConfig {
+        residual_leak: f64::NAN,
+        ..ModelConfig::default()
+    });
+    assert!(e.contains("residual_leak"), "{e}");
+}

@@ -428,6 +428,11 @@ fn malformed_meshes_give_their_errors() {
             |e| matches!(e, MeshError::Empty { detail } if detail.contains("point")),
         ),
         ("missing_buffer.gltf", |e| matches!(e, MeshError::Gltf(_))),
+        // Found by the gltf_clip fuzz target: the parser itself panicked on it.
+        (
+            "position_accessor_out_of_range.gltf",
+            |e| matches!(e, MeshError::Gltf(m) if m.contains("accessor 5")),
+        ),
         ("short_bin_chunk.glb", |e| {
             matches!(e, MeshError::Truncated { .. })
         }),

@@ -1,6 +1,8 @@
 //! Fuzz target: the BVH parser and the retargeting behind it must never panic, whatever the
-//! bytes. Run with `cargo fuzz run bvh_parse -- -max_total_time=60` from `model/`
-//! (nightly, or `RUSTC_BOOTSTRAP=1` on stable).
+//! bytes.
+//!
+//! From `model/` (with nightly, or `RUSTC_BOOTSTRAP=1` on stable; see RELIABILITY.md):
+//! `cargo fuzz run -O bvh_parse fuzz/corpus/bvh_parse fuzz/seeds/bvh -- -runs=1000000`.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;

@@ -159,6 +159,7 @@ pub(crate) fn parse(
 /// a JSON syntax error, and a scene without `nodes` (an empty scene, which the glTF spec
 /// allows and the parser does not) is read as empty.
 fn open(bytes: &[u8]) -> Result<gltf::Gltf, MeshError> {
+    check_positions(bytes)?;
     let error = match gltf::Gltf::from_slice(bytes) {
         Ok(gltf) => return Ok(gltf),
         Err(e) => e,
@@ -204,6 +205,42 @@ fn open(bytes: &[u8]) -> Result<gltf::Gltf, MeshError> {
         serde_json::from_value(value).map_err(|e| MeshError::Gltf(e.to_string()))?;
     let document = gltf::Document::from_json(root).map_err(|e| MeshError::Gltf(e.to_string()))?;
     Ok(gltf::Gltf { document, blob })
+}
+
+/// Refuses a primitive whose `POSITION` names an accessor the file does not have. The glTF
+/// parser reads that accessor before it checks the index, and panics on one past the end (a
+/// panic [`guarded`] would catch, but not in a game built with `panic = "abort"`; found by
+/// the `gltf_clip` fuzz target). Files whose JSON does not parse are left to the parser's
+/// own message.
+fn check_positions(bytes: &[u8]) -> Result<(), MeshError> {
+    let json = match gltf::binary::Glb::from_slice(bytes) {
+        Ok(glb) => glb.json,
+        Err(_) => std::borrow::Cow::Borrowed(bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes)),
+    };
+    // The parser skips unknown fields without checking their text is UTF-8, so read the
+    // text as it would (a broken character in an unknown key must not hide the check).
+    let parsed = serde_json::from_slice::<serde_json::Value>(&json)
+        .or_else(|_| serde_json::from_str(&String::from_utf8_lossy(&json)));
+    let Ok(root) = parsed else {
+        return Ok(());
+    };
+    let list =
+        |v: Option<&serde_json::Value>| v.and_then(|v| v.as_array()).cloned().unwrap_or_default();
+    let accessors = list(root.get("accessors")).len();
+    for (m, mesh) in list(root.get("meshes")).iter().enumerate() {
+        for (p, primitive) in list(mesh.get("primitives")).iter().enumerate() {
+            let Some(position) = primitive.get("attributes").and_then(|a| a.get("POSITION")) else {
+                continue;
+            };
+            if !position.as_u64().is_some_and(|i| (i as usize) < accessors) {
+                return Err(MeshError::Gltf(format!(
+                    "mesh {m}, primitive {p}: its POSITION names accessor {position}, and the \
+                     file has {accessors} accessors"
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Imports a glTF/GLB from memory, keeping the document, the buffers and the binding.

@@ -185,6 +185,15 @@ pub struct GltfAnimations {
     channels: Vec<Vec<Channel>>,
 }
 
+/// The channels of animation `index` as the file writes them.
+fn animation_json(document: &gltf::Document, index: usize) -> &[gltf::json::animation::Channel] {
+    document
+        .as_json()
+        .animations
+        .get(index)
+        .map_or(&[], |a| a.channels.as_slice())
+}
+
 impl GltfAnimations {
     /// Reads a glTF or GLB file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, MeshError> {
@@ -243,6 +252,22 @@ impl GltfAnimations {
                 .filter(|n| !n.is_empty())
                 .map_or_else(|| format!("animation{index}"), str::to_string);
             let bad = |what: String| MeshError::Gltf(format!("animation {name:?}: {what}"));
+            // The parser does not check a channel's target (its node and its property), and
+            // reading an unchecked one panics: check them here (found by the gltf_clip fuzz
+            // target).
+            for (c, json) in animation_json(&document, index).into_iter().enumerate() {
+                if !matches!(json.target.path, gltf::json::validation::Checked::Valid(_)) {
+                    return Err(bad(format!(
+                        "channel {c} animates a property glTF does not have"
+                    )));
+                }
+                if json.target.node.value() >= node_count {
+                    return Err(bad(format!(
+                        "channel {c} animates node {}, and the file has {node_count} nodes",
+                        json.target.node.value()
+                    )));
+                }
+            }
             let mut list = Vec::new();
             for channel in animation.channels() {
                 let target = channel.target();

@@ -66,6 +66,11 @@ fn over_face_chunks<const N: usize>(
     Ok(joined.try_into().expect("N outputs"))
 }
 
+/// The largest width, window or count a [`ModelConfig`] may have ([`ModelConfig::check`]):
+/// far past any model here (the widest layer is 512), and small enough that no layer of it
+/// is a blow-up.
+pub const MAX_WIDTH: usize = 1 << 14;
+
 /// Version of the weights file layout; loading refuses any other.
 pub const WEIGHTS_FORMAT_VERSION: u32 = 1;
 
@@ -191,6 +196,52 @@ impl ModelConfig {
 
     fn features_dim(&self) -> usize {
         2 * self.pointnet_out + self.wks_energies
+    }
+
+    /// Refuses sizes no network can be built with, naming the field: a width, a window or a
+    /// head count of zero, keys that do not split between the heads, a width past
+    /// [`MAX_WIDTH`], a residual leak outside `[0, window]`. (A weights file's config is
+    /// read from the file; one of zero heads divided by zero before this check, found by
+    /// the `weights_load` fuzz target.)
+    pub fn check(&self) -> Result<(), String> {
+        let sizes = [
+            ("pose_dim", self.pose_dim),
+            ("beta_dim", self.beta_dim),
+            ("wks_energies", self.wks_energies),
+            ("wks_eigenpairs", self.wks_eigenpairs),
+            ("pointnet_hidden", self.pointnet_hidden),
+            ("pointnet_out", self.pointnet_out),
+            ("primary_widths[0]", self.primary_widths[0]),
+            ("primary_widths[1]", self.primary_widths[1]),
+            ("primary_widths[2]", self.primary_widths[2]),
+            ("residual_widths[0]", self.residual_widths[0]),
+            ("residual_widths[1]", self.residual_widths[1]),
+            ("attention_dim", self.attention_dim),
+            ("attention_heads", self.attention_heads),
+            ("attention_ff", self.attention_ff),
+            ("time_dim", self.time_dim),
+            ("window", self.window),
+        ];
+        for (name, n) in sizes {
+            if n == 0 || n > MAX_WIDTH {
+                return Err(format!(
+                    "the model's {name} is {n}; it must lie in 1..={MAX_WIDTH}"
+                ));
+            }
+        }
+        if self.attention_dim % self.attention_heads != 0 {
+            return Err(format!(
+                "the model's attention_dim {} does not split between its {} heads",
+                self.attention_dim, self.attention_heads
+            ));
+        }
+        if !(0.0..=self.window as f64).contains(&self.residual_leak) {
+            return Err(format!(
+                "the model's residual_leak {} must lie in 0..={} (the steps in a window)",
+                self.residual_leak, self.window
+            ));
+        }
+        Ok(())
     }
 
     /// Width of one frame of a window's inputs: `M_t`, then the root's motion when the
@@ -432,6 +483,7 @@ impl TrjModel {
     /// Builds the networks from a variable builder (a `VarMap` for training, a weights file
     /// for inference).
     pub fn new(config: ModelConfig, vb: VarBuilder) -> Result<Self, ModelError> {
+        config.check().map_err(ModelError::Input)?;
         let c = &config;
         let encoder_input = 9 + c.time_dim;
         let trj = c.kind == ModelKind::Trj;
