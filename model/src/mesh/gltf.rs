@@ -137,6 +137,7 @@ pub(crate) fn parse(
     base: Option<&Path>,
 ) -> Result<(gltf::Document, Vec<gltf::buffer::Data>), MeshError> {
     let gltf::Gltf { document, blob } = open(bytes)?;
+    check_node_trees(&document)?;
     check_sizes(&document, blob.as_ref().map(|b| b.len()))?;
     let buffers = gltf::import_buffers(&document, base, blob).map_err(|e| match e {
         gltf::Error::BufferLength {
@@ -151,6 +152,7 @@ pub(crate) fn parse(
         other => MeshError::Gltf(other.to_string()),
     })?;
     check_views(&document, &buffers)?;
+    check_types(&document)?;
     Ok((document, buffers))
 }
 
@@ -555,6 +557,49 @@ pub(crate) fn node_globals_with(document: &gltf::Document, locals: &[DMat4]) -> 
         .collect()
 }
 
+/// Refuses nodes that do not form trees, as the glTF spec requires them to: a node that is
+/// the child of two parents (or of itself), or a loop of parents. The parser does not check
+/// this, and every walk over the nodes would go round a loop for ever (found by the
+/// `gltf_parse` fuzz target: a file whose import never returned).
+fn check_node_trees(document: &gltf::Document) -> Result<(), MeshError> {
+    let n = document.nodes().count();
+    let mut parent: Vec<Option<usize>> = vec![None; n];
+    for node in document.nodes() {
+        for child in node.children() {
+            let c = child.index();
+            if c == node.index() || parent[c].replace(node.index()).is_some() {
+                return Err(MeshError::Gltf(format!(
+                    "node {c} is a child of two nodes, or of itself: the nodes do not form trees"
+                )));
+            }
+        }
+    }
+    // Up from every node: a node met again on the way up is a loop.
+    let (open, done) = (1u8, 2u8);
+    let mut state = vec![0u8; n];
+    for start in 0..n {
+        let mut path = Vec::new();
+        let mut at = Some(start);
+        while let Some(x) = at {
+            if state[x] == done {
+                break;
+            }
+            if state[x] == open {
+                return Err(MeshError::Gltf(format!(
+                    "node {x} is its own ancestor: the nodes do not form trees"
+                )));
+            }
+            state[x] = open;
+            path.push(x);
+            at = parent[x];
+        }
+        for x in path {
+            state[x] = done;
+        }
+    }
+    Ok(())
+}
+
 /// Rejects byte lengths that the file cannot hold before anything is allocated for them.
 fn check_sizes(document: &gltf::Document, blob: Option<usize>) -> Result<(), MeshError> {
     for buffer in document.buffers() {
@@ -610,6 +655,56 @@ fn check_views(document: &gltf::Document, buffers: &[gltf::buffer::Data]) -> Res
             return Err(MeshError::Gltf(format!(
                 "{what} is sparse, which is not supported for geometry"
             )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that every accessor the import reads has a type glTF allows for what it holds:
+/// the parser's readers take the types on trust and panic on one they do not expect (found
+/// by the `gltf_clip` fuzz target: indices of floats).
+fn check_types(document: &gltf::Document) -> Result<(), MeshError> {
+    use gltf::Semantic;
+    use gltf::accessor::{DataType as T, Dimensions as D};
+    let refuse = |accessor: &gltf::Accessor, what: &str| {
+        Err(MeshError::Gltf(format!(
+            "accessor {} holds {what} as {:?} {:?}, which glTF does not allow",
+            accessor.index(),
+            accessor.dimensions(),
+            accessor.data_type()
+        )))
+    };
+    for mesh in document.meshes() {
+        for primitive in mesh.primitives() {
+            if let Some(a) = primitive.indices()
+                && !(a.dimensions() == D::Scalar
+                    && matches!(a.data_type(), T::U8 | T::U16 | T::U32))
+            {
+                return refuse(&a, "indices");
+            }
+            for (semantic, a) in primitive.attributes() {
+                let (d, t) = (a.dimensions(), a.data_type());
+                let allowed = match semantic {
+                    Semantic::Positions | Semantic::Normals => d == D::Vec3 && t == T::F32,
+                    Semantic::Tangents => d == D::Vec4 && t == T::F32,
+                    Semantic::Joints(_) => d == D::Vec4 && matches!(t, T::U8 | T::U16),
+                    Semantic::Weights(_) => d == D::Vec4 && matches!(t, T::F32 | T::U8 | T::U16),
+                    Semantic::TexCoords(_) => d == D::Vec2 && matches!(t, T::F32 | T::U8 | T::U16),
+                    Semantic::Colors(_) => {
+                        matches!(d, D::Vec3 | D::Vec4) && matches!(t, T::F32 | T::U8 | T::U16)
+                    }
+                };
+                if !allowed {
+                    return refuse(&a, &format!("{semantic:?}"));
+                }
+            }
+        }
+    }
+    for skin in document.skins() {
+        if let Some(a) = skin.inverse_bind_matrices()
+            && !(a.dimensions() == D::Mat4 && a.data_type() == T::F32)
+        {
+            return refuse(&a, "inverse bind matrices");
         }
     }
     Ok(())

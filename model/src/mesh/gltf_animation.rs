@@ -282,6 +282,40 @@ impl GltfAnimations {
                     gltf::animation::Interpolation::Step => Interpolation::Step,
                     gltf::animation::Interpolation::CubicSpline => Interpolation::CubicSpline,
                 };
+                // The reader takes the accessors' types on trust and panics on one glTF does
+                // not allow for the property (found by the gltf_clip fuzz target).
+                use gltf::accessor::{DataType, Dimensions};
+                let (input, output) = (channel.sampler().input(), channel.sampler().output());
+                let allowed = match property {
+                    Property::Rotation => {
+                        output.dimensions() == Dimensions::Vec4
+                            && matches!(
+                                output.data_type(),
+                                DataType::I8
+                                    | DataType::U8
+                                    | DataType::I16
+                                    | DataType::U16
+                                    | DataType::F32
+                            )
+                    }
+                    _ => {
+                        output.dimensions() == Dimensions::Vec3
+                            && output.data_type() == DataType::F32
+                    }
+                };
+                if input.dimensions() != Dimensions::Scalar
+                    || input.data_type() != DataType::F32
+                    || !allowed
+                {
+                    return Err(bad(format!(
+                        "a channel whose key times are {:?} {:?} and values {:?} {:?}, which \
+                         glTF does not allow for its property",
+                        input.dimensions(),
+                        input.data_type(),
+                        output.dimensions(),
+                        output.data_type()
+                    )));
+                }
                 let reader = channel.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
                 let times: Vec<f64> = reader
                     .read_inputs()
