@@ -760,9 +760,12 @@ fn sizes_no_network_can_have_are_refused_with_the_field_named() {
     assert!(tiny_config(ModelKind::Trj).check().is_ok());
     let refused = |c: ModelConfig| {
         let varmap = VarMap::new();
-        TrjModel::new(c, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))
-            .unwrap_err()
-            .to_string()
+        TrjModel::new(
+            c,
+            VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+        )
+        .unwrap_err()
+        .to_string()
     };
     // Zero heads divided by zero before the check (the weights_load fuzz target).
     let e = refused(ModelConfig {

@@ -334,11 +334,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     } else {
         writeln!(md, "# Evaluation on sequence files\n")?;
     }
-    writeln!(
-        md,
-        "Produced by `{}`.\n",
-        crate::command_line()
-    )?;
+    writeln!(md, "Produced by `{}`.\n", crate::command_line())?;
     writeln!(
         md,
         "Inverted faces: normals more than 90 degrees from the ground truth's; the second \
