@@ -693,6 +693,10 @@ fn check_types(document: &gltf::Document) -> Result<(), MeshError> {
                     Semantic::Colors(_) => {
                         matches!(d, D::Vec3 | D::Vec4) && matches!(t, T::F32 | T::U8 | T::U16)
                     }
+                    // `Semantic::Extras`, which exists when a crate beside this one (Bevy's
+                    // glTF loader) turns on the gltf crate's `extras` feature.
+                    #[allow(unreachable_patterns)]
+                    _ => true,
                 };
                 if !allowed {
                     return refuse(&a, &format!("{semantic:?}"));
