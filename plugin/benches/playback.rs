@@ -4,7 +4,10 @@
 //! 2. how many 5k-face characters play in real time at 30 motion fps on this machine,
 //!    against the target of 8;
 //! 3. (first) the time to get 8 instances of one mesh ready against one, which share one
-//!    preparation.
+//!    preparation;
+//! 4. (with `-- --swarm`, alone) 64 characters of distinct 4,800-face meshes spawned in one
+//!    tick: the main thread's tick at the 99th percentile while they are prepared, against
+//!    the 4 ms target, and resident memory per character.
 //!
 //! `cargo bench -p bevy_trj --bench playback` (add `-- --quick` for fewer characters).
 
@@ -224,10 +227,97 @@ fn prepare_instances(characters: usize, workers: usize) -> (f64, u64) {
     (start.elapsed().as_secs_f64(), made)
 }
 
+/// Resident memory of this process, bytes (Linux; 0 elsewhere).
+fn resident() -> u64 {
+    std::fs::read_to_string("/proc/self/statm")
+        .ok()
+        .and_then(|s| s.split_whitespace().nth(1)?.parse::<u64>().ok())
+        .map_or(0, |pages| pages * 4096)
+}
+
+/// `characters` distinct 4,800-face meshes (each bent its own way, so none shares a
+/// preparation) spawned in one tick on a playing clip, ticked at 60 Hz: each tick's wall time
+/// and the plugin's own main-thread time until all are ready, their 99th percentiles and
+/// worst, and resident memory per character once they have played 3 s.
+fn swarm(characters: usize, workers: usize) {
+    let mut app = app(workers, false);
+    let clip = app
+        .world_mut()
+        .resource_mut::<Assets<MotionClip>>()
+        .add(clip());
+    let player = app.world_mut().spawn(MotionPlayer::new(clip)).id();
+    app.update();
+    let before = resident();
+    for i in 0..characters {
+        let mut mesh = shapes::cube_sphere(20, 0.5);
+        let k = 1.0 + 0.02 * i as f64;
+        for p in &mut mesh.positions {
+            *p = glam::DVec3::new(p.x * 0.5, p.y * k + 0.9, p.z * 0.3);
+        }
+        let m = app
+            .world_mut()
+            .resource_mut::<Assets<Mesh>>()
+            .add(mesh_from_trimesh(&mesh));
+        app.world_mut().spawn((
+            Mesh3d(m),
+            Transform::from_xyz(i as f32, 0.0, 0.0),
+            TemporalJacobianAnimator::new(player),
+        ));
+    }
+    let start = Instant::now();
+    let (mut wall, mut plugin) = (Vec::new(), Vec::new());
+    while !all(&app, characters, |s| s.status == AnimatorStatus::Ready) {
+        assert!(
+            start.elapsed() < Duration::from_secs(900),
+            "the swarm did not get ready"
+        );
+        let t = Instant::now();
+        app.update();
+        wall.push(t.elapsed().as_secs_f64() * 1e3);
+        plugin.push(
+            app.world()
+                .resource::<TemporalJacobianStats>()
+                .main_thread
+                .as_secs_f64()
+                * 1e3,
+        );
+        std::thread::sleep(Duration::from_secs_f64(1.0 / 60.0).saturating_sub(t.elapsed()));
+    }
+    let ready = start.elapsed();
+    let played = Instant::now();
+    while played.elapsed() < Duration::from_secs(3) {
+        let t = Instant::now();
+        app.update();
+        std::thread::sleep(Duration::from_secs_f64(1.0 / 60.0).saturating_sub(t.elapsed()));
+    }
+    let after = resident();
+    let p99 = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let k = ((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1;
+        (v[k], v[v.len() - 1])
+    };
+    let made = app.world().resource::<TemporalJacobianStats>().preparations;
+    let ticks = wall.len();
+    let ((w99, wmax), (p99p, pmax)) = (p99(&mut wall), p99(&mut plugin));
+    println!(
+        "swarm: {characters} distinct 4800-face characters spawned in one tick, {made} \
+         preparations, all ready after {ready:.1?} ({ticks} ticks): tick p99 {w99:.2} ms (worst \
+         {wmax:.2}), the plugin's main-thread share p99 {p99p:.2} ms (worst {pmax:.2}), target \
+         4 ms: {:.2}x; resident memory {:.1} MB more after 3 s of play, {:.2} MB per character",
+        4.0 / w99,
+        after.saturating_sub(before) as f64 / 1e6,
+        after.saturating_sub(before) as f64 / 1e6 / characters as f64,
+    );
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("machine: {cores} cores");
+    if std::env::args().any(|a| a == "--swarm") {
+        swarm(64, cores);
+        return;
+    }
     let (one, _) = prepare_instances(1, cores);
     let (eight, made) = prepare_instances(8, cores);
     println!(
