@@ -139,8 +139,9 @@ pub struct Sequence {
     /// How much each vertex belongs to a part that swings on its own (its skin weight on
     /// dangling bones, `[V]` in `[0, 1]`); empty when the sequence has none.
     pub dynamic: Vec<f32>,
-    /// Largest turn of a dangling bone's tip from its rigid place over the sequence,
-    /// metres (not stored in the file; 0 without dangling parts).
+    /// Largest displacement of a swinging chain's far end from its rigid place over the
+    /// sequence, before the saturation, metres (not stored in the file; 0 without dangling
+    /// parts).
     pub max_swing: f64,
 }
 
