@@ -87,6 +87,7 @@ fn shipped_weights_transfer_a_clip_to_an_unseen_body() {
             .unwrap()
             .contiguous()
             .unwrap(),
+        window: 0,
     };
     let baseline = metrics(&sample, &sample.positions, &sample.jacobians, &still).unwrap();
     eprintln!("holding the first frame: v2v {:.2} cm", baseline.v2v_cm);

@@ -3,6 +3,7 @@
 
 use crate::learn::train::Sample;
 use crate::motion::skeleton::{JOINT_COUNT, Joint};
+use crate::nn::causal::CausalState;
 use crate::nn::model::{ModelError, TrjModel};
 use crate::spatial::geometry;
 use candle_core::Tensor;
@@ -15,6 +16,9 @@ pub struct Rollout {
     pub positions: Tensor,
     /// Jacobians per frame `(T, F, 9)`.
     pub jacobians: Tensor,
+    /// Frames per window it was computed in (a seam where windows meet falls at every
+    /// multiple); 0 for predictions made without windows.
+    pub window: usize,
 }
 
 /// Runs the model window after window over `poses (T, pose_dim)` with the state carried,
@@ -36,6 +40,30 @@ pub fn rollout(model: &TrjModel, sample: &Sample, poses: &Tensor) -> Result<Roll
     Ok(Rollout {
         positions: Tensor::cat(&xs, 0)?,
         jacobians: Tensor::cat(&js, 0)?,
+        window: w,
+    })
+}
+
+/// Runs the model over `poses (T, pose_dim)` one frame at a time in the causal mode
+/// ([`crate::nn::causal`]), as the engine follows a live skeleton: no frame reads a later
+/// pose.
+pub fn causal_rollout(
+    model: &TrjModel,
+    sample: &Sample,
+    poses: &Tensor,
+) -> Result<Rollout, ModelError> {
+    let ch = model.character(&sample.geometry)?;
+    let mut state = CausalState::start(model, &sample.geometry)?;
+    let (mut xs, mut js) = (Vec::new(), Vec::new());
+    for k in 0..poses.dim(0)? {
+        let out = model.causal_frame(&sample.geometry, &ch, &poses.get(k)?, &mut state)?;
+        xs.push(out.positions);
+        js.push(out.jacobians);
+    }
+    Ok(Rollout {
+        positions: Tensor::stack(&xs, 0)?,
+        jacobians: Tensor::stack(&js, 0)?,
+        window: model.config.window,
     })
 }
 
@@ -72,6 +100,11 @@ pub struct Metrics {
     pub dynamic_v2v_cm: f64,
     /// [`velocity_cm`](Self::velocity_cm) over the swinging parts alone (NaN without any).
     pub dynamic_velocity_cm: f64,
+    /// How far the vertices move from the last frame of a window to the first of the next,
+    /// over how far the ground truth's move there (mean over vertices, summed over the
+    /// seams): 1 when a seam moves like the motion itself, above 1 when it jumps. NaN for
+    /// predictions without windows or sequences without a seam.
+    pub seam_move_ratio: f64,
     /// Frames measured.
     pub frames: usize,
 }
@@ -214,7 +247,24 @@ pub fn metrics(
     let tenth = (t / 10).max(1);
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let time = TimeErrors::of(&x, &g, v, sample.dynamic.as_deref());
+    let seam_move_ratio = match pred.window {
+        0 => f64::NAN,
+        w => {
+            let moved = |p: &[DVec3], k: usize| -> f64 {
+                (0..v)
+                    .map(|i| p[k * v + i].distance(p[(k - 1) * v + i]))
+                    .sum()
+            };
+            let seams: Vec<usize> = (w..t).step_by(w).collect();
+            let gt: f64 = seams.iter().map(|&k| moved(&g, k)).sum();
+            match seams.is_empty() || gt <= 0.0 {
+                true => f64::NAN,
+                false => seams.iter().map(|&k| moved(&x, k)).sum::<f64>() / gt,
+            }
+        }
+    };
     Ok(Metrics {
+        seam_move_ratio,
         velocity_cm: time.velocity_cm,
         dynamic_v2v_cm: time.dynamic_v2v_cm,
         dynamic_velocity_cm: time.dynamic_velocity_cm,

@@ -221,9 +221,9 @@ pub fn clip_motion(
             "the joint map names skin joint {k} of a {n}-joint skin"
         )));
     }
-    let Some(pelvis) = stick_of[0] else {
+    if stick_of[0].is_none() {
         return Err(bad_map("the joint map leaves the pelvis out".into()));
-    };
+    }
     let nodes = anims.skin_nodes();
     if !stick_of
         .iter()
@@ -245,27 +245,6 @@ pub fn clip_motion(
         source,
     };
     let frame = options.frame;
-    let c = DQuat::from_mat3(&frame.rotation).normalize();
-    let rotation_of = |m: &DMat4| -> DQuat {
-        let (_, r, _) = m.to_scale_rotation_translation();
-        (c * r).normalize()
-    };
-
-    // The rig at rest, in the motion's world.
-    let rest_globals = anims.joints_of(&anims.rest_globals());
-    let rest_pos: Vec<DVec3> = skin
-        .joints
-        .iter()
-        .map(|j| frame.apply_point(j.position))
-        .collect();
-    let rest_rot: Vec<DQuat> = rest_globals.iter().map(rotation_of).collect();
-    // The rig in the T-pose (RiggedCharacter's), its mapped joints hung off the stick
-    // figure's chain.
-    let tposed = tpose(skin, stick_of, &rest_pos);
-    let swing = tposed.swing;
-    let tpose_joints: [Option<DVec3>; JOINT_COUNT] =
-        std::array::from_fn(|j| stick_of[j].map(|k| tposed.joints[k]));
-
     // Height: the rest pelvis as high above the floor as the rig's.
     let floor = anims
         .imported
@@ -274,9 +253,14 @@ pub fn clip_motion(
         .iter()
         .map(|&p| frame.apply_point(p).y)
         .fold(f64::INFINITY, f64::min);
-    let canonical = Skeleton::canonical();
-    let height = (rest_pos[pelvis].y - floor) / canonical.rest_root().y * canonical.height();
-    let skeleton = Skeleton::with_height(height).map_err(motion_err)?;
+    let rest_globals = anims.joints_of(&anims.rest_globals());
+    let rig =
+        RigRetarget::new(skin, stick_of, &rest_globals, floor, frame).map_err(|e| match e {
+            RigRetargetError::BadMap(detail) => bad_map(detail),
+            RigRetargetError::Motion(source) => motion_err(source),
+        })?;
+    let skeleton = rig.skeleton().clone();
+    let tpose_joints = *rig.tpose_joints();
 
     // Frames.
     let times = anims
@@ -292,32 +276,7 @@ pub fn clip_motion(
         }
         SampleRate::Keys => CANONICAL_FPS,
     };
-    let to_frame = |joints: &[DMat4]| -> (Frame, [Option<DVec3>; JOINT_COUNT]) {
-        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
-        let mut rotations = [DQuat::IDENTITY; JOINT_COUNT];
-        for j in 0..JOINT_COUNT {
-            world[j] = match stick_of[j] {
-                Some(k) => {
-                    let q = rotation_of(&joints[k]);
-                    (q * rest_rot[k].inverse() * swing[k].inverse()).normalize()
-                }
-                None => PARENTS[j].map_or(DQuat::IDENTITY, |p| world[p]),
-            };
-            rotations[j] = match PARENTS[j] {
-                None => world[j],
-                Some(p) => (world[p].inverse() * world[j]).normalize(),
-            };
-        }
-        let at = |k: usize| frame.apply_point(joints[k].w_axis.truncate());
-        let rig = std::array::from_fn(|j| stick_of[j].map(at));
-        (
-            Frame {
-                root: at(pelvis),
-                rotations,
-            },
-            rig,
-        )
-    };
+    let to_frame = |joints: &[DMat4]| (rig.frame(joints), rig.rig_joints(joints));
     let (rest_frame, _) = to_frame(&rest_globals);
     let mut frames = Vec::with_capacity(times.len());
     let mut rig_joints = Vec::with_capacity(times.len());
@@ -357,6 +316,146 @@ pub fn clip_motion(
         turn,
         shift,
     })
+}
+
+/// Why a rig cannot be read onto the stick figure.
+#[derive(Debug, thiserror::Error)]
+pub enum RigRetargetError {
+    /// The joint map does not fit the rig.
+    #[error("{0}")]
+    BadMap(String),
+    /// The stick figure cannot be built (an implausible height).
+    #[error(transparent)]
+    Motion(#[from] MotionError),
+}
+
+/// A rig's poses read onto the stick figure, one pose at a time (the module notes give the
+/// method): what a glTF clip's frames and a live skeleton's ticks in the engine both go
+/// through.
+#[derive(Debug, Clone)]
+pub struct RigRetarget {
+    stick_of: [Option<usize>; JOINT_COUNT],
+    pelvis: usize,
+    frame: Normalization,
+    /// `C`, the rotation into the motion's world.
+    turn: DQuat,
+    /// Per rig joint, its world rotation at rest in the motion's world, `C Q_k`.
+    rest_rot: Vec<DQuat>,
+    /// Per rig joint, its swing to the stick T-pose, `S_k`.
+    swing: Vec<DQuat>,
+    tpose_joints: [Option<DVec3>; JOINT_COUNT],
+    skeleton: Skeleton,
+}
+
+impl RigRetarget {
+    /// The rig `skin` (names, parents and rest positions of its joints in the file's frame),
+    /// its stick joints driven by the skin joints `stick_of` names (the pelvis must be
+    /// mapped), `rest_globals` each skin joint's world transform at rest, `floor` the
+    /// height of the rig's lowest point at rest in the motion's world, and `frame` the map
+    /// from the file's frame into the motion's world.
+    pub fn new(
+        skin: &crate::mesh::ImportedSkin,
+        stick_of: &[Option<usize>; JOINT_COUNT],
+        rest_globals: &[DMat4],
+        floor: f64,
+        frame: Normalization,
+    ) -> Result<Self, RigRetargetError> {
+        let n = skin.joints.len();
+        if let Some(k) = stick_of.iter().flatten().find(|&&k| k >= n) {
+            return Err(RigRetargetError::BadMap(format!(
+                "the joint map names skin joint {k} of a {n}-joint skin"
+            )));
+        }
+        let Some(pelvis) = stick_of[0] else {
+            return Err(RigRetargetError::BadMap(
+                "the joint map leaves the pelvis out".into(),
+            ));
+        };
+        if rest_globals.len() != n {
+            return Err(RigRetargetError::BadMap(format!(
+                "{} rest transforms for a {n}-joint skin",
+                rest_globals.len()
+            )));
+        }
+        let turn = DQuat::from_mat3(&frame.rotation).normalize();
+        let rest_pos: Vec<DVec3> = skin
+            .joints
+            .iter()
+            .map(|j| frame.apply_point(j.position))
+            .collect();
+        let mut rig = Self {
+            stick_of: *stick_of,
+            pelvis,
+            frame,
+            turn,
+            rest_rot: Vec::new(),
+            swing: Vec::new(),
+            tpose_joints: [None; JOINT_COUNT],
+            skeleton: Skeleton::canonical(),
+        };
+        rig.rest_rot = rest_globals.iter().map(|m| rig.rotation_of(m)).collect();
+        // The rig in the T-pose (RiggedCharacter's), its mapped joints hung off the stick
+        // figure's chain.
+        let tposed = tpose(skin, stick_of, &rest_pos);
+        rig.tpose_joints = std::array::from_fn(|j| stick_of[j].map(|k| tposed.joints[k]));
+        rig.swing = tposed.swing;
+        let canonical = Skeleton::canonical();
+        let height = (rest_pos[pelvis].y - floor) / canonical.rest_root().y * canonical.height();
+        rig.skeleton = Skeleton::with_height(height)?;
+        Ok(rig)
+    }
+
+    fn rotation_of(&self, m: &DMat4) -> DQuat {
+        let (_, r, _) = m.to_scale_rotation_translation();
+        (self.turn * r).normalize()
+    }
+
+    /// The stick figure: canonical proportions, its pelvis as high above the floor as the
+    /// rig's.
+    pub fn skeleton(&self) -> &Skeleton {
+        &self.skeleton
+    }
+
+    /// The mapped rig joints in the rig's T-pose, in the motion's world; `None` for unmapped
+    /// stick joints.
+    pub fn tpose_joints(&self) -> &[Option<DVec3>; JOINT_COUNT] {
+        &self.tpose_joints
+    }
+
+    /// The stick figure's frame for the rig posed with each skin joint's world transform
+    /// `joints` (in the file's frame): local rotations as the module notes say, the root at
+    /// the pelvis joint.
+    pub fn frame(&self, joints: &[DMat4]) -> Frame {
+        let mut world = [DQuat::IDENTITY; JOINT_COUNT];
+        let mut rotations = [DQuat::IDENTITY; JOINT_COUNT];
+        for j in 0..JOINT_COUNT {
+            world[j] = match self.stick_of[j] {
+                Some(k) => {
+                    let q = self.rotation_of(&joints[k]);
+                    (q * self.rest_rot[k].inverse() * self.swing[k].inverse()).normalize()
+                }
+                None => PARENTS[j].map_or(DQuat::IDENTITY, |p| world[p]),
+            };
+            rotations[j] = match PARENTS[j] {
+                None => world[j],
+                Some(p) => (world[p].inverse() * world[j]).normalize(),
+            };
+        }
+        Frame {
+            root: self
+                .frame
+                .apply_point(joints[self.pelvis].w_axis.truncate()),
+            rotations,
+        }
+    }
+
+    /// The mapped rig joints' positions in the motion's world for the pose `joints`; `None`
+    /// for unmapped stick joints.
+    pub fn rig_joints(&self, joints: &[DMat4]) -> [Option<DVec3>; JOINT_COUNT] {
+        std::array::from_fn(|j| {
+            self.stick_of[j].map(|k| self.frame.apply_point(joints[k].w_axis.truncate()))
+        })
+    }
 }
 
 /// The rig turned to the stick figure's T-pose exactly as [`RiggedCharacter`] turns it (in

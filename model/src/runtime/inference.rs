@@ -4,6 +4,7 @@
 
 use crate::mesh::Surface;
 use crate::motion::{RestEstimate, RestPose, RootTransform};
+use crate::nn::causal::CausalState;
 use crate::nn::model::{CharacterGeometry, CharacterTensors, ModelError, TrjModel, WindowState};
 use crate::runtime::proxy::Proxy;
 use candle_core::Tensor;
@@ -18,6 +19,7 @@ pub struct Animator {
     geometry: CharacterGeometry,
     tensors: CharacterTensors,
     state: WindowState,
+    causal: CausalState,
     rest_centroid: DVec3,
     rest_pose: RestPose,
     measured: RestEstimate,
@@ -54,12 +56,14 @@ impl Animator {
         }
         let tensors = model.character(&geometry)?;
         let state = model.start_state(&geometry)?;
+        let causal = CausalState::start(&model, &geometry)?;
         let rest_centroid = geometry.solver.centroid(&geometry.surface.positions);
         Ok(Self {
             model,
             geometry,
             tensors,
             state,
+            causal,
             rest_centroid,
             rest_pose,
             measured,
@@ -157,10 +161,11 @@ impl Animator {
         Ok(other)
     }
 
-    /// Forgets the residual state (a new sequence or a motion switch starts from the pose
-    /// prediction alone).
+    /// Forgets the residual state, of windows and of single frames alike (a new sequence or
+    /// a motion switch starts from the pose prediction alone).
     pub fn reset(&mut self) -> Result<(), ModelError> {
         self.state = self.model.start_state(&self.geometry)?;
+        self.causal = CausalState::start(&self.model, &self.geometry)?;
         Ok(())
     }
 
@@ -219,6 +224,39 @@ impl Animator {
                 }
             })
             .collect())
+    }
+
+    /// The next frame of a live source, from its pose features alone, in the causal mode
+    /// ([`crate::nn::causal`]: nothing of the motion's future is read, so the frame is
+    /// ready as soon as its pose is known). Positions as [`next_window`](Self::next_window)
+    /// gives them. A character plays either windows or frames: [`reset`](Self::reset)
+    /// between the two.
+    pub fn next_frame(&mut self, pose: &[f32]) -> Result<Vec<DVec3>, ModelError> {
+        let p = self.model.config.pose_dim;
+        if pose.len() != p || pose.iter().any(|x| !x.is_finite()) {
+            return Err(ModelError::Input(format!(
+                "a pose has {} values or non-finite ones; the model takes {p}",
+                pose.len()
+            )));
+        }
+        let pose = Tensor::from_slice(pose, p, self.model.device())?;
+        let out =
+            self.model
+                .causal_frame(&self.geometry, &self.tensors, &pose, &mut self.causal)?;
+        let x: Vec<f32> = out.positions.flatten_all()?.to_vec1()?;
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::Input(
+                "the frame produced non-finite positions".into(),
+            ));
+        }
+        let model: Vec<DVec3> = x
+            .chunks_exact(3)
+            .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + self.rest_centroid)
+            .collect();
+        Ok(match &self.full {
+            Some(full) => full.proxy.transfer(&model),
+            None => model,
+        })
     }
 
     /// Surface positions of one frame taken to the imported vertex buffer in the avatar's own

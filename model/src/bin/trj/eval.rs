@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use trj::learn::eval::{
-    Metrics, OracleError, REGIONS, Rollout, Summary, check_targets, drift_sequence, metrics,
-    oracle, region_v2v, rollout, vertex_regions,
+    Metrics, OracleError, REGIONS, Rollout, Summary, causal_rollout, check_targets, drift_sequence,
+    metrics, oracle, region_v2v, rollout, vertex_regions,
 };
 use trj::learn::train::{Sample, pose_tensor};
 use trj::nn::model::ModelKind;
@@ -50,6 +50,12 @@ pub struct Args {
     /// beside it: what the residual adds over its own primary network.
     #[arg(long)]
     pub ablate_residual: bool,
+    /// Also play every model that has a primary network (TRJ, NJF) in the causal mode, one
+    /// frame at a time with no frame reading a later pose (how the engine follows a live
+    /// skeleton), as columns after the others; and measure how the vertices move across
+    /// the seams where windows meet.
+    #[arg(long)]
+    pub causal: bool,
     /// Also break v2v down by body region (head, torso, arms, thighs, shins and feet; each
     /// vertex goes with its nearest rest joint), one table per model.
     #[arg(long)]
@@ -184,6 +190,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             Err(e) => eprintln!("skipping {name}: {e}"),
         }
     }
+    // Which columns play causally: copies of the models that can, after the others.
+    let mut causal = vec![false; models.len()];
+    if args.causal {
+        let live: Vec<(String, trj::nn::model::TrjModel)> = models
+            .iter()
+            .filter(|(_, m)| {
+                m.config.kind != ModelKind::VertexOde && m.config.root_motion_dim() == 0
+            })
+            .map(|(n, m)| (format!("{n}, causal"), m.clone()))
+            .collect();
+        anyhow::ensure!(
+            !live.is_empty(),
+            "--causal: no model here has a causal mode"
+        );
+        causal.extend(std::iter::repeat_n(true, live.len()));
+        models.extend(live);
+    }
     if let Some(n) = args.max_sequences {
         source.truncate(n);
     }
@@ -221,7 +244,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .transpose()?;
         for (m, (name, model)) in models.iter().enumerate() {
             let poses = pose_tensor(&seq, &model.config, &device)?;
-            let pred = rollout(model, &sample, &poses)?;
+            let play = |poses: &Tensor| match causal[m] {
+                true => causal_rollout(model, &sample, poses),
+                false => rollout(model, &sample, poses),
+            };
+            let pred = play(&poses)?;
             let r = metrics(&sample, &sample.positions, &sample.jacobians, &pred)?;
             let wanted = args
                 .strip
@@ -248,9 +275,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     r.dynamic_v2v_cm, r.dynamic_velocity_cm
                 ),
             };
+            let seams = match args.causal {
+                true => format!("  seams {:.2}", r.seam_move_ratio),
+                false => String::new(),
+            };
             println!(
                 "{name:>5} {:<40} v2v {:6.2} cm  normal {:5.2} deg  jitter {:.3}  \
-                 velocity {:.3}  inverted {:.2} ({:.2} where the GT is not folded){swinging}",
+                 velocity {:.3}  inverted {:.2} ({:.2} where the GT is not folded){swinging}{seams}",
                 sample.name,
                 r.v2v_cm,
                 r.normal_deg,
@@ -267,7 +298,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     .collect();
                 let idx = Tensor::from_vec(idx, args.drift_frames, &device)?;
                 let poses = poses.index_select(&idx, 0)?;
-                let long = rollout(model, &sample, &poses)?;
+                let long = play(&poses)?;
                 let r = metrics(
                     &sample,
                     &sample.positions.index_select(&idx, 0)?,
@@ -317,6 +348,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ("GT folded faces/frame", |m| m.gt_folded_faces),
         ("velocity error (cm/frame)", |m| m.velocity_cm),
     ];
+    if args.causal {
+        columns.push((
+            "vertex move across window seams / the ground truth's",
+            |m| m.seam_move_ratio,
+        ));
+    }
     // Only data with parts that swing on their own (a `--dynamics` dataset) has these.
     if table[0]
         .values()
@@ -346,6 +383,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let summary = |m: usize| Summary::of(&category_rows(&table[m], "all"), drift[m]);
     let first_baseline = 1 + usize::from(args.ablate_residual);
     let baselines: Vec<(&str, Summary)> = (first_baseline..models.len())
+        .filter(|&m| !causal[m])
         .map(|m| (names[m], summary(m)))
         .collect();
     writeln!(
@@ -587,5 +625,6 @@ fn rest_pose(sample: &Sample) -> anyhow::Result<Rollout> {
     Ok(Rollout {
         positions: g.rest.unsqueeze(0)?.broadcast_as((t, v, 3))?.contiguous()?,
         jacobians: g.j0.unsqueeze(0)?.broadcast_as((t, f, 9))?.contiguous()?,
+        window: 0,
     })
 }

@@ -1,0 +1,263 @@
+//! The causal mode (one frame at a time, for live sources) on tiny models with every path
+//! live: it reads no later pose, it equals the clip mode wherever the two must agree, and it
+//! carries the residual across windows.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use glam::DVec3;
+use std::sync::Arc;
+use trj::learn::eval::{causal_rollout, rollout};
+use trj::learn::train::Sample;
+use trj::mesh::{PrepareOptions, Surface, shapes};
+use trj::nn::causal::CausalState;
+use trj::nn::model::{CharacterGeometry, ModelConfig, ModelKind, TrjModel, seed_variables};
+use trj::runtime::inference::Animator;
+
+const WINDOW: usize = 8;
+
+fn config(kind: ModelKind) -> ModelConfig {
+    ModelConfig {
+        kind,
+        pose_dim: 5,
+        pose_encoding: Default::default(),
+        beta_dim: 3,
+        wks_energies: 4,
+        wks_eigenpairs: 8,
+        pointnet_hidden: 8,
+        pointnet_out: 4,
+        primary_widths: [16, 12, 8],
+        primary_output: Default::default(),
+        residual_widths: [8, 8],
+        residual_leak: 1.0,
+        attention_dim: 8,
+        attention_heads: 2,
+        attention_ff: 8,
+        time_dim: 4,
+        window: WINDOW,
+        residual_root_motion: false,
+    }
+}
+
+/// A seeded model whose zero-initialised output layers are given weights too, so that the
+/// residual moves.
+fn model(kind: ModelKind) -> (TrjModel, VarMap) {
+    let varmap = VarMap::new();
+    let model = TrjModel::new(
+        config(kind),
+        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    seed_variables(&varmap, 11).unwrap();
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        if name.ends_with("out.weight") {
+            let n = var.elem_count() as u32;
+            let wiggle = Tensor::arange(0u32, n, &Device::Cpu)
+                .unwrap()
+                .to_dtype(DType::F32)
+                .unwrap()
+                .sin()
+                .unwrap()
+                .affine(0.05, 0.0)
+                .unwrap()
+                .reshape(var.dims())
+                .unwrap();
+            var.set(&wiggle).unwrap();
+        }
+    }
+    (model, varmap)
+}
+
+fn sample(model: &TrjModel, poses: &Tensor) -> Sample {
+    let mut mesh = shapes::icosphere(1, 0.5);
+    for p in &mut mesh.positions {
+        *p = DVec3::new(p.x * 1.2, p.y + 0.1 * p.x * p.x, p.z * 0.9);
+    }
+    let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
+    let geometry = CharacterGeometry::new(surface, &model.config, &Device::Cpu).unwrap();
+    let t = poses.dim(0).unwrap();
+    let (v, f) = (geometry.surface.positions.len(), geometry.face_count());
+    Sample {
+        name: "body__clip".into(),
+        category: "clip".into(),
+        poses: poses.clone(),
+        positions: Tensor::zeros((t, v, 3), DType::F32, &Device::Cpu).unwrap(),
+        jacobians: Tensor::zeros((t, f, 9), DType::F32, &Device::Cpu).unwrap(),
+        geometry,
+        beta: None,
+        dynamic: None,
+    }
+}
+
+fn poses(t: usize, offset: f32) -> Tensor {
+    let v: Vec<f32> = (0..t * 5)
+        .map(|i| ((i as f32) * 0.37 + offset).sin())
+        .collect();
+    Tensor::from_vec(v, (t, 5), &Device::Cpu).unwrap()
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar()
+        .unwrap()
+}
+
+fn frames(t: &Tensor, range: std::ops::Range<usize>) -> Tensor {
+    t.narrow(0, range.start, range.len()).unwrap()
+}
+
+/// Frames up to `k` are the same, bit for bit, whatever the poses after `k` are; the clip
+/// mode, which reads its whole window, does change within the window (so the check has
+/// teeth).
+#[test]
+fn no_frame_reads_a_later_pose() {
+    let (model, _vm) = model(ModelKind::Trj);
+    let a = poses(3 * WINDOW, 0.2);
+    let k = WINDOW + 3;
+    let later = (poses(3 * WINDOW, 2.9).narrow(0, k + 1, 3 * WINDOW - k - 1)).unwrap();
+    let b = Tensor::cat(&[&a.narrow(0, 0, k + 1).unwrap(), &later], 0).unwrap();
+    let s = sample(&model, &a);
+    let (ca, cb) = (
+        causal_rollout(&model, &s, &a).unwrap(),
+        causal_rollout(&model, &s, &b).unwrap(),
+    );
+    assert_eq!(
+        max_diff(
+            &frames(&ca.positions, 0..k + 1),
+            &frames(&cb.positions, 0..k + 1)
+        ),
+        0.0
+    );
+    assert!(
+        max_diff(&ca.positions, &cb.positions) > 1e-4,
+        "later frames differ"
+    );
+    let (wa, wb) = (
+        rollout(&model, &s, &a).unwrap(),
+        rollout(&model, &s, &b).unwrap(),
+    );
+    assert!(
+        max_diff(
+            &frames(&wa.positions, WINDOW..k + 1),
+            &frames(&wb.positions, WINDOW..k + 1)
+        ) > 1e-6,
+        "the clip mode reads its window's later poses"
+    );
+}
+
+/// A motion standing still encodes the same in both modes (every window of it is the same
+/// frame repeated), so the two give the same frames; so do weights without a residual (NJF)
+/// on any motion. (A clip's last window may be short, and the clip mode then encodes fewer
+/// frames; a live source has no last window, so whole windows are compared.)
+#[test]
+fn the_causal_mode_equals_the_clip_mode_where_nothing_later_is_read() {
+    let (trj, _a) = model(ModelKind::Trj);
+    let still = poses(1, 0.7)
+        .broadcast_as((3 * WINDOW, 5))
+        .unwrap()
+        .contiguous()
+        .unwrap();
+    let s = sample(&trj, &still);
+    let (c, w) = (
+        causal_rollout(&trj, &s, &still).unwrap(),
+        rollout(&trj, &s, &still).unwrap(),
+    );
+    assert!(max_diff(&c.positions, &w.positions) < 1e-5);
+    assert!(max_diff(&c.jacobians, &w.jacobians) < 1e-5);
+    assert_eq!((c.window, w.window), (WINDOW, WINDOW));
+
+    let (njf, _b) = model(ModelKind::Njf);
+    let moving = poses(2 * WINDOW + 5, 0.4);
+    let s = sample(&njf, &moving);
+    let (c, w) = (
+        causal_rollout(&njf, &s, &moving).unwrap(),
+        rollout(&njf, &s, &moving).unwrap(),
+    );
+    assert!(max_diff(&c.positions, &w.positions) < 1e-5);
+}
+
+/// The residual starts at zero, is carried into the next window (not reset there) and
+/// differs from the clip mode's on a moving motion, whose windows' own poses the causal
+/// mode does not read.
+#[test]
+fn the_residual_is_carried_across_windows() {
+    let (model, _vm) = model(ModelKind::Trj);
+    let p = poses(2 * WINDOW + 1, 0.1);
+    let s = sample(&model, &p);
+    let ch = model.character(&s.geometry).unwrap();
+    let mut state = CausalState::start(&model, &s.geometry).unwrap();
+    let mut residuals = Vec::new();
+    for k in 0..p.dim(0).unwrap() {
+        assert_eq!(state.phase(), k % WINDOW);
+        let frame = p.get(k).unwrap();
+        let out = model
+            .causal_frame(&s.geometry, &ch, &frame, &mut state)
+            .unwrap();
+        let primary = model
+            .primary_jacobians(&s.geometry, &ch, &frame.unsqueeze(0).unwrap())
+            .unwrap()
+            .squeeze(0)
+            .unwrap();
+        residuals.push((out.jacobians - primary).unwrap());
+    }
+    let size = |t: &Tensor| -> f32 { t.abs().unwrap().sum_all().unwrap().to_scalar().unwrap() };
+    assert!(size(&residuals[0]) < 1e-7, "J^R = 0 at the start");
+    assert!(size(&residuals[WINDOW]) > 1e-4, "carried into window 2");
+    // Across the seam J^R moves by one Euler step, like any other step.
+    let step = |a: usize| size(&(&residuals[a + 1] - &residuals[a]).unwrap());
+    assert!(step(WINDOW - 1) < 3.0 * step(WINDOW - 2) + 1e-6);
+    let w = rollout(&model, &s, &p).unwrap();
+    let c = causal_rollout(&model, &s, &p).unwrap();
+    assert!(max_diff(&c.jacobians, &w.jacobians) > 1e-6);
+}
+
+/// The engine's entry point gives the rollout's frames placed at the rest centroid, refuses
+/// bad poses without losing its state, and starts over on `reset`.
+#[test]
+fn the_animator_plays_frames_as_the_causal_rollout_does() {
+    let (model, _vm) = model(ModelKind::Trj);
+    let p = poses(WINDOW + 4, 0.5);
+    let s = sample(&model, &p);
+    let reference = causal_rollout(&model, &s, &p).unwrap().positions;
+    let model = Arc::new(model);
+    let mut animator = Animator::new(model.clone(), s.geometry.surface.clone()).unwrap();
+    let c = s.geometry.solver.centroid(&s.geometry.surface.positions);
+    let rows: Vec<Vec<f32>> = p.to_vec2().unwrap();
+    let check = |k: usize, x: &[DVec3]| {
+        let r: Vec<f32> = reference
+            .get(k)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for (i, q) in x.iter().enumerate() {
+            for d in 0..3 {
+                assert!(
+                    ((q[d] - c[d]) as f32 - r[i * 3 + d]).abs() < 1e-5,
+                    "frame {k}"
+                );
+            }
+        }
+    };
+    for (k, row) in rows.iter().enumerate() {
+        if k == 5 {
+            assert!(animator.next_frame(&[0.0; 4]).is_err());
+            assert!(animator.next_frame(&[f32::NAN; 5]).is_err());
+        }
+        check(k, &animator.next_frame(row).unwrap());
+    }
+    animator.reset().unwrap();
+    check(0, &animator.next_frame(&rows[0]).unwrap());
+
+    let (vode, _v) = self::model(ModelKind::VertexOde);
+    let s = sample(&vode, &p);
+    let e = causal_rollout(&vode, &s, &p).unwrap_err().to_string();
+    assert!(e.contains("causal mode"), "{e}");
+}
