@@ -6,6 +6,7 @@
 use crate::TemporalJacobianSettings;
 use crate::assets::{DEFAULT_WEIGHTS, MotionClip, TrjWeights};
 use crate::gather::{GatherInput, GatherState, gather};
+use crate::live::{LiveFrame, LiveSkeletonStatus, SkeletonReader};
 use crate::player::{MotionPlayer, RootMotion, timeline_frame};
 use crate::worker::{Character, FrameData, Job, Outcome, WindowRequest, WorkerPool};
 use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
@@ -72,6 +73,10 @@ pub enum AnimatorStatus {
     Preparing,
     /// Animating.
     Ready,
+    /// Holding its last pose because its source cannot be followed now (gone, or a live
+    /// skeleton whose rig cannot be read or is still loading); it moves again when the
+    /// source can be.
+    Held(String),
     /// Stopped; the mesh keeps its last good pose.
     Failed(String),
 }
@@ -147,6 +152,11 @@ pub struct CharacterStats {
     pub skips: u64,
     /// Motion switches and seeks.
     pub switches: u64,
+    /// Following a live skeleton: from reading the pose last shown to showing it.
+    pub source_latency: Duration,
+    /// Following a live skeleton: the number of the pose shown, counted from the
+    /// skeleton's first.
+    pub source_frame: u64,
 }
 
 /// Figures of every character, refreshed each tick (for overlays and benchmarks).
@@ -226,7 +236,25 @@ pub(crate) struct Runtime {
     /// Generation and playhead of the frame on screen (a paused character is not uploaded
     /// again).
     shown: Option<(u64, f64)>,
+    /// Following a live skeleton: what of it.
+    live: Option<Live>,
     stats: CharacterStats,
+}
+
+/// A character's state while it follows a live skeleton.
+struct Live {
+    /// The skeleton's entity.
+    source: Entity,
+    /// Number of the next pose to compute.
+    next: u64,
+    /// Number of the last pose sent to a worker.
+    sent: u64,
+    /// The newest frame computed, with its pose's number.
+    latest: Option<(u64, FrameData)>,
+    /// Number of the pose on screen.
+    shown: Option<u64>,
+    /// The first pose followed: root motion is relative to it.
+    origin: trj::motion::Frame,
 }
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
@@ -256,6 +284,7 @@ impl Runtime {
             scratch: FrameData::default(),
             blend: None,
             shown: None,
+            live: None,
             stats: CharacterStats::default(),
         }
     }
@@ -492,6 +521,21 @@ pub(crate) fn collect_results(
                     .unwrap_or_default();
                 match result {
                     Err(reason) => runtime.fail(entity, reason, &mut status, &mut failed),
+                    Ok(mut frames) if runtime.live.is_some() => {
+                        if generation == runtime.generation {
+                            let s = &mut runtime.stats;
+                            s.windows_computed += 1;
+                            s.last_window_compute = elapsed;
+                            s.last_window_latency = latency;
+                            let n = s.windows_computed as u32;
+                            s.mean_window_compute = (s.mean_window_compute * (n - 1) + elapsed) / n;
+                            stats.windows_computed += 1;
+                            let live = runtime.live.as_mut().expect("matched above");
+                            if let Some(newest) = frames.pop() {
+                                live.latest = Some((live.sent, newest));
+                            }
+                        }
+                    }
                     Ok(frames)
                         if generation == runtime.generation
                             && first_frame == runtime.buffer_end() =>
@@ -547,21 +591,55 @@ fn own_meshes(
 
 /// Notices motion switches and seeks, and queues the next window of every idle character
 /// that has fewer frames computed ahead than the settings ask for.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn dispatch_windows(
     workers: Res<Workers>,
     settings: Res<TemporalJacobianSettings>,
     clips: Res<Assets<MotionClip>>,
     players: Query<&MotionPlayer>,
-    mut characters: Query<(Entity, &TemporalJacobianAnimator, &mut Runtime)>,
+    readers: Query<&SkeletonReader>,
+    skeletons: Query<&LiveSkeletonStatus>,
+    entities: Query<()>,
+    mut characters: Query<(
+        Entity,
+        &TemporalJacobianAnimator,
+        &mut Runtime,
+        &mut AnimatorStatus,
+    )>,
     mut switched: MessageWriter<MotionSwitched>,
 ) {
-    for (entity, animator, mut runtime) in &mut characters {
+    for (entity, animator, mut runtime, mut status) in &mut characters {
         if !matches!(runtime.phase, Phase::Ready) {
             continue;
         }
+        if let Ok(reader) = readers.get(animator.source) {
+            release(&mut status);
+            dispatch_live(entity, animator, &mut runtime, reader, &workers);
+            continue;
+        }
         let Ok(player) = players.get(animator.source) else {
+            let reason = match skeletons.get(animator.source) {
+                Ok(LiveSkeletonStatus::Failed(r)) => {
+                    format!("its live skeleton cannot be read: {r}")
+                }
+                Ok(_) => "waiting for its live skeleton's rig".to_string(),
+                Err(_) if entities.contains(animator.source) => format!(
+                    "its source {} has no MotionPlayer or LiveSkeleton",
+                    animator.source
+                ),
+                Err(_) => format!("its source {} is gone", animator.source),
+            };
+            if !matches!(&*status, AnimatorStatus::Held(r) if *r == reason) {
+                warn!("character {entity} holds its pose: {reason}");
+                *status = AnimatorStatus::Held(reason);
+            }
             continue;
         };
+        release(&mut status);
+        if runtime.live.take().is_some() {
+            // Back from a live skeleton to a clip: start over on it.
+            runtime.clip = None;
+        }
         let Some(clip) = clips.get(&player.clip) else {
             continue;
         };
@@ -650,6 +728,7 @@ pub(crate) fn dispatch_windows(
             poses,
             roots,
             reset: std::mem::take(&mut runtime.reset),
+            causal: false,
         };
         runtime.dispatched_at = Some(Instant::now());
         runtime.dispatched_playhead = k;
@@ -661,6 +740,108 @@ pub(crate) fn dispatch_windows(
             request,
         });
     }
+}
+
+/// A held character whose source can be followed again is ready.
+fn release(status: &mut Mut<AnimatorStatus>) {
+    if matches!(**status, AnimatorStatus::Held(_)) {
+        **status = AnimatorStatus::Ready;
+    }
+}
+
+/// Poses a live follower computes in one job at most: one further behind skips the older
+/// ones (its residual state goes on).
+const LIVE_BATCH: usize = 4;
+
+/// Queues the poses a live skeleton has read since the character's last job, to be
+/// computed one by one in the causal mode; a character that starts following it (or
+/// switches to it) starts over from its newest pose, blending from the pose on screen.
+fn dispatch_live(
+    entity: Entity,
+    animator: &TemporalJacobianAnimator,
+    runtime: &mut Runtime,
+    reader: &SkeletonReader,
+    workers: &Workers,
+) {
+    let Some(newest) = reader.frames.back() else {
+        return;
+    };
+    if runtime
+        .live
+        .as_ref()
+        .is_none_or(|l| l.source != animator.source)
+    {
+        if runtime.live.is_some() || runtime.clip.is_some() {
+            runtime.stats.switches += 1;
+        }
+        runtime.generation += 1;
+        runtime.buffer.clear();
+        runtime.reset = true;
+        runtime.clip = None;
+        runtime.leading_from = None;
+        runtime.blend = runtime
+            .displayed
+            .clone()
+            .map(|from| Blend { from, start: None });
+        runtime.live = Some(Live {
+            source: animator.source,
+            next: newest.index,
+            sent: newest.index,
+            latest: None,
+            shown: None,
+            origin: newest.frame,
+        });
+    }
+    if runtime.character.is_none() {
+        return;
+    }
+    let live = runtime.live.as_mut().expect("set above");
+    let pending: Vec<&LiveFrame> = reader
+        .frames
+        .iter()
+        .filter(|f| f.index >= live.next)
+        .collect();
+    let Some(last) = pending.last() else {
+        return;
+    };
+    if pending.len() > LIVE_BATCH {
+        runtime.stats.skips += 1;
+    }
+    let batch = &pending[pending.len().saturating_sub(LIVE_BATCH)..];
+    let character = runtime.character.take().expect("checked above");
+    let (poses, roots) = batch
+        .iter()
+        .map(|f| {
+            (
+                character.pose_features(&f.frame),
+                animator.root_motion.transform_on(
+                    reader.skeleton(),
+                    &f.frame,
+                    &live.origin,
+                    CANONICAL_HEIGHT,
+                ),
+            )
+        })
+        .unzip();
+    let first = batch[0].index;
+    live.next = last.index + 1;
+    live.sent = last.index;
+    let request = WindowRequest {
+        generation: runtime.generation,
+        first_frame: first,
+        poses,
+        roots,
+        reset: std::mem::take(&mut runtime.reset),
+        causal: true,
+    };
+    runtime.dispatched_at = Some(Instant::now());
+    runtime.in_flight = Some((runtime.generation, first..last.index + 1));
+    workers.0.submit(Job::Window {
+        id: runtime.id,
+        entity,
+        character,
+        request,
+    });
 }
 
 /// The player's playhead as a frame position, clamped to the clip when not looping.
@@ -693,6 +874,7 @@ fn blend_in_place(out: &mut [[f32; 3]], from: &[[f32; 3]], w: f32) {
 pub(crate) fn upload_frames(
     clips: Res<Assets<MotionClip>>,
     players: Query<&MotionPlayer>,
+    readers: Query<&SkeletonReader>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut characters: Query<(
         Entity,
@@ -704,6 +886,18 @@ pub(crate) fn upload_frames(
 ) {
     for (entity, animator, mut runtime, mut status) in &mut characters {
         if !matches!(runtime.phase, Phase::Ready) {
+            continue;
+        }
+        if runtime.live.is_some() {
+            upload_live(
+                entity,
+                animator,
+                &mut runtime,
+                &readers,
+                &mut meshes,
+                &mut status,
+                &mut failed,
+            );
             continue;
         }
         let Some((player, clip)) = players
@@ -731,23 +925,74 @@ pub(crate) fn upload_frames(
         let t = (x - k as f64) as f32;
         lerp_into(&mut out.positions, &a.positions, &b.positions, t);
         lerp_into(&mut out.normals, &a.normals, &b.normals, t);
-        if let Some(blend) = &mut runtime.blend {
-            let start = *blend.start.get_or_insert(x);
-            let s = ((x - start) / animator.blend_frames.max(1e-3) as f64).clamp(0.0, 1.0) as f32;
-            let w = s * s * (3.0 - 2.0 * s);
-            if w >= 1.0 {
-                runtime.blend = None;
-            } else {
-                blend_in_place(&mut out.positions, &blend.from.positions, w);
-                blend_in_place(&mut out.normals, &blend.from.normals, w);
-            }
-        }
+        runtime.blend_from_switch(&mut out, x, animator.blend_frames);
         if let Err(reason) = write_targets(&mut meshes, &runtime.targets, &out) {
             runtime.fail(entity, reason, &mut status, &mut failed);
             continue;
         }
         runtime.scratch = runtime.displayed.replace(out).unwrap_or_default();
         runtime.shown = Some((runtime.generation, x));
+    }
+}
+
+/// Shows a live follower's newest frame, if it is not on screen yet.
+fn upload_live(
+    entity: Entity,
+    animator: &TemporalJacobianAnimator,
+    runtime: &mut Runtime,
+    readers: &Query<&SkeletonReader>,
+    meshes: &mut Assets<Mesh>,
+    status: &mut AnimatorStatus,
+    failed: &mut MessageWriter<AnimatorFailed>,
+) {
+    let live = runtime.live.as_ref().expect("called for live followers");
+    let source = live.source;
+    let Some((index, newest)) = &live.latest else {
+        return;
+    };
+    let index = *index;
+    if live.shown == Some(index) && runtime.blend.is_none() {
+        return;
+    }
+    let mut out = std::mem::take(&mut runtime.scratch);
+    out.positions.clone_from(&newest.positions);
+    out.normals.clone_from(&newest.normals);
+    runtime.blend_from_switch(&mut out, index as f64, animator.blend_frames);
+    if let Err(reason) = write_targets(meshes, &runtime.targets, &out) {
+        runtime.fail(entity, reason, status, failed);
+        return;
+    }
+    runtime.scratch = runtime.displayed.replace(out).unwrap_or_default();
+    if let Some(at) = readers
+        .get(source)
+        .ok()
+        .and_then(|r| r.get(index))
+        .map(|f| f.at)
+    {
+        runtime.stats.source_latency = at.elapsed();
+    }
+    runtime.stats.source_frame = index;
+    if let Some(live) = &mut runtime.live {
+        live.shown = Some(index);
+    }
+}
+
+impl Runtime {
+    /// After a switch, blends `out` (the frame at motion position `x`) from the pose shown
+    /// before it, over `frames` motion frames.
+    fn blend_from_switch(&mut self, out: &mut FrameData, x: f64, frames: f32) {
+        let Some(blend) = &mut self.blend else {
+            return;
+        };
+        let start = *blend.start.get_or_insert(x);
+        let s = ((x - start) / frames.max(1e-3) as f64).clamp(0.0, 1.0) as f32;
+        let w = s * s * (3.0 - 2.0 * s);
+        if w >= 1.0 {
+            self.blend = None;
+        } else {
+            blend_in_place(&mut out.positions, &blend.from.positions, w);
+            blend_in_place(&mut out.normals, &blend.from.normals, w);
+        }
     }
 }
 

@@ -1,13 +1,17 @@
-//! Assets: trained weights ([`TrjWeights`], `.safetensors`) and stick-figure motions
-//! ([`MotionClip`], `.bvh`), each with its [`AssetLoader`]. The shipped weights are embedded
-//! (in `trj`) and always available as [`DEFAULT_WEIGHTS`].
+//! Assets: trained weights ([`TrjWeights`], `.safetensors`), stick-figure motions
+//! ([`MotionClip`], `.bvh`) and the animations of a rigged glTF as motions
+//! ([`GltfMotions`]), each with its [`AssetLoader`]. The shipped weights are embedded (in
+//! `trj`) and always available as [`DEFAULT_WEIGHTS`].
 
 use bevy::asset::{AssetLoader, LoadContext, io::Reader, uuid_handle};
+use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
 use candle_core::Device;
 use std::sync::Arc;
+use trj::mesh::GltfAnimations;
+use trj::motion::gltf_clip::{ClipOptions, GltfClipError, clip_motion};
 use trj::motion::retarget::{ImportReport, POP_DEGREES, import_bvh_str};
-use trj::motion::{ImportOptions, LoopOptions, Motion};
+use trj::motion::{ImportOptions, JointMap, LoopOptions, Motion};
 use trj::nn::model::{TrjModel, WeightsMetadata};
 
 /// Trained TRJ (or NJF) weights, shared by every character that uses them.
@@ -192,5 +196,139 @@ impl AssetLoader for BvhLoader {
 
     fn extensions(&self) -> &[&str] {
         &["bvh"]
+    }
+}
+
+/// Every animation of a rigged glTF (`.glb` or `.gltf`) as a stick-figure [`MotionClip`]:
+/// load it by type, `assets.load::<GltfMotions>("hero.glb")`, beside Bevy's own `Gltf` of
+/// the same file. The rig is recognised by its joint names (CesiumMan's, Quaternius',
+/// MakeHuman's, Mixamo's...: [`JointMap`]) and the clips are taken relative to its own rest,
+/// so a rig modelled in an A-pose gives T-pose-relative motion (`trj::motion::gltf_clip`).
+/// The clips are also labelled sub-assets, `Motion0`, `Motion1`... in the file's order.
+#[derive(Asset, TypePath, Clone, Debug)]
+pub struct GltfMotions {
+    /// The clips in the file's order of animations (those that became clips).
+    pub clips: Vec<Handle<MotionClip>>,
+    /// The clips by their animations' names.
+    pub named: HashMap<String, Handle<MotionClip>>,
+    /// The joint map that read the rig (`CesiumMan`, `Mixamo`...).
+    pub rig: String,
+    /// Animations that could not become clips, each with why (one that moves none of the
+    /// joints the stick figure follows, say).
+    pub skipped: Vec<String>,
+}
+
+impl MotionClip {
+    /// The animation `animation` (its name, or its index as text) of the rigged glTF in
+    /// `bytes` on the stick figure, sampled at 30 fps; `name` says where it came from in
+    /// errors.
+    pub fn from_gltf(bytes: &[u8], animation: &str, name: &str) -> Result<Self, TrjAssetError> {
+        let rig = GltfRig::read(bytes, name)?;
+        let index = trj::motion::gltf_clip::find_animation(
+            &rig.anims,
+            animation,
+            std::path::Path::new(name),
+        )
+        .map_err(|e| motion_error(name, e))?;
+        rig.clip(index, name)
+    }
+}
+
+fn motion_error(path: &str, e: impl std::fmt::Display) -> TrjAssetError {
+    TrjAssetError::Motion {
+        path: path.to_string(),
+        reason: e.to_string(),
+    }
+}
+
+/// A glTF's animations and its rig mapped onto the stick figure.
+struct GltfRig {
+    anims: GltfAnimations,
+    map: JointMap,
+    stick_of: [Option<usize>; trj::motion::JOINT_COUNT],
+}
+
+impl GltfRig {
+    fn read(bytes: &[u8], path: &str) -> Result<Self, TrjAssetError> {
+        let anims = GltfAnimations::from_bytes(bytes, None).map_err(|e| motion_error(path, e))?;
+        let skin = anims.imported.skin.as_ref().ok_or_else(|| {
+            motion_error(
+                path,
+                "the file has no skin: no skeleton to take a motion from",
+            )
+        })?;
+        let names: Vec<&str> = skin.joints.iter().map(|j| j.name.as_str()).collect();
+        let map = JointMap::detect_names(&names).map_err(|e| motion_error(path, e))?;
+        let stick_of = map.resolve(skin).map_err(|e| motion_error(path, e))?;
+        if anims.animations().is_empty() {
+            return Err(motion_error(path, "the file has no animation"));
+        }
+        Ok(Self {
+            anims,
+            map,
+            stick_of,
+        })
+    }
+
+    fn clip(&self, animation: usize, path: &str) -> Result<MotionClip, TrjAssetError> {
+        let clip = clip_motion(
+            &self.anims,
+            animation,
+            &self.stick_of,
+            &ClipOptions::default(),
+            std::path::Path::new(path),
+        )
+        .map_err(|e: GltfClipError| motion_error(path, e))?;
+        Ok(MotionClip::from_motion(clip.motion))
+    }
+}
+
+/// Loads [`GltfMotions`] from a rigged `.glb` or `.gltf` (with its buffers embedded; a
+/// `.gltf` that names outside `.bin` files is refused). It claims no file extension, so that
+/// Bevy's own glTF loader keeps them: ask for the type, `assets.load::<GltfMotions>(path)`.
+#[derive(Default, TypePath)]
+pub struct GltfMotionsLoader;
+
+impl AssetLoader for GltfMotionsLoader {
+    type Asset = GltfMotions;
+    type Settings = ();
+    type Error = TrjAssetError;
+
+    async fn load(
+        &self,
+        reader: &mut dyn Reader,
+        _settings: &(),
+        ctx: &mut LoadContext<'_>,
+    ) -> Result<GltfMotions, TrjAssetError> {
+        let path = ctx.path().to_string();
+        let bytes = read_all(reader, ctx).await?;
+        let rig = GltfRig::read(&bytes, &path)?;
+        let mut motions = GltfMotions {
+            clips: Vec::new(),
+            named: HashMap::default(),
+            rig: rig.map.name.clone(),
+            skipped: Vec::new(),
+        };
+        for (i, info) in rig.anims.animations().iter().enumerate() {
+            match rig.clip(i, &path) {
+                Ok(clip) => {
+                    let handle = ctx.add_labeled_asset(format!("Motion{i}"), clip);
+                    motions.named.insert(info.name.clone(), handle.clone());
+                    motions.clips.push(handle);
+                }
+                Err(e) => motions.skipped.push(e.to_string()),
+            }
+        }
+        if motions.clips.is_empty() {
+            return Err(motion_error(
+                &path,
+                format!("no animation became a clip: {}", motions.skipped.join("; ")),
+            ));
+        }
+        Ok(motions)
+    }
+
+    fn extensions(&self) -> &[&str] {
+        &[]
     }
 }

@@ -67,6 +67,7 @@
 mod animator;
 mod assets;
 mod gather;
+mod live;
 mod player;
 mod worker;
 
@@ -75,9 +76,11 @@ pub use animator::{
     TemporalJacobianAnimator, TemporalJacobianStats,
 };
 pub use assets::{
-    BvhLoader, DEFAULT_WEIGHTS, MotionClip, TrjAssetError, TrjWeights, TrjWeightsLoader,
+    BvhLoader, DEFAULT_WEIGHTS, GltfMotions, GltfMotionsLoader, MotionClip, TrjAssetError,
+    TrjWeights, TrjWeightsLoader,
 };
 pub use gather::mesh_from_trimesh;
+pub use live::{LiveSkeleton, LiveSkeletonStatus};
 pub use player::{MotionPlayer, RootMotion, stick_figure_pose, timeline_frame};
 pub use trj::motion::{RestEstimate, RestPose};
 pub use worker::FrameData;
@@ -85,9 +88,10 @@ pub use worker::FrameData;
 /// Everything a game needs, for `use bevy_trj::prelude::*`.
 pub mod prelude {
     pub use crate::{
-        AnimatorFailed, AnimatorReady, AnimatorStatus, DEFAULT_WEIGHTS, MotionClip, MotionPlayer,
-        MotionSwitched, RestEstimate, RestPose, RootMotion, TemporalJacobianAnimator,
-        TemporalJacobianPlugin, TemporalJacobianStats, TemporalJacobianSystems, TrjWeights,
+        AnimatorFailed, AnimatorReady, AnimatorStatus, DEFAULT_WEIGHTS, GltfMotions, LiveSkeleton,
+        LiveSkeletonStatus, MotionClip, MotionPlayer, MotionSwitched, RestEstimate, RestPose,
+        RootMotion, TemporalJacobianAnimator, TemporalJacobianPlugin, TemporalJacobianStats,
+        TemporalJacobianSystems, TrjWeights,
     };
 }
 
@@ -97,7 +101,7 @@ use bevy::prelude::*;
 /// did to players and animators is seen in the same tick). Order your systems around them.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum TemporalJacobianSystems {
-    /// Advance every [`MotionPlayer`].
+    /// Advance every [`MotionPlayer`] and read every [`LiveSkeleton`].
     Play,
     /// Gather new characters' meshes and send them to be prepared.
     Prepare,
@@ -166,11 +170,15 @@ impl Plugin for TemporalJacobianPlugin {
             .expect("the operating system refused to start the TRJ worker threads");
         app.init_asset::<TrjWeights>()
             .init_asset::<MotionClip>()
+            .init_asset::<GltfMotions>()
+            .init_asset_loader::<GltfMotionsLoader>()
             .init_asset_loader::<TrjWeightsLoader>()
             .init_asset_loader::<BvhLoader>()
             .register_type::<TemporalJacobianAnimator>()
             .register_type::<AnimatorStatus>()
             .register_type::<MotionPlayer>()
+            .register_type::<LiveSkeleton>()
+            .register_type::<LiveSkeletonStatus>()
             .add_message::<AnimatorReady>()
             .add_message::<AnimatorFailed>()
             .add_message::<MotionSwitched>()
@@ -197,7 +205,13 @@ impl Plugin for TemporalJacobianPlugin {
             .add_systems(
                 PostUpdate,
                 (
-                    (start_tick, player::advance_players)
+                    (
+                        start_tick,
+                        player::advance_players,
+                        live::forget_skeletons,
+                        live::find_skeletons,
+                        live::read_skeletons,
+                    )
                         .chain()
                         .in_set(TemporalJacobianSystems::Play),
                     (

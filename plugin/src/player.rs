@@ -3,7 +3,7 @@
 use crate::assets::MotionClip;
 use bevy::prelude::*;
 use trj::motion::features::RootTransform;
-use trj::motion::{Frame, Motion, Pose};
+use trj::motion::{Frame, Motion, Pose, Skeleton};
 
 /// Plays a [`MotionClip`]: the stick figure every [`crate::TemporalJacobianAnimator`] that
 /// names this entity as its `source` follows.
@@ -101,8 +101,20 @@ impl RootMotion {
         start: &Frame,
         height: f64,
     ) -> Option<RootTransform> {
-        let s = height / motion.skeleton().height();
-        let rest = motion.skeleton().rest_root() * s;
+        self.transform_on(motion.skeleton(), frame, start, height)
+    }
+
+    /// [`transform`](Self::transform) of a frame of the stick figure `skeleton` (a live
+    /// source has a skeleton and no motion).
+    pub fn transform_on(
+        self,
+        skeleton: &Skeleton,
+        frame: &Frame,
+        start: &Frame,
+        height: f64,
+    ) -> Option<RootTransform> {
+        let s = height / skeleton.height();
+        let rest = skeleton.rest_root() * s;
         let mut translation = frame.root * s;
         let origin = start.root * s;
         translation.x -= origin.x;

@@ -189,10 +189,15 @@ impl Character {
         if request.reset {
             self.animator.reset().map_err(|e| e.to_string())?;
         }
-        let canonical = self
-            .animator
-            .next_window(&request.poses)
-            .map_err(|e| e.to_string())?;
+        let canonical = match request.causal {
+            true => request
+                .poses
+                .iter()
+                .map(|pose| self.animator.next_frame(pose))
+                .collect::<Result<Vec<_>, _>>(),
+            false => self.animator.next_window(&request.poses),
+        }
+        .map_err(|e| e.to_string())?;
         Ok(canonical
             .iter()
             .zip(&request.roots)
@@ -237,6 +242,9 @@ pub(crate) struct WindowRequest {
     pub roots: Vec<Option<RootTransform>>,
     /// Forget the residual state first (motion switch, seek, skip).
     pub reset: bool,
+    /// Frames of a live source, each computed as soon as its pose is known (the causal
+    /// mode), not as a window of a clip.
+    pub causal: bool,
 }
 
 pub(crate) enum Job {
@@ -418,6 +426,7 @@ mod tests {
             poses: vec![vec![0.0; pose_dim]; poses],
             roots: vec![None; poses],
             reset: false,
+            causal: false,
         }
     }
 

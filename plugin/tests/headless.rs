@@ -1108,3 +1108,269 @@ fn faults_through_the_real_paths_fail_alone_and_lose_nothing() {
     assert!(!stats.characters.contains_key(&abandoned));
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// What drives the test rig: a clip's frames, one a tick, and which frame each tick showed.
+#[derive(Resource)]
+struct Drive {
+    motion: trj::motion::Motion,
+    joints: Vec<Entity>,
+    tick: usize,
+    shown: Vec<usize>,
+}
+
+fn drive_rig(mut drive: ResMut<Drive>, mut transforms: Query<&mut Transform>) {
+    let k = drive.tick % drive.motion.len();
+    let frame = drive.motion.frames()[k];
+    for (j, &e) in drive.joints.iter().enumerate() {
+        // (Gone once the test despawns the rig.)
+        let Ok(mut t) = transforms.get_mut(e) else {
+            continue;
+        };
+        t.rotation = Quat::from_array(frame.rotations[j].as_quat().to_array());
+        if j == 0 {
+            t.translation = Vec3::from_array(frame.root.as_vec3().to_array());
+        }
+    }
+    drive.shown.push(k);
+    drive.tick += 1;
+}
+
+/// A rig of Mixamo-named joints on the stick figure's T-pose, with a skinned body-sized
+/// mesh, under a `LiveSkeleton` root; its joints in stick order.
+fn spawn_rig(app: &mut App) -> (Entity, Vec<Entity>) {
+    use trj::motion::{JointMap, PARENTS, Skeleton};
+    let rest = Skeleton::canonical().rest_positions();
+    let names = JointMap::mixamo("mixamorig:").pairs;
+    let root = app
+        .world_mut()
+        .spawn((Transform::from_xyz(3.0, 0.0, -2.0), LiveSkeleton::default()))
+        .id();
+    let mut joints: Vec<Entity> = Vec::new();
+    for (j, at) in rest.iter().enumerate() {
+        let (parent, offset) = match PARENTS[j] {
+            None => (root, *at),
+            Some(p) => (joints[p], *at - rest[p]),
+        };
+        let name = &names.iter().find(|(s, _)| *s as usize == j).unwrap().1;
+        let e = app
+            .world_mut()
+            .spawn((
+                Name::new(name.clone()),
+                Transform::from_translation(Vec3::from_array(offset.as_vec3().to_array())),
+                ChildOf(parent),
+            ))
+            .id();
+        joints.push(e);
+    }
+    let inverse: Vec<Mat4> = rest
+        .iter()
+        .map(|p| Mat4::from_translation(-Vec3::from_array(p.as_vec3().to_array())))
+        .collect();
+    let inverse = app
+        .world_mut()
+        .resource_mut::<Assets<SkinnedMeshInverseBindposes>>()
+        .add(SkinnedMeshInverseBindposes::from(inverse));
+    let mesh = app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(mesh_from_trimesh(&capsule(1)));
+    app.world_mut().spawn((
+        Mesh3d(mesh),
+        SkinnedMesh {
+            inverse_bindposes: inverse,
+            joints: joints.clone(),
+        },
+        ChildOf(root),
+    ));
+    (root, joints)
+}
+
+/// A character follows a rig that a system animates tick by tick: the rig is recognised by
+/// its joint names, each pose it takes shows on the character within a few ticks as exactly
+/// what the networks give for that pose (NJF weights, whose frames depend on their own pose
+/// alone, so the live mode must equal the clip played as a clip), and when the rig is
+/// despawned the character holds its last pose and says why.
+#[test]
+fn a_live_skeleton_drives_a_character_and_its_loss_leaves_the_last_pose() {
+    let mut app = app(1, 64);
+    app.init_asset::<SkinnedMeshInverseBindposes>();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../model/weights/njf.safetensors");
+    let njf = TrjWeights::from_bytes(std::fs::read(weights).unwrap(), "njf").unwrap();
+    let model = njf.model.clone();
+    let njf = app
+        .world_mut()
+        .resource_mut::<Assets<TrjWeights>>()
+        .add(njf);
+    let (rig, joints) = spawn_rig(&mut app);
+    let motion = clip("walk").motion().as_ref().clone();
+    let body = capsule(2);
+    let handle = app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(mesh_from_trimesh(&body));
+    let character = app
+        .world_mut()
+        .spawn((
+            Mesh3d(handle),
+            TemporalJacobianAnimator {
+                model: njf,
+                root_motion: RootMotion::Off,
+                blend_frames: 0.0,
+                ..TemporalJacobianAnimator::new(rig)
+            },
+        ))
+        .id();
+    run_until(&mut app, Duration::from_secs(120), "ready", |app| {
+        status(app, character) == AnimatorStatus::Ready && stats(app, character).source_frame > 0
+    });
+    assert!(
+        matches!(
+            app.world().get::<LiveSkeletonStatus>(rig),
+            Some(LiveSkeletonStatus::Following(map)) if map == "Mixamo"
+        ),
+        "{:?}",
+        app.world().get::<LiveSkeletonStatus>(rig)
+    );
+    app.insert_resource(Drive {
+        motion: motion.clone(),
+        joints,
+        tick: 0,
+        shown: Vec::new(),
+    })
+    .add_systems(Update, drive_rig);
+    // What NJF gives for each of the clip's frames.
+    let surface = Surface::prepare(&body, &PrepareOptions::default()).unwrap();
+    let mut direct = Animator::new(model, surface).unwrap();
+    let expected: Vec<Vec<[f32; 3]>> = motion.frames()[..60]
+        .iter()
+        .map(|f| {
+            let x = direct.next_frame(&direct.pose_features(f)).unwrap();
+            direct
+                .to_imported(&x, None)
+                .iter()
+                .map(|p| p.to_array().map(|v| v as f32))
+                .collect()
+        })
+        .collect();
+    // Each tick the character shows one of the frames the rig took, the newest it has
+    // computed: once it shows the first of them (before, poses of the rig standing still
+    // are on screen), every later tick shows a driven frame exactly, never an older one than
+    // the tick before. How many ticks behind is how loaded the machine is: only reported.
+    let (mut lags, mut last) = (Vec::new(), 0);
+    for tick in 0..60 {
+        app.update();
+        std::thread::sleep(Duration::from_millis(15));
+        let now = positions(&app, character);
+        let shown = &app.world().resource::<Drive>().shown;
+        let (lag, error) = (0..shown.len())
+            .map(|lag| {
+                (
+                    lag,
+                    max_distance(&now, &expected[shown[shown.len() - 1 - lag]]),
+                )
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap();
+        if lags.is_empty() && error > 1e-3 {
+            continue;
+        }
+        assert!(
+            error < 1e-3,
+            "tick {tick}: {error} m from NJF on any frame the rig took"
+        );
+        let at = shown.len() - 1 - lag;
+        assert!(at >= last, "tick {tick}: frame {at} after frame {last}");
+        last = at;
+        lags.push(lag);
+    }
+    eprintln!("ticks from a pose to its frame on screen: {lags:?}");
+    assert!(
+        lags.len() >= 30,
+        "only {} ticks showed a driven frame",
+        lags.len()
+    );
+    assert!(
+        last >= 30,
+        "the character reached the rig's frame {last} of 60"
+    );
+    let s = stats(&app, character);
+    assert!(s.source_latency > Duration::ZERO, "{s:?}");
+
+    // The rig goes: the character holds its pose and says why.
+    app.world_mut().despawn(rig);
+    app.update();
+    let held = positions(&app, character);
+    for _ in 0..10 {
+        app.update();
+    }
+    assert_eq!(positions(&app, character), held);
+    match status(&app, character) {
+        AnimatorStatus::Held(reason) => assert!(reason.contains("is gone"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A rigged glTF loads by type as its animations on the stick figure, each the very motion
+/// `trj`'s glTF clip import gives (and a labelled sub-asset of the file); a rig that is not
+/// a humanoid is refused with the joints it lacks.
+#[test]
+fn a_rigged_gltfs_animations_load_as_motion_clips() {
+    let mut app = app(1, 64);
+    let assets = app.world().resource::<AssetServer>().clone();
+    let cesium: Handle<GltfMotions> = assets.load("assets/avatars/CesiumMan.glb");
+    let fox: Handle<GltfMotions> = assets.load("assets/avatars/Fox.glb");
+    run_until(&mut app, Duration::from_secs(60), "the glTF files", |app| {
+        app.world()
+            .resource::<Assets<GltfMotions>>()
+            .get(&cesium)
+            .is_some()
+            && assets.load_state(&fox).is_failed()
+    });
+    let motions = app
+        .world()
+        .resource::<Assets<GltfMotions>>()
+        .get(&cesium)
+        .unwrap()
+        .clone();
+    assert_eq!(motions.rig, "CesiumMan");
+    assert_eq!(motions.clips.len(), 1, "{:?}", motions.skipped);
+    assert_eq!(
+        motions.clips[0].path().map(|p| p.to_string()).as_deref(),
+        Some("assets/avatars/CesiumMan.glb#Motion0")
+    );
+    let clip = app
+        .world()
+        .resource::<Assets<MotionClip>>()
+        .get(&motions.clips[0])
+        .unwrap()
+        .clone();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/avatars/CesiumMan.glb");
+    let reference = trj::synth::artist_clip::clip_motion(
+        &path,
+        "0",
+        None,
+        &trj::motion::ClipOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(clip.motion().as_ref(), &reference.motion);
+    let named = motions.named.get(&reference.animation.name).unwrap();
+    assert_eq!(named, &motions.clips[0]);
+    // The same through the constructor.
+    let bytes = std::fs::read(&path).unwrap();
+    let direct = MotionClip::from_gltf(&bytes, "0", "CesiumMan.glb").unwrap();
+    assert_eq!(direct.motion().as_ref(), &reference.motion);
+    let e = MotionClip::from_gltf(&bytes, "Dance", "CesiumMan.glb")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no animation \"Dance\""), "{e}");
+    match assets.load_state(&fox) {
+        bevy::asset::LoadState::Failed(e) => {
+            let e = e.to_string();
+            assert!(
+                e.contains("Fox.glb") && e.contains("no known joint map"),
+                "{e}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+}
