@@ -23,6 +23,7 @@ pub mod export;
 pub mod features;
 pub mod gltf_clip;
 pub mod library;
+pub mod naming;
 pub mod rest_pose;
 pub mod retarget;
 pub mod rig_map;

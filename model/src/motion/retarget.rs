@@ -29,6 +29,7 @@ use glam::{DMat3, DQuat, DVec3};
 use super::MotionError;
 use super::bvh::{Bvh, BvhError, BvhLimits};
 use super::clip::{CANONICAL_FPS, Frame, Motion, Pop, heading};
+use super::naming;
 use super::skeleton::{
     CANONICAL_HEIGHT, JOINT_COUNT, JOINT_NAMES, Joint, PARENTS, PRIMARY_CHILD, Skeleton,
 };
@@ -50,6 +51,10 @@ pub enum Family {
     Mixamo,
     /// Meta/FAIR 27-joint skeleton (Hips, Spine..Spine3, LeftHandEnd...), Z up.
     Meta27,
+    /// No family table fits: the joints were mapped by the generic matcher
+    /// ([`crate::motion::naming`]) from their names' sides and body-part words and the tree;
+    /// [`ImportReport::convention`] names the convention the names look like.
+    Generic,
 }
 
 impl Family {
@@ -63,6 +68,7 @@ impl Family {
             Family::AmcNamed => "CMU ASF/AMC-named",
             Family::Mixamo => "Mixamo-named (e.g. Rokoko)",
             Family::Meta27 => "Meta/FAIR 27-joint",
+            Family::Generic => "generic (body-part names and tree)",
         }
     }
 }
@@ -93,6 +99,41 @@ enum Units {
     Scale(f64),
     /// Unknown units: scale so the legs are as long as the canonical body's.
     NormaliseLegs,
+    /// Unknown units: the common unit (metre, decimetre, centimetre, millimetre, inch,
+    /// foot, CMU's) that makes the legs a human's (see [`guess_units`]).
+    FromProportions,
+}
+
+/// Units a skeleton may be in, metres per unit, with their names: the candidates of
+/// [`Units::FromProportions`].
+const UNIT_CANDIDATES: [(f64, &str); 7] = [
+    (1.0, "metres"),
+    (0.1, "decimetres"),
+    (0.01, "centimetres"),
+    (0.001, "millimetres"),
+    (0.0254, "inches"),
+    (0.3048, "feet"),
+    (CMU_UNIT, "CMU units (1/0.45 inch)"),
+];
+
+/// Body heights (metres, from the legs) an import takes as a human's.
+pub const PLAUSIBLE_HEIGHT: std::ops::RangeInclusive<f64> = 0.5..=2.5;
+
+/// Header frame rates (fps) an import takes literally; outside them the header is refused
+/// unless [`ImportOptions::source_fps`] gives the rate.
+pub const PLAUSIBLE_FPS: std::ops::RangeInclusive<f64> = 10.0..=1000.0;
+
+/// The unit that makes legs `leg_units` long (hip to ankle, file units) a body nearest
+/// 1.7 m tall (on a log scale), with its name and the height; `None` when even that
+/// body's height is outside [`PLAUSIBLE_HEIGHT`].
+fn guess_units(leg_units: f64) -> Option<(f64, &'static str, f64)> {
+    let canonical_leg = Skeleton::canonical().leg_length();
+    UNIT_CANDIDATES
+        .iter()
+        .map(|&(m, name)| (m, name, leg_units * m * CANONICAL_HEIGHT / canonical_leg))
+        .filter(|(_, _, h)| h.is_finite() && *h > 0.0)
+        .min_by(|a, b| (a.2 / 1.7).ln().abs().total_cmp(&(b.2 / 1.7).ln().abs()))
+        .filter(|(_, _, h)| PLAUSIBLE_HEIGHT.contains(h))
 }
 
 /// CMU's ASF length unit: 1/0.45 inch.
@@ -251,6 +292,10 @@ pub struct ImportOptions {
     /// and only warns. A game that plays a clip wants the glitch gone, and so does a dataset
     /// whose ground truth should not twist a limb for one frame (`trj synth --repair-pops`).
     pub repair_pops: Option<f64>,
+    /// Import a clip even though a hip, knee, shoulder or elbow has no source joint (those
+    /// stay at rest, with a warning). Off by default: such a clip is refused with
+    /// [`ImportError::UnmappedLimbs`], since it would play a limb frozen.
+    pub allow_partial: bool,
     /// Parser limits.
     pub limits: BvhLimits,
 }
@@ -269,6 +314,7 @@ impl Default for ImportOptions {
             recenter: true,
             face_forward: true,
             repair_pops: None,
+            allow_partial: false,
             limits: BvhLimits::default(),
         }
     }
@@ -298,6 +344,38 @@ pub enum ImportError {
         /// Source joints that no family table knows.
         unrecognised: Vec<String>,
     },
+    /// A hip, knee, shoulder or elbow has no source joint: the clip would play that limb
+    /// frozen at rest. [`ImportOptions::allow_partial`] imports it anyway.
+    #[error(
+        "no source joint for {missing} in this {convention} skeleton: the clip would play \
+         them frozen at rest, so it is refused (allow_partial imports it anyway); the file's \
+         joints: {joints}",
+        missing = .missing.join(", "),
+        joints = .joints.join(", ")
+    )]
+    UnmappedLimbs {
+        /// The convention the names were read as (a family's name, or the generic
+        /// matcher's guess).
+        convention: String,
+        /// The limb stick joints without a source (of hips, knees, shoulders, elbows).
+        missing: Vec<&'static str>,
+        /// Every joint name of the file.
+        joints: Vec<String>,
+    },
+    /// The header's frame rate makes no sense for motion capture.
+    #[error(
+        "implausible frame rate: the header's Frame Time of {frame_time} s means \
+         {header_fps:.3} fps, outside {lo}-{hi} fps; pass the real rate as source_fps \
+         (--source-fps) to import it",
+        lo = PLAUSIBLE_FPS.start(),
+        hi = PLAUSIBLE_FPS.end()
+    )]
+    ImplausibleFrameRate {
+        /// Frames per second the header declares.
+        header_fps: f64,
+        /// The header's `Frame Time`, seconds.
+        frame_time: f64,
+    },
     /// An option value is unusable.
     #[error("invalid import option: {0}")]
     InvalidOption(String),
@@ -323,6 +401,9 @@ pub struct JointMapping {
 pub struct ImportReport {
     /// Detected skeleton family.
     pub family: Family,
+    /// The naming convention: the family's name, or for [`Family::Generic`] the
+    /// convention the names look like (`Unity Humanoid`, `3ds Max Biped`...).
+    pub convention: String,
     /// Mapping of all 22 stick joints, in index order.
     pub mapping: Vec<JointMapping>,
     /// Source joints known to the family but not used (fingers, toes, eyes).
@@ -384,10 +465,139 @@ fn normalise(name: &str) -> String {
 
 /// Detects the family of a parsed BVH: the table that recognises most of its joints, and
 /// between tables that recognise as many, the one that finds drivers for more stick joints
-/// (see `ranked_specs`). Returns the family and how many source joints it recognised.
+/// (see `ranked_specs`); [`Family::Generic`] when the generic matcher maps more of the
+/// limbs, or more joints besides the spine (see `choose`). Returns the family and how many
+/// source joints it recognised.
 pub fn detect_family(bvh: &Bvh) -> (Family, usize) {
-    let (spec, score) = best_spec(bvh);
-    (spec.family, score)
+    let c = choose(bvh);
+    (c.family, c.recognised)
+}
+
+/// The mapping an import goes with: a family table's, or the generic matcher's.
+struct Choice {
+    family: Family,
+    convention: String,
+    /// Source joint per stick joint (the pelvis may be `None`: the root is used then).
+    driver: [Option<usize>; JOINT_COUNT],
+    units: Units,
+    reference_frame: bool,
+    /// Source joints the mapping does not know.
+    unrecognised: Vec<String>,
+    /// Source joints the mapping knows.
+    recognised: usize,
+    /// Other family tables that fit as well as the one taken.
+    tied: Vec<&'static str>,
+}
+
+/// Picks the mapping: the best family table, unless the generic matcher
+/// ([`naming::match_tree`]) finds drivers for more of the limbs (hips, knees, shoulders,
+/// elbows), or as many limbs and more stick joints in all, where those are not only spine
+/// joints of a file whose every joint the table knows (a bare Mixamo skeleton without
+/// `Spine2` stays a family file: the table's spine is the family's convention).
+fn choose(bvh: &Bvh) -> Choice {
+    let ranked = ranked_specs(bvh);
+    let spec = ranked[0].0;
+    let mut by_name: HashMap<String, usize> = HashMap::new();
+    for (i, j) in bvh.joints.iter().enumerate() {
+        by_name.entry(normalise(&j.name)).or_insert(i);
+    }
+    let mut exact: [Option<usize>; JOINT_COUNT] = [None; JOINT_COUNT];
+    for j in 0..JOINT_COUNT {
+        let n = spec.drivers[j];
+        if !n.is_empty() {
+            exact[j] = by_name.get(n).copied();
+        }
+    }
+    let exact_unrecognised: Vec<String> = bvh
+        .joints
+        .iter()
+        .filter(|j| {
+            let n = normalise(&j.name);
+            !spec.drivers.contains(&n.as_str()) && !spec.extra.contains(&n.as_str())
+        })
+        .map(|j| j.name.clone())
+        .collect();
+
+    let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+    let parents: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
+    let generic = naming::match_tree(naming::Tree {
+        names: &names,
+        parents: &parents,
+    });
+    let limbs = |d: &[Option<usize>; JOINT_COUNT]| {
+        naming::LIMB_JOINTS
+            .iter()
+            .filter(|j| d[j.index()].is_some())
+            .count()
+    };
+    let total = |d: &[Option<usize>; JOINT_COUNT]| d.iter().skip(1).flatten().count();
+    let spine_only_extra = (1..JOINT_COUNT).all(|j| {
+        exact[j].is_some()
+            || generic.drivers[j].is_none()
+            || matches!(Joint::ALL[j], Joint::Spine1 | Joint::Spine2 | Joint::Spine3)
+    });
+    let use_generic = limbs(&generic.drivers) > limbs(&exact)
+        || (limbs(&generic.drivers) == limbs(&exact)
+            && total(&generic.drivers) > total(&exact)
+            && !(spine_only_extra && exact_unrecognised.is_empty()));
+    if !use_generic {
+        let tied = ranked
+            .iter()
+            .filter(|(_, f)| *f == ranked[0].1 && f.recognised > 0)
+            .map(|(s, _)| s.family.name())
+            .collect();
+        return Choice {
+            family: spec.family,
+            convention: spec.family.name().to_string(),
+            driver: exact,
+            units: spec.units,
+            reference_frame: spec.reference_frame,
+            unrecognised: exact_unrecognised,
+            recognised: ranked[0].1.recognised,
+            tied,
+        };
+    }
+    // Joints the generic matcher does not read as a body part, other than those below a
+    // mapped hand, foot or head (fingers, toe ends, eyes: dropped, not unknown).
+    let ends: Vec<usize> = [
+        Joint::Head,
+        Joint::LeftWrist,
+        Joint::RightWrist,
+        Joint::LeftFoot,
+        Joint::RightFoot,
+        Joint::LeftAnkle,
+        Joint::RightAnkle,
+    ]
+    .iter()
+    .filter_map(|j| generic.drivers[j.index()])
+    .collect();
+    let below_end = |mut i: usize| -> bool {
+        while let Some(p) = bvh.joints[i].parent {
+            if ends.contains(&p) {
+                return true;
+            }
+            i = p;
+        }
+        false
+    };
+    let used: Vec<usize> = generic.drivers.iter().flatten().copied().collect();
+    let unknown: Vec<usize> = (0..bvh.joints.len())
+        .filter(|&i| generic.parsed[i].part == naming::Part::Other)
+        .filter(|&i| !used.contains(&i) && !below_end(i))
+        .collect();
+    Choice {
+        family: Family::Generic,
+        convention: generic.convention.to_string(),
+        driver: generic.drivers,
+        units: Units::FromProportions,
+        reference_frame: false,
+        unrecognised: unknown
+            .iter()
+            .map(|&i| bvh.joints[i].name.clone())
+            .collect(),
+        recognised: bvh.joints.len() - unknown.len(),
+        tied: Vec::new(),
+    }
 }
 
 /// How well one family's table fits a file.
@@ -423,24 +633,141 @@ fn ranked_specs(bvh: &Bvh) -> Vec<(&'static Spec, Fit)> {
     ranked
 }
 
-fn best_spec(bvh: &Bvh) -> (&'static Spec, usize) {
-    let (spec, fit) = ranked_specs(bvh)[0];
-    (spec, fit.recognised)
-}
-
-/// Reads and imports a BVH file.
+/// Reads and imports a BVH file. A MOTION block with more values than the header's
+/// `Frames:` declares is read up to the declared frames, with a warning (as most readers
+/// do); fewer values than declared is an error.
 pub fn import_bvh_file(
     path: impl AsRef<Path>,
     options: &ImportOptions,
 ) -> Result<Imported, ImportError> {
-    let bvh = Bvh::from_file_with_limits(path, &options.limits)?;
-    retarget(&bvh, options)
+    let path = path.as_ref();
+    match Bvh::from_file_with_limits(path, &options.limits) {
+        Err(BvhError::FrameCountMismatch {
+            declared,
+            channels,
+            expected,
+            found,
+        }) if found > expected => {
+            let original = BvhError::FrameCountMismatch {
+                declared,
+                channels,
+                expected,
+                found,
+            };
+            let Ok(bytes) = std::fs::read(path) else {
+                return Err(original.into());
+            };
+            let Ok(text) = std::str::from_utf8(&bytes) else {
+                return Err(original.into());
+            };
+            let (bvh, notes) = parse_lenient(text, &options.limits)?;
+            retarget_noted(&bvh, options, notes)
+        }
+        other => retarget(&other?, options),
+    }
 }
 
-/// Parses and imports BVH text.
+/// Parses and imports BVH text (extra frames past the header's count as for
+/// [`import_bvh_file`]).
 pub fn import_bvh_str(text: &str, options: &ImportOptions) -> Result<Imported, ImportError> {
-    let bvh = Bvh::parse_with_limits(text, &options.limits)?;
-    retarget(&bvh, options)
+    let (bvh, notes) = parse_lenient(text, &options.limits)?;
+    retarget_noted(&bvh, options, notes)
+}
+
+/// Parses BVH text; when the MOTION block holds more values than the header declares,
+/// parses the text cut after the declared frames and says so.
+fn parse_lenient(text: &str, limits: &BvhLimits) -> Result<(Bvh, Vec<String>), ImportError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    match Bvh::parse_with_limits(text, limits) {
+        Err(BvhError::FrameCountMismatch {
+            declared,
+            channels,
+            expected,
+            found,
+        }) if found > expected => {
+            let original = BvhError::FrameCountMismatch {
+                declared,
+                channels,
+                expected,
+                found,
+            };
+            let Some((cut, extra)) = cut_after_values(text, expected) else {
+                return Err(original.into());
+            };
+            let Ok(bvh) = Bvh::parse_with_limits(&text[..cut], limits) else {
+                return Err(original.into());
+            };
+            let frames = if channels > 0 {
+                format!(
+                    "{} more frame{}{}",
+                    extra / channels,
+                    if extra / channels == 1 { "" } else { "s" },
+                    if extra % channels == 0 {
+                        String::new()
+                    } else {
+                        format!(" and {} values", extra % channels)
+                    }
+                )
+            } else {
+                format!("{extra} more values")
+            };
+            let note = format!(
+                "the MOTION block holds {frames} than the header's `Frames: {declared}`: \
+                 the declared {declared} frames are imported, the rest ignored"
+            );
+            Ok((bvh, vec![note]))
+        }
+        other => Ok((other?, Vec::new())),
+    }
+}
+
+/// Byte offset just after the `expected`-th value of the MOTION block, and how many
+/// whitespace-separated tokens follow it; `None` if the block cannot be found.
+fn cut_after_values(text: &str, expected: usize) -> Option<(usize, usize)> {
+    let mut tokens = text
+        .split(|c: char| c.is_ascii_whitespace())
+        .scan(0usize, |pos, tok| {
+            let start = *pos;
+            *pos += tok.len() + 1;
+            Some((start, tok))
+        })
+        .filter(|(_, t)| !t.is_empty());
+    // The MOTION keyword followed by `Frames`.
+    let mut prev_motion = false;
+    loop {
+        let (_, t) = tokens.next()?;
+        if prev_motion && t.to_ascii_lowercase().starts_with("frames") {
+            break;
+        }
+        prev_motion = t.eq_ignore_ascii_case("MOTION");
+    }
+    // Then `Frame Time:` and its value, the colon glued to either side or alone.
+    loop {
+        let (_, t) = tokens.next()?;
+        let lower = t.to_ascii_lowercase();
+        if let Some(i) = lower.find("time") {
+            let after = &lower[i + 4..];
+            if after.len() > 1 && after.starts_with(':') {
+                break; // `Time:0.033`
+            }
+            if after != ":" {
+                // `Time` then `:` or `:0.033`.
+                let (_, t) = tokens.next()?;
+                if t.len() > 1 && t.starts_with(':') {
+                    break;
+                }
+            }
+            tokens.next()?; // the value
+            break;
+        }
+    }
+    let mut end = None;
+    for _ in 0..expected {
+        let (start, t) = tokens.next()?;
+        end = Some(start + t.len());
+    }
+    let end = end?;
+    Some((end, tokens.count()))
 }
 
 /// Two-vector frame: columns `[p, s orthogonalised, p x s]`.
@@ -479,6 +806,15 @@ fn snap_axis(v: DVec3) -> DVec3 {
 
 /// Retargets a parsed BVH onto the stick figure.
 pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportError> {
+    retarget_noted(bvh, options, Vec::new())
+}
+
+/// [`retarget`], the report's warnings starting with `notes` (from the parsing).
+fn retarget_noted(
+    bvh: &Bvh,
+    options: &ImportOptions,
+    notes: Vec<String>,
+) -> Result<Imported, ImportError> {
     for (what, v) in [
         ("output fps", options.output_fps),
         ("source fps", options.source_fps),
@@ -493,38 +829,46 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
             )));
         }
     }
-    let ranked = ranked_specs(bvh);
-    let spec = ranked[0].0;
-    let mut warnings = Vec::new();
+    let mut warnings = notes;
+    // The header's rate, checked for sense before anything else is done with it.
+    let header_fps = bvh.fps();
+    let plausible_fps = (PLAUSIBLE_FPS.start() * (1.0 - 1e-9)..=PLAUSIBLE_FPS.end() * (1.0 + 1e-9))
+        .contains(&header_fps);
+    match (plausible_fps, options.source_fps) {
+        (true, _) => {}
+        (false, None) => {
+            return Err(ImportError::ImplausibleFrameRate {
+                header_fps,
+                frame_time: bvh.frame_time,
+            });
+        }
+        (false, Some(given)) => warnings.push(format!(
+            "the header's Frame Time of {} s ({header_fps:.3} fps) is implausible; \
+             the given {given} fps is used",
+            bvh.frame_time
+        )),
+    }
+    let choice = choose(bvh);
     // Nothing in the names tells these families apart: say which was taken, since the
     // families differ in units and in which joint drives the chest.
-    let tied: Vec<&str> = ranked
-        .iter()
-        .filter(|(_, f)| *f == ranked[0].1 && f.recognised > 0)
-        .map(|(s, _)| s.family.name())
-        .collect();
-    if let [first @ .., last] = tied.as_slice()
+    if let [first @ .., last] = choice.tied.as_slice()
         && !first.is_empty()
     {
         warnings.push(format!(
             "the joint names fit the {} and {last} tables equally well: imported as {}",
             first.join(", "),
-            spec.family.name()
+            choice.family.name()
+        ));
+    }
+    if choice.family == Family::Generic {
+        warnings.push(format!(
+            "no family table fits: joints matched by their names' sides and body parts and \
+             the tree, read as {} names",
+            choice.convention
         ));
     }
 
-    // Map names to source joints.
-    let mut by_name: HashMap<String, usize> = HashMap::new();
-    for (i, j) in bvh.joints.iter().enumerate() {
-        by_name.entry(normalise(&j.name)).or_insert(i);
-    }
-    let mut driver: [Option<usize>; JOINT_COUNT] = [None; JOINT_COUNT];
-    for j in 0..JOINT_COUNT {
-        let n = spec.drivers[j];
-        if !n.is_empty() {
-            driver[j] = by_name.get(n).copied();
-        }
-    }
+    let mut driver = choice.driver;
     if driver[0].is_none() {
         // The root is the pelvis in every mocap file we know of.
         driver[0] = Some(0);
@@ -538,22 +882,32 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
         .filter(|&j| driver[j].is_none())
         .map(|j| JOINT_NAMES[j])
         .collect();
-    let unrecognised: Vec<String> = bvh
-        .joints
-        .iter()
-        .filter(|j| {
-            let n = normalise(&j.name);
-            !spec.drivers.contains(&n.as_str()) && !spec.extra.contains(&n.as_str())
-        })
-        .map(|j| j.name.clone())
-        .collect();
+    let unrecognised = choice.unrecognised.clone();
     if mapped < MIN_MAPPED {
         return Err(ImportError::UnknownSkeleton {
-            best: spec.family,
+            best: choice.family,
             mapped: mapped + 1,
             unmapped,
             unrecognised,
         });
+    }
+    let missing_limbs: Vec<&'static str> = naming::LIMB_JOINTS
+        .iter()
+        .filter(|j| driver[j.index()].is_none())
+        .map(|j| j.name())
+        .collect();
+    if !missing_limbs.is_empty() {
+        if !options.allow_partial {
+            return Err(ImportError::UnmappedLimbs {
+                convention: choice.convention.clone(),
+                missing: missing_limbs,
+                joints: bvh.joints.iter().map(|j| j.name.clone()).collect(),
+            });
+        }
+        warnings.push(format!(
+            "allow_partial: {} have no source joint and stay frozen at rest",
+            missing_limbs.join(", ")
+        ));
     }
     if !unmapped.is_empty() {
         warnings.push(format!(
@@ -593,18 +947,60 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
     }
     .filter(|l| *l > 0.0);
     let canonical = Skeleton::canonical();
-    let metres_per_unit = match (options.metres_per_unit, spec.units, leg_units) {
+    let normalise_legs = |l: f64, warnings: &mut Vec<String>| {
+        warnings.push(format!(
+            "file units unknown for the {} family: scaled to a {:.2} m body",
+            choice.family.name(),
+            CANONICAL_HEIGHT
+        ));
+        canonical.leg_length() / l
+    };
+    let leg_height = |l: f64, m: f64| l * m * CANONICAL_HEIGHT / canonical.leg_length();
+    let metres_per_unit = match (options.metres_per_unit, choice.units, leg_units) {
         (Some(m), _, _) => m,
-        (None, Units::Scale(m), _) => m,
-        (None, Units::NormaliseLegs, Some(l)) => {
-            warnings.push(format!(
-                "file units unknown for the {} family: scaled to a {:.2} m body",
-                spec.family.name(),
-                CANONICAL_HEIGHT
-            ));
-            canonical.leg_length() / l
+        (None, Units::Scale(m), Some(l)) if !(0.5..=2.6).contains(&leg_height(l, m)) => {
+            // The family's units make no human of these legs: the file was written in
+            // other units than the family's usual ones.
+            match guess_units(l) {
+                Some((g, name, h)) => {
+                    warnings.push(format!(
+                        "the {} family's units ({m} m per unit) make a {:.2} m body of \
+                         these legs ({l:.3} units hip to ankle): read as {name} instead, a \
+                         {h:.2} m body",
+                        choice.family.name(),
+                        leg_height(l, m)
+                    ));
+                    g
+                }
+                None => m,
+            }
         }
-        (None, Units::NormaliseLegs, None) => {
+        (None, Units::Scale(m), _) => m,
+        (None, Units::NormaliseLegs, Some(l)) => normalise_legs(l, &mut warnings),
+        (None, Units::FromProportions, Some(l)) => match guess_units(l) {
+            Some((g, name, h)) => {
+                warnings.push(format!(
+                    "file units not fixed by the names: legs of {l:.3} units (hip to ankle) \
+                     read as {name}, a {h:.2} m body"
+                ));
+                g
+            }
+            None => {
+                let heights: Vec<String> = UNIT_CANDIDATES
+                    .iter()
+                    .map(|&(m, name)| format!("{:.2} m in {name}", leg_height(l, m)))
+                    .collect();
+                warnings.push(format!(
+                    "legs of {l:.3} units (hip to ankle) make no {:.1}-{:.1} m body in any \
+                     common unit ({})",
+                    PLAUSIBLE_HEIGHT.start(),
+                    PLAUSIBLE_HEIGHT.end(),
+                    heights.join(", ")
+                ));
+                normalise_legs(l, &mut warnings)
+            }
+        },
+        (None, Units::NormaliseLegs | Units::FromProportions, None) => {
             return Err(ImportError::InvalidOption(
                 "file units unknown and no legs to measure: pass metres_per_unit".into(),
             ));
@@ -660,12 +1056,11 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
     let forward = pelvis_frame.z_axis;
 
     // Which frames, at what rate.
-    let header_fps = bvh.fps();
     let source_fps = options.source_fps.unwrap_or(header_fps);
     let drop_ref = bvh.frame_count > 1
         && options
             .drop_reference_frame
-            .unwrap_or_else(|| spec.reference_frame || looks_like_reference(bvh));
+            .unwrap_or_else(|| choice.reference_frame || looks_like_reference(bvh));
     let first = usize::from(drop_ref);
 
     // The file's up axis, from where the head is relative to the feet over the clip.
@@ -974,7 +1369,7 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
     if !unrecognised.is_empty() {
         warnings.push(format!(
             "ignored joints the {} table does not know: {}",
-            spec.family.name(),
+            choice.family.name(),
             unrecognised.join(", ")
         ));
     }
@@ -984,7 +1379,8 @@ pub fn retarget(bvh: &Bvh, options: &ImportOptions) -> Result<Imported, ImportEr
     Ok(Imported {
         motion,
         report: ImportReport {
-            family: spec.family,
+            family: choice.family,
+            convention: choice.convention,
             mapping,
             dropped,
             unrecognised,

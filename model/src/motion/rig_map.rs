@@ -1,12 +1,15 @@
 //! The skeleton mapper: which joint of a character's rig plays each of the 22 stick joints
 //! ([`JointMap`], by naming family: CesiumMan's, the CMU MotionBuilder names of MakeHuman's
-//! `cmu_mb` rig, Mixamo's, MakeHuman's `game_engine` rig, the Quaternius family), and how a
+//! `cmu_mb` rig, Mixamo's, MakeHuman's `game_engine` rig, the Quaternius family; for other
+//! rigs [`JointMap::detect`] falls back to the generic matcher BVH import shares,
+//! [`crate::motion::naming`]), and how a
 //! rig modelled in any rest pose turns to the stick figure's T-pose ([`tpose`]). Ground truth
 //! from rigged characters and motion from glTF clips both start here.
 
 use glam::{DQuat, DVec3};
 
 use crate::mesh::ImportedSkin;
+use crate::motion::naming;
 use crate::motion::skeleton::PRIMARY_CHILD;
 use crate::motion::{JOINT_COUNT, Joint, PARENTS};
 
@@ -295,9 +298,53 @@ impl JointMap {
         ))
     }
 
-    /// The first known map whose every joint the skin has.
+    /// The generic matcher's map for a rig ([`crate::motion::naming::match_tree`], the one
+    /// BVH import falls back to): its joints read by their names' sides and body-part words
+    /// and placed by the tree. `None` unless it finds every one of [`REQUIRED_JOINTS`] and
+    /// each chosen joint's name is unique in the rig (a map names joints). A rig joint that
+    /// would drive two stick joints (one spine joint for three) drives the first; the others
+    /// are left out, to be placed along their chain. The map is called `generic (...)`, the
+    /// convention the names look like in the brackets.
+    pub fn generic(names: &[&str], parents: &[Option<usize>]) -> Option<JointMap> {
+        let m = naming::match_tree(naming::Tree { names, parents });
+        if REQUIRED_JOINTS
+            .iter()
+            .any(|j| m.drivers[j.index()].is_none())
+        {
+            return None;
+        }
+        let mut used = Vec::new();
+        let mut pairs = Vec::new();
+        for j in Joint::ALL {
+            let Some(k) = m.drivers[j.index()] else {
+                continue;
+            };
+            if used.contains(&k) {
+                continue;
+            }
+            if names.iter().position(|n| *n == names[k]) != Some(k) {
+                return None;
+            }
+            used.push(k);
+            pairs.push((j, names[k].to_string()));
+        }
+        Some(JointMap {
+            name: format!("generic ({})", m.convention),
+            pairs,
+        })
+    }
+
+    /// [`JointMap::detect_names`], falling back to the generic matcher
+    /// ([`JointMap::generic`]) when no known map fits; the known maps' error otherwise.
+    pub fn detect_tree(names: &[&str], parents: &[Option<usize>]) -> Result<JointMap, String> {
+        JointMap::detect_names(names).or_else(|e| JointMap::generic(names, parents).ok_or(e))
+    }
+
+    /// The first known map whose every joint the skin has, else the generic matcher's
+    /// ([`JointMap::detect_tree`]).
     pub fn detect(skin: &ImportedSkin) -> Option<JointMap> {
-        JointMap::detect_names(&joint_names(skin)).ok()
+        let parents: Vec<Option<usize>> = skin.joints.iter().map(|j| j.parent).collect();
+        JointMap::detect_tree(&joint_names(skin), &parents).ok()
     }
 
     /// Per stick joint, the index of its rig joint in `skin`. Errors name what is missing.
