@@ -261,3 +261,69 @@ fn the_animator_plays_frames_as_the_causal_rollout_does() {
     let e = causal_rollout(&vode, &s, &p).unwrap_err().to_string();
     assert!(e.contains("causal mode"), "{e}");
 }
+
+/// The shipped TRJ on a real clip: played causally, a body-sized mesh lands close to where
+/// the clip mode puts it (the causal mode's tolerance, which INTEGRATION.md states from the
+/// held-out test split: 0.3 % more v2v there), and the first window, whose primary encoding
+/// is the first frame repeated, is where they differ most.
+#[test]
+fn the_shipped_trj_plays_a_walk_causally_within_its_tolerance() {
+    use trj::motion::{ImportOptions, retarget::import_bvh_file};
+    let (model, _) = trj::weights::Shipped::Trj.load(&Device::Cpu).unwrap();
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/motions/walk/cmu_02_01_walk.bvh"
+    );
+    let motion = import_bvh_file(path, &ImportOptions::default())
+        .unwrap()
+        .motion;
+    // The walk as a seamless loop, four windows of it.
+    let looped = motion.as_loop(trj::motion::LoopOptions::default().blend_frames);
+    let frames: Vec<_> = (0..4 * model.config.window)
+        .map(|k| looped.sample(k as f64 / looped.fps()))
+        .collect();
+    let mut mesh = shapes::icosphere(3, 1.0);
+    for p in &mut mesh.positions {
+        *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
+    }
+    let surface = Surface::prepare(&mesh, &PrepareOptions::default()).unwrap();
+    let model = Arc::new(model);
+    let mut clip = Animator::new(model.clone(), surface.clone()).unwrap();
+    let mut live = Animator::new(model, surface).unwrap();
+    let windows = clip.animate(&frames).unwrap();
+    let w = clip.window();
+    let mut per_window = vec![0.0; frames.len() / w];
+    for (k, f) in frames.iter().enumerate() {
+        let x = live.next_frame(&live.pose_features(f)).unwrap();
+        let d: f64 = x
+            .iter()
+            .zip(&windows[k])
+            .map(|(a, b)| a.distance(*b))
+            .sum::<f64>()
+            / x.len() as f64;
+        per_window[k / w] += 100.0 * d / w as f64;
+    }
+    eprintln!("causal against clip mode, mean cm per window: {per_window:.3?}");
+    let mean = per_window.iter().sum::<f64>() / per_window.len() as f64;
+    // Measured: 0.062, 0.048, 0.039, 0.032 cm.
+    assert!(mean < 0.2, "{mean} cm");
+    assert!(per_window.iter().all(|&d| d < 0.3), "{per_window:?}");
+}
+
+/// A rollout entered some frames into its first window has that much shorter a first window
+/// and whole ones after it.
+#[test]
+fn a_rollout_can_start_part_way_into_its_first_window() {
+    let (model, _vm) = model(ModelKind::Trj);
+    let p = poses(2 * WINDOW, 0.3);
+    let s = sample(&model, &p);
+    let ch = model.character(&s.geometry).unwrap();
+    let mut state = CausalState::start_at(&model, &s.geometry, 3 + WINDOW).unwrap();
+    assert_eq!(state.phase(), 3);
+    for k in 0..2 * WINDOW {
+        assert_eq!(state.phase(), (k + 3) % WINDOW, "frame {k}");
+        model
+            .causal_frame(&s.geometry, &ch, &p.get(k).unwrap(), &mut state)
+            .unwrap();
+    }
+}

@@ -49,6 +49,21 @@ impl CausalState {
         })
     }
 
+    /// The state at the start of a sequence whose first window is entered `phase` frames in
+    /// (modulo the window): it then has `window - phase` frames, and later windows are whole.
+    /// Characters that follow one source from the same frame, started at different phases,
+    /// do their windows' first frames (the costly ones: the encoders and the window's whole
+    /// residual trajectory) on different frames instead of all on the same one.
+    pub fn start_at(
+        model: &TrjModel,
+        geometry: &CharacterGeometry,
+        phase: usize,
+    ) -> Result<Self, ModelError> {
+        let mut state = Self::start(model, geometry)?;
+        state.phase = phase % model.config.window.max(1);
+        Ok(state)
+    }
+
     /// Frames given in the current window (0 at a window's start).
     pub fn phase(&self) -> usize {
         self.phase
@@ -108,7 +123,6 @@ impl TrjModel {
             let (residual, next) =
                 self.residual_jacobians(geometry, character, &past, None, &state.window)?;
             state.current = Some((residual, next));
-            state.phase = 0;
         }
         let (residual, _) = state.current.as_ref().expect("made above");
         let jacobians = (&primary + residual.get(state.phase)?)?;

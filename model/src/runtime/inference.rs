@@ -226,6 +226,15 @@ impl Animator {
             .collect())
     }
 
+    /// Forgets the residual state, and enters the first window of frames `phase` frames in
+    /// ([`CausalState::start_at`]): characters that start following one live source on the
+    /// same frame then spread their costly window starts over different frames.
+    pub fn reset_frames_at(&mut self, phase: usize) -> Result<(), ModelError> {
+        self.reset()?;
+        self.causal = CausalState::start_at(&self.model, &self.geometry, phase)?;
+        Ok(())
+    }
+
     /// The next frame of a live source, from its pose features alone, in the causal mode
     /// ([`crate::nn::causal`]: nothing of the motion's future is read, so the frame is
     /// ready as soon as its pose is known). Positions as [`next_window`](Self::next_window)

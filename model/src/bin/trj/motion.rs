@@ -77,6 +77,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let (m, r) = (&imported.motion, &imported.report);
     println!("file:            {}", args.file.display());
     println!("skeleton family: {}", r.family);
+    if r.convention != r.family.name() {
+        println!("convention:      {}", r.convention);
+    }
     println!("up axis:         {}", r.up_axis);
     println!(
         "units:           {:.6} m per file unit; body height {:.2} m",
