@@ -8,6 +8,11 @@
 //! 4. (with `-- --swarm`, alone) 64 characters of distinct 4,800-face meshes spawned in one
 //!    tick: the main thread's tick at the 99th percentile while they are prepared, against
 //!    the 4 ms target, and resident memory per character.
+//! 5. (with `-- --live`, alone) 4 characters of 4,800 faces following a live skeleton that a
+//!    system animates every tick: from a pose being read to its frame on screen, at the
+//!    95th percentile, against the 100 ms target (the skeleton is read at 30 fps, so a pose
+//!    waits up to a thirtieth of a second more to be read), on the plugin's default workers
+//!    and on one per core.
 //!
 //! `cargo bench -p bevy_trj --bench playback` (add `-- --quick` for fewer characters).
 
@@ -310,10 +315,157 @@ fn swarm(characters: usize, workers: usize) {
     );
 }
 
+/// The walk clip's frames on a Mixamo-named rig, one a tick.
+#[derive(Resource)]
+struct Drive {
+    motion: trj::motion::Motion,
+    joints: Vec<Entity>,
+    tick: usize,
+}
+
+fn drive_rig(mut drive: ResMut<Drive>, mut transforms: Query<&mut Transform>) {
+    let frame = drive.motion.frames()[drive.tick % drive.motion.len()];
+    for (j, &e) in drive.joints.iter().enumerate() {
+        if let Ok(mut t) = transforms.get_mut(e) {
+            t.rotation = Quat::from_array(frame.rotations[j].as_quat().to_array());
+            if j == 0 {
+                t.translation = Vec3::from_array(frame.root.as_vec3().to_array());
+            }
+        }
+    }
+    drive.tick += 1;
+}
+
+/// A rig of Mixamo-named joints on the stick figure's T-pose with a skinned mesh, under a
+/// `LiveSkeleton` root; its joints in stick order.
+fn spawn_rig(app: &mut App) -> (Entity, Vec<Entity>) {
+    use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
+    use trj::motion::{JointMap, PARENTS, Skeleton};
+    let rest = Skeleton::canonical().rest_positions();
+    let names = JointMap::mixamo("mixamorig:").pairs;
+    let v3 = |p: glam::DVec3| Vec3::from_array(p.as_vec3().to_array());
+    let root = app
+        .world_mut()
+        .spawn((Transform::default(), LiveSkeleton::default()))
+        .id();
+    let mut joints: Vec<Entity> = Vec::new();
+    for (j, at) in rest.iter().enumerate() {
+        let (parent, offset) = match PARENTS[j] {
+            None => (root, *at),
+            Some(p) => (joints[p], *at - rest[p]),
+        };
+        let name = &names.iter().find(|(s, _)| *s as usize == j).unwrap().1;
+        joints.push(
+            app.world_mut()
+                .spawn((
+                    Name::new(name.clone()),
+                    Transform::from_translation(v3(offset)),
+                    ChildOf(parent),
+                ))
+                .id(),
+        );
+    }
+    let inverse: Vec<Mat4> = rest
+        .iter()
+        .map(|p| Mat4::from_translation(-v3(*p)))
+        .collect();
+    app.init_asset::<SkinnedMeshInverseBindposes>();
+    let inverse = app
+        .world_mut()
+        .resource_mut::<Assets<SkinnedMeshInverseBindposes>>()
+        .add(SkinnedMeshInverseBindposes::from(inverse));
+    let mut body = shapes::icosphere(1, 1.0);
+    for p in &mut body.positions {
+        *p = glam::DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
+    }
+    let mesh = app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(mesh_from_trimesh(&body));
+    app.world_mut().spawn((
+        Mesh3d(mesh),
+        SkinnedMesh {
+            inverse_bindposes: inverse,
+            joints: joints.clone(),
+        },
+        ChildOf(root),
+    ));
+    (root, joints)
+}
+
+fn live(characters: usize, workers: usize) {
+    let mut app = app(workers, false);
+    let (rig, joints) = spawn_rig(&mut app);
+    let mut mesh = shapes::cube_sphere(20, 0.5);
+    for p in &mut mesh.positions {
+        *p = glam::DVec3::new(p.x * 0.5, p.y + 0.9, p.z * 0.3);
+    }
+    let faces = mesh.triangles.len();
+    for i in 0..characters {
+        let m = app
+            .world_mut()
+            .resource_mut::<Assets<Mesh>>()
+            .add(mesh_from_trimesh(&mesh));
+        app.world_mut().spawn((
+            Mesh3d(m),
+            Transform::from_xyz(i as f32, 0.0, 0.0),
+            TemporalJacobianAnimator::new(rig),
+        ));
+    }
+    let ready = tick_until(&mut app, Duration::from_secs(600), |app| {
+        all(app, characters, |s| s.status == AnimatorStatus::Ready)
+    });
+    assert!(ready, "the live followers did not get ready");
+    app.insert_resource(Drive {
+        motion: clip().motion().as_ref().clone(),
+        joints,
+        tick: 0,
+    })
+    .add_systems(Update, drive_rig);
+    let mut shown = std::collections::HashMap::new();
+    let mut latency = Vec::new();
+    let (mut frames_behind, start) = (0u64, Instant::now());
+    while start.elapsed() < Duration::from_secs(20) {
+        let t = Instant::now();
+        app.update();
+        let stats = app.world().resource::<TemporalJacobianStats>();
+        for (e, s) in &stats.characters {
+            if shown.insert(*e, s.source_frame) != Some(s.source_frame)
+                && start.elapsed() > Duration::from_secs(2)
+            {
+                latency.push(s.source_latency.as_secs_f64() * 1e3);
+            }
+            frames_behind = frames_behind.max(s.skips);
+        }
+        std::thread::sleep(Duration::from_secs_f64(1.0 / 60.0).saturating_sub(t.elapsed()));
+    }
+    latency.sort_by(f64::total_cmp);
+    let at =
+        |q: f64| latency[((latency.len() as f64 * q).ceil() as usize).clamp(1, latency.len()) - 1];
+    let (p50, p95, worst) = (at(0.5), at(0.95), latency[latency.len() - 1]);
+    let read = 1e3 / trj::motion::CANONICAL_FPS;
+    println!(
+        "live: {characters} characters of {faces} faces following one live skeleton on \
+         {workers} worker(s), 18 s at 60 ticks a second ({} frames shown): from a pose read \
+         to its frame on screen p50 {p50:.1} ms, p95 {p95:.1} ms, worst {worst:.1} ms; with \
+         the wait to be read (at most {read:.1} ms at 30 fps) p95 at most {:.1} ms, target \
+         100 ms: {:.2}x; most skips of one character {frames_behind}",
+        latency.len(),
+        p95 + read,
+        100.0 / (p95 + read),
+    );
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("machine: {cores} cores");
+    if std::env::args().any(|a| a == "--live") {
+        // The plugin's default (one less than the cores), then every core.
+        live(4, TemporalJacobianPlugin::default().worker_threads);
+        live(4, cores);
+        return;
+    }
     if std::env::args().any(|a| a == "--swarm") {
         swarm(64, cores);
         return;

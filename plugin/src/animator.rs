@@ -729,6 +729,7 @@ pub(crate) fn dispatch_windows(
             roots,
             reset: std::mem::take(&mut runtime.reset),
             causal: false,
+            phase: 0,
         };
         runtime.dispatched_at = Some(Instant::now());
         runtime.dispatched_playhead = k;
@@ -833,6 +834,9 @@ fn dispatch_live(
         roots,
         reset: std::mem::take(&mut runtime.reset),
         causal: true,
+        // Spread over the window by the golden ratio, so that followers of one source do
+        // not all start their windows (the costly frames) on the same frame.
+        phase: ((runtime.id as f64 * 0.618_034).fract() * runtime.window as f64) as usize,
     };
     runtime.dispatched_at = Some(Instant::now());
     runtime.in_flight = Some((runtime.generation, first..last.index + 1));

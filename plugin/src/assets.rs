@@ -202,7 +202,7 @@ impl AssetLoader for BvhLoader {
 /// Every animation of a rigged glTF (`.glb` or `.gltf`) as a stick-figure [`MotionClip`]:
 /// load it by type, `assets.load::<GltfMotions>("hero.glb")`, beside Bevy's own `Gltf` of
 /// the same file. The rig is recognised by its joint names (CesiumMan's, Quaternius',
-/// MakeHuman's, Mixamo's...: [`JointMap`]) and the clips are taken relative to its own rest,
+/// MakeHuman's, Mixamo's, or any the generic matcher reads: [`JointMap::detect_tree`]) and the clips are taken relative to its own rest,
 /// so a rig modelled in an A-pose gives T-pose-relative motion (`trj::motion::gltf_clip`).
 /// The clips are also labelled sub-assets, `Motion0`, `Motion1`... in the file's order.
 #[derive(Asset, TypePath, Clone, Debug)]
@@ -258,7 +258,8 @@ impl GltfRig {
             )
         })?;
         let names: Vec<&str> = skin.joints.iter().map(|j| j.name.as_str()).collect();
-        let map = JointMap::detect_names(&names).map_err(|e| motion_error(path, e))?;
+        let parents: Vec<Option<usize>> = skin.joints.iter().map(|j| j.parent).collect();
+        let map = JointMap::detect_tree(&names, &parents).map_err(|e| motion_error(path, e))?;
         let stick_of = map.resolve(skin).map_err(|e| motion_error(path, e))?;
         if anims.animations().is_empty() {
             return Err(motion_error(path, "the file has no animation"));

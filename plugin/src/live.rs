@@ -18,7 +18,8 @@ use trj::motion::{CANONICAL_FPS, Frame, JointMap, Skeleton};
 /// skinned mesh below it) onto the stick figure, for every
 /// [`TemporalJacobianAnimator`](crate::TemporalJacobianAnimator) whose `source` it is. The
 /// rig's joints are recognised by their names (CesiumMan's, Quaternius', MakeHuman's,
-/// Mixamo's...: [`JointMap`]); its rest is its bind pose; poses are read relative to this
+/// Mixamo's, or any convention the generic matcher reads by side, body part and tree:
+/// [`JointMap::detect_tree`]); its rest is its bind pose; poses are read relative to this
 /// entity, so moving or turning it moves no follower.
 #[derive(Component, Reflect, Clone, Debug)]
 #[reflect(Component)]
@@ -80,10 +81,11 @@ impl SkeletonReader {
         self.rig.skeleton()
     }
 
-    /// The pose numbered `index`, if still kept.
+    /// The pose numbered `index`, if still kept (numbers skip where a slow tick spanned
+    /// several frame times).
     pub fn get(&self, index: u64) -> Option<&LiveFrame> {
-        let first = self.frames.front()?.index;
-        self.frames.get(index.checked_sub(first)? as usize)
+        let at = self.frames.binary_search_by_key(&index, |f| f.index).ok()?;
+        self.frames.get(at)
     }
 
     /// Number of the next pose to be read.
@@ -230,7 +232,8 @@ fn read_rig(
         influences: Vec::new(),
     };
     let names: Vec<&str> = skin_data.joints.iter().map(|j| j.name.as_str()).collect();
-    let map = JointMap::detect_names(&names)?;
+    let parents: Vec<Option<usize>> = skin_data.joints.iter().map(|j| j.parent).collect();
+    let map = JointMap::detect_tree(&names, &parents)?;
     let stick_of = map.resolve(&skin_data).map_err(|e| e.0)?;
     // The floor: the mesh's lowest point at rest, else the lowest joint.
     let floor = mesh

@@ -187,7 +187,11 @@ impl Character {
 
     fn compute_window(&mut self, request: &WindowRequest) -> Result<Vec<FrameData>, String> {
         if request.reset {
-            self.animator.reset().map_err(|e| e.to_string())?;
+            match request.causal {
+                true => self.animator.reset_frames_at(request.phase),
+                false => self.animator.reset(),
+            }
+            .map_err(|e| e.to_string())?;
         }
         let canonical = match request.causal {
             true => request
@@ -245,6 +249,9 @@ pub(crate) struct WindowRequest {
     /// Frames of a live source, each computed as soon as its pose is known (the causal
     /// mode), not as a window of a clip.
     pub causal: bool,
+    /// With `reset` and `causal`: how many frames into its first window the character
+    /// starts ([`Animator::reset_frames_at`]).
+    pub phase: usize,
 }
 
 pub(crate) enum Job {
@@ -427,6 +434,7 @@ mod tests {
             roots: vec![None; poses],
             reset: false,
             causal: false,
+            phase: 0,
         }
     }
 
