@@ -24,6 +24,10 @@ pub struct Cli {
     /// (human, cesium, fox, spot, bob); all of them by default.
     #[arg(long, value_delimiter = ',', value_name = "KEYS")]
     pub characters: Vec<String>,
+    /// Start in the live scene: the characters follow a rigged character that an
+    /// AnimationGraph plays (keys 1-4: walk, run, jump, wave), starting with this clip.
+    #[arg(long, value_name = "CLIP", num_args = 0..=1, default_missing_value = "walk")]
+    pub live: Option<String>,
     /// Seek the clip to this time (seconds) and pause there: reproducible screenshots.
     #[arg(long, value_name = "SECONDS")]
     pub time: Option<f64>,

@@ -3,10 +3,13 @@
 //! animated by the `bevy_trj` plugin.
 //!
 //! `cargo run --release -p trj-demo`; `--help` lists the options (import files, pick a
-//! clip, seek, take a screenshot and exit).
+//! clip, seek, take a screenshot and exit). `--live` starts in the live scene: the
+//! characters follow a rigged character that Bevy's AnimationGraph plays, keys 1-4 switching
+//! its clip.
 
 mod cli;
 mod import;
+mod live;
 mod panel;
 mod scene;
 mod screenshot;
@@ -65,6 +68,7 @@ fn main() -> AppExit {
         rest_pose: cli.show_rest_pose,
         panel: !cli.hide_panel,
     })
+    .insert_resource(live::LiveScene::new(cli.live.as_deref()))
     .init_resource::<scene::Library>()
     .init_resource::<import::Imports>()
     .init_resource::<panel::PanelState>()
@@ -91,6 +95,13 @@ fn main() -> AppExit {
             scene::fit_viewport,
             scene::orbit_camera.run_if(not(egui_wants_any_pointer_input)),
             scene::draw_stick_figure,
+            (
+                live::spawn_rig,
+                live::start_rig,
+                live::switch_rig_clip,
+                live::follow_rig,
+            )
+                .chain(),
         ),
     )
     .add_systems(EguiPrimaryContextPass, panel::draw_panel);

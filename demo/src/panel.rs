@@ -49,6 +49,8 @@ pub fn draw_panel(
     mut main: Query<(Entity, &mut MotionPlayer), With<MainPlayer>>,
     mut players: Query<&mut MotionPlayer, Without<MainPlayer>>,
     characters: Query<(Entity, &Character, Option<&AnimatorStatus>)>,
+    mut live: ResMut<crate::live::LiveScene>,
+    skeletons: Query<&LiveSkeletonStatus>,
     mut commands: Commands,
 ) -> Result {
     if !options.panel {
@@ -92,6 +94,8 @@ pub fn draw_panel(
                 ui.separator();
                 motions(ui, &mut state, &library, &rows, &mut main, &mut players);
                 ui.separator();
+                live_section(ui, &mut live, &skeletons, &stats);
+                ui.separator();
                 transport(ui, &clips, &mut main, &mut players);
                 ui.separator();
                 ui.checkbox(&mut options.stick_figure, "Stick figure");
@@ -105,6 +109,52 @@ pub fn draw_panel(
         });
     width.0 = response.response.rect.width();
     Ok(())
+}
+
+/// The live scene: follow a rigged character that Bevy's AnimationGraph plays.
+fn live_section(
+    ui: &mut egui::Ui,
+    live: &mut crate::live::LiveScene,
+    skeletons: &Query<&LiveSkeletonStatus>,
+    stats: &TemporalJacobianStats,
+) {
+    ui.checkbox(
+        &mut live.on,
+        "Live: follow a rigged character (AnimationGraph)",
+    );
+    if let Some(e) = &live.error {
+        ui.colored_label(egui::Color32::LIGHT_RED, format!("⚠ {e}"));
+    }
+    if !live.on {
+        return;
+    }
+    ui.horizontal_wrapped(|ui| {
+        for (i, (label, _, _)) in crate::live::LIVE_CLIPS.iter().enumerate() {
+            let text = format!("{} {label}", i + 1);
+            if ui.selectable_label(live.current == i, text).clicked() {
+                live.requested = Some(i);
+            }
+        }
+    });
+    let status = live
+        .rig
+        .and_then(|r| skeletons.get(r).ok())
+        .cloned()
+        .unwrap_or_default();
+    let latency = stats
+        .characters
+        .values()
+        .map(|s| s.source_latency)
+        .max()
+        .unwrap_or_default();
+    ui.label(match status {
+        LiveSkeletonStatus::Following(map) => format!(
+            "rig read as {map}; newest pose on screen {:.0} ms after it was read",
+            latency.as_secs_f64() * 1e3
+        ),
+        LiveSkeletonStatus::Searching => "loading the rig…".to_string(),
+        LiveSkeletonStatus::Failed(e) => format!("the rig cannot be read: {e}"),
+    });
 }
 
 fn header(ui: &mut egui::Ui, diagnostics: &DiagnosticsStore, stats: &TemporalJacobianStats) {
@@ -264,6 +314,7 @@ fn status_text(status: &AnimatorStatus) -> (String, egui::Color32) {
         AnimatorStatus::Waiting => ("loading".into(), egui::Color32::LIGHT_BLUE),
         AnimatorStatus::Preparing => ("preparing".into(), egui::Color32::LIGHT_BLUE),
         AnimatorStatus::Ready => ("ready".into(), egui::Color32::LIGHT_GREEN),
+        AnimatorStatus::Held(_) => ("holding".into(), egui::Color32::YELLOW),
         AnimatorStatus::Failed(_) => ("failed".into(), egui::Color32::LIGHT_RED),
     }
 }

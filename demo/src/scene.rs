@@ -585,8 +585,10 @@ pub fn draw_stick_figure(
     clips: Res<Assets<MotionClip>>,
     main: Query<&MotionPlayer, With<MainPlayer>>,
     characters: Query<&Character>,
+    live: Res<crate::live::LiveScene>,
 ) {
-    if !options.stick_figure {
+    // In the live scene the rig stands where the stick figure would.
+    if !options.stick_figure || live.on {
         return;
     }
     let Ok(player) = main.single() else {

@@ -92,7 +92,7 @@ fn scene_ready(
                     Some(AnimatorStatus::Ready) => stats
                         .characters
                         .get(&entity)
-                        .is_some_and(|s| s.frames_buffered > 0),
+                        .is_some_and(|s| s.frames_buffered > 0 || s.source_frame > 0),
                     Some(AnimatorStatus::Failed(_)) => true,
                     _ => false,
                 }
