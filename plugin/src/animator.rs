@@ -159,6 +159,17 @@ pub struct CharacterStats {
     pub source_frame: u64,
 }
 
+impl CharacterStats {
+    /// Counts a job's result shown: its worker time and its time from queue to result.
+    fn count_window(&mut self, elapsed: Duration, latency: Duration) {
+        self.windows_computed += 1;
+        self.last_window_compute = elapsed;
+        self.last_window_latency = latency;
+        let n = self.windows_computed as u32;
+        self.mean_window_compute = (self.mean_window_compute * (n - 1) + elapsed) / n;
+    }
+}
+
 /// Figures of every character, refreshed each tick (for overlays and benchmarks).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct TemporalJacobianStats {
@@ -523,12 +534,7 @@ pub(crate) fn collect_results(
                     Err(reason) => runtime.fail(entity, reason, &mut status, &mut failed),
                     Ok(mut frames) if runtime.live.is_some() => {
                         if generation == runtime.generation {
-                            let s = &mut runtime.stats;
-                            s.windows_computed += 1;
-                            s.last_window_compute = elapsed;
-                            s.last_window_latency = latency;
-                            let n = s.windows_computed as u32;
-                            s.mean_window_compute = (s.mean_window_compute * (n - 1) + elapsed) / n;
+                            runtime.stats.count_window(elapsed, latency);
                             stats.windows_computed += 1;
                             let live = runtime.live.as_mut().expect("matched above");
                             if let Some(newest) = frames.pop() {
@@ -540,12 +546,7 @@ pub(crate) fn collect_results(
                         if generation == runtime.generation
                             && first_frame == runtime.buffer_end() =>
                     {
-                        let s = &mut runtime.stats;
-                        s.windows_computed += 1;
-                        s.last_window_compute = elapsed;
-                        s.last_window_latency = latency;
-                        let n = s.windows_computed as u32;
-                        s.mean_window_compute = (s.mean_window_compute * (n - 1) + elapsed) / n;
+                        runtime.stats.count_window(elapsed, latency);
                         stats.windows_computed += 1;
                         runtime.buffer.extend(frames);
                     }
