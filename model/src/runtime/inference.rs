@@ -164,9 +164,7 @@ impl Animator {
     /// Forgets the residual state, of windows and of single frames alike (a new sequence or
     /// a motion switch starts from the pose prediction alone).
     pub fn reset(&mut self) -> Result<(), ModelError> {
-        self.state = self.model.start_state(&self.geometry)?;
-        self.causal = CausalState::start(&self.model, &self.geometry)?;
-        Ok(())
+        self.reset_frames_at(0)
     }
 
     /// Every frame of `frames`, window after window from the state carried so far: their
@@ -189,28 +187,47 @@ impl Animator {
     /// the canonical frame, in place (the root transform not applied), placed at the rest
     /// pose's centroid.
     pub fn next_window(&mut self, poses: &[Vec<f32>]) -> Result<Vec<Vec<DVec3>>, ModelError> {
+        self.check_poses(poses.iter().map(Vec::as_slice))?;
         let p = self.model.config.pose_dim;
-        if let Some(bad) = poses
-            .iter()
-            .find(|f| f.len() != p || f.iter().any(|x| !x.is_finite()))
-        {
-            return Err(ModelError::Input(format!(
-                "a pose has {} values or non-finite ones; the model takes {p}",
-                bad.len()
-            )));
-        }
         let flat: Vec<f32> = poses.iter().flatten().copied().collect();
         let poses = Tensor::from_vec(flat, (poses.len(), p), self.model.device())?;
         let (out, next) =
             self.model
                 .forward_window(&self.geometry, &self.tensors, &poses, &self.state)?;
-        let x: Vec<f32> = out.positions.flatten_all()?.to_vec1()?;
-        if x.iter().any(|v| !v.is_finite()) {
-            return Err(ModelError::Input(
-                "the window produced non-finite positions".into(),
-            ));
-        }
+        let frames = self.surface_frames(&out.positions, "window")?;
         self.state = next;
+        Ok(frames)
+    }
+
+    /// Refuses poses of the wrong length or with non-finite values.
+    fn check_poses<'a>(
+        &self,
+        mut poses: impl Iterator<Item = &'a [f32]>,
+    ) -> Result<(), ModelError> {
+        let p = self.model.config.pose_dim;
+        match poses.find(|f| f.len() != p || f.iter().any(|x| !x.is_finite())) {
+            Some(bad) => Err(ModelError::Input(format!(
+                "a pose has {} values or non-finite ones; the model takes {p}",
+                bad.len()
+            ))),
+            None => Ok(()),
+        }
+    }
+
+    /// The networks' positions `(T, V, 3)` (centroid at the origin) as positions of
+    /// [`surface`](Self::surface) per frame, placed at the rest pose's centroid; non-finite
+    /// ones are refused, naming what produced them.
+    fn surface_frames(
+        &self,
+        positions: &Tensor,
+        what: &str,
+    ) -> Result<Vec<Vec<DVec3>>, ModelError> {
+        let x: Vec<f32> = positions.flatten_all()?.to_vec1()?;
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::Input(format!(
+                "the {what} produced non-finite positions"
+            )));
+        }
         let v = self.geometry.surface.positions.len();
         Ok(x.chunks_exact(3 * v)
             .map(|frame| {
@@ -226,11 +243,12 @@ impl Animator {
             .collect())
     }
 
-    /// Forgets the residual state, and enters the first window of frames `phase` frames in
-    /// ([`CausalState::start_at`]): characters that start following one live source on the
-    /// same frame then spread their costly window starts over different frames.
+    /// Forgets the residual state, of windows and of single frames alike, and enters the
+    /// first window of frames `phase` frames in ([`CausalState::start_at`]): characters that
+    /// start following one live source on the same frame then spread their costly window
+    /// starts over different frames.
     pub fn reset_frames_at(&mut self, phase: usize) -> Result<(), ModelError> {
-        self.reset()?;
+        self.state = self.model.start_state(&self.geometry)?;
         self.causal = CausalState::start_at(&self.model, &self.geometry, phase)?;
         Ok(())
     }
@@ -241,31 +259,13 @@ impl Animator {
     /// gives them. A character plays either windows or frames: [`reset`](Self::reset)
     /// between the two.
     pub fn next_frame(&mut self, pose: &[f32]) -> Result<Vec<DVec3>, ModelError> {
-        let p = self.model.config.pose_dim;
-        if pose.len() != p || pose.iter().any(|x| !x.is_finite()) {
-            return Err(ModelError::Input(format!(
-                "a pose has {} values or non-finite ones; the model takes {p}",
-                pose.len()
-            )));
-        }
-        let pose = Tensor::from_slice(pose, p, self.model.device())?;
+        self.check_poses(std::iter::once(pose))?;
+        let pose = Tensor::from_slice(pose, self.model.config.pose_dim, self.model.device())?;
         let out =
             self.model
                 .causal_frame(&self.geometry, &self.tensors, &pose, &mut self.causal)?;
-        let x: Vec<f32> = out.positions.flatten_all()?.to_vec1()?;
-        if x.iter().any(|v| !v.is_finite()) {
-            return Err(ModelError::Input(
-                "the frame produced non-finite positions".into(),
-            ));
-        }
-        let model: Vec<DVec3> = x
-            .chunks_exact(3)
-            .map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + self.rest_centroid)
-            .collect();
-        Ok(match &self.full {
-            Some(full) => full.proxy.transfer(&model),
-            None => model,
-        })
+        let mut frames = self.surface_frames(&out.positions, "frame")?;
+        Ok(frames.pop().expect("one frame's positions"))
     }
 
     /// Surface positions of one frame taken to the imported vertex buffer in the avatar's own
