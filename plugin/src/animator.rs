@@ -256,10 +256,8 @@ pub(crate) struct Runtime {
 struct Live {
     /// The skeleton's entity.
     source: Entity,
-    /// Number of the next pose to compute.
+    /// Number of the next pose to compute (the one after the last sent to a worker).
     next: u64,
-    /// Number of the last pose sent to a worker.
-    sent: u64,
     /// The newest frame computed, with its pose's number.
     latest: Option<(u64, FrameData)>,
     /// Number of the pose on screen.
@@ -319,10 +317,16 @@ impl Runtime {
         } else {
             0
         };
-        self.generation += 1;
-        self.buffer.clear();
+        self.start_over();
         self.buffer_start = (k + lead).min(last.max(k));
         self.leading_from = (self.buffer_start > k).then_some(k);
+    }
+
+    /// Drops what was computed (results still on their way are of an older generation) and
+    /// starts the residual state over, blending from the pose on screen.
+    fn start_over(&mut self) {
+        self.generation += 1;
+        self.buffer.clear();
         self.reset = true;
         self.blend = self
             .displayed
@@ -538,7 +542,7 @@ pub(crate) fn collect_results(
                             stats.windows_computed += 1;
                             let live = runtime.live.as_mut().expect("matched above");
                             if let Some(newest) = frames.pop() {
-                                live.latest = Some((live.sent, newest));
+                                live.latest = Some((live.next - 1, newest));
                             }
                         }
                     }
@@ -776,19 +780,12 @@ fn dispatch_live(
         if runtime.live.is_some() || runtime.clip.is_some() {
             runtime.stats.switches += 1;
         }
-        runtime.generation += 1;
-        runtime.buffer.clear();
-        runtime.reset = true;
+        runtime.start_over();
         runtime.clip = None;
         runtime.leading_from = None;
-        runtime.blend = runtime
-            .displayed
-            .clone()
-            .map(|from| Blend { from, start: None });
         runtime.live = Some(Live {
             source: animator.source,
             next: newest.index,
-            sent: newest.index,
             latest: None,
             shown: None,
             origin: newest.frame,
@@ -827,7 +824,6 @@ fn dispatch_live(
         .unzip();
     let first = batch[0].index;
     live.next = last.index + 1;
-    live.sent = last.index;
     let request = WindowRequest {
         generation: runtime.generation,
         first_frame: first,

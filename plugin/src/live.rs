@@ -197,27 +197,19 @@ fn read_rig(
         return Err("its inverse bind matrices are singular or not finite".into());
     }
     let index_of = |e: Entity| skin.joints.iter().position(|&j| j == e);
+    let parent_of = |e: Entity| {
+        transforms
+            .get(e)
+            .ok()
+            .and_then(|(_, p)| p.map(ChildOf::parent))
+    };
     let joints: Vec<SkinJoint> = skin
         .joints
         .iter()
         .zip(&rest)
         .map(|(&e, m)| {
             // The nearest ancestor that is a joint of the skin.
-            let mut up = transforms
-                .get(e)
-                .ok()
-                .and_then(|(_, p)| p.map(ChildOf::parent));
-            let mut parent = None;
-            while let Some(a) = up {
-                if let Some(k) = index_of(a) {
-                    parent = Some(k);
-                    break;
-                }
-                up = transforms
-                    .get(a)
-                    .ok()
-                    .and_then(|(_, p)| p.map(ChildOf::parent));
-            }
+            let parent = std::iter::successors(parent_of(e), |&a| parent_of(a)).find_map(index_of);
             SkinJoint {
                 name: names
                     .get(e)

@@ -193,15 +193,20 @@ impl Character {
             }
             .map_err(|e| e.to_string())?;
         }
-        let canonical = match request.causal {
-            true => request
-                .poses
-                .iter()
-                .map(|pose| self.animator.next_frame(pose))
-                .collect::<Result<Vec<_>, _>>(),
-            false => self.animator.next_window(&request.poses),
+        if request.causal {
+            // Every pose advances the residual state; only the newest is shown, so only
+            // it is laid out for the meshes.
+            let mut newest = None;
+            for pose in &request.poses {
+                newest = Some(self.animator.next_frame(pose).map_err(|e| e.to_string())?);
+            }
+            let root = request.roots.last().and_then(Option::as_ref);
+            return Ok(newest.iter().map(|x| self.frame(x, root)).collect());
         }
-        .map_err(|e| e.to_string())?;
+        let canonical = self
+            .animator
+            .next_window(&request.poses)
+            .map_err(|e| e.to_string())?;
         Ok(canonical
             .iter()
             .zip(&request.roots)
@@ -247,7 +252,7 @@ pub(crate) struct WindowRequest {
     /// Forget the residual state first (motion switch, seek, skip).
     pub reset: bool,
     /// Frames of a live source, each computed as soon as its pose is known (the causal
-    /// mode), not as a window of a clip.
+    /// mode), not as a window of a clip; only the newest comes back.
     pub causal: bool,
     /// With `reset` and `causal`: how many frames into its first window the character
     /// starts ([`Animator::reset_frames_at`]).
