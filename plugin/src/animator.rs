@@ -637,6 +637,11 @@ pub(crate) fn dispatch_windows(
             if !matches!(&*status, AnimatorStatus::Held(r) if *r == reason) {
                 warn!("character {entity} holds its pose: {reason}");
                 *status = AnimatorStatus::Held(reason);
+                // The pose on screen is the one held: a live job still in flight is
+                // dropped when it comes back.
+                if runtime.live.is_some() {
+                    runtime.generation += 1;
+                }
             }
             continue;
         };

@@ -275,6 +275,10 @@ pub(crate) fn read_skeletons(
 ) {
     let dt = time.delta_secs_f64();
     for (root, live, mut reader, mut status) in &mut readers {
+        // A rig that broke stays broken (and is reported once).
+        if matches!(*status, LiveSkeletonStatus::Failed(_)) {
+            continue;
+        }
         let fps = if live.fps.is_finite() && live.fps > 0.0 {
             live.fps
         } else {
