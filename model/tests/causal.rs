@@ -3,68 +3,22 @@
 //! carries the residual across windows.
 
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_nn::VarMap;
 use glam::DVec3;
 use std::sync::Arc;
 use trj::learn::eval::{causal_rollout, rollout};
 use trj::learn::train::Sample;
 use trj::mesh::{PrepareOptions, Surface, shapes};
 use trj::nn::causal::CausalState;
-use trj::nn::model::{CharacterGeometry, ModelConfig, ModelKind, TrjModel, seed_variables};
+use trj::nn::model::{CharacterGeometry, ModelKind, TrjModel};
 use trj::runtime::inference::Animator;
 
-const WINDOW: usize = 8;
+mod tiny_model;
+use tiny_model::{WINDOW, max_diff, poses, tiny_config};
 
-fn config(kind: ModelKind) -> ModelConfig {
-    ModelConfig {
-        kind,
-        pose_dim: 5,
-        pose_encoding: Default::default(),
-        beta_dim: 3,
-        wks_energies: 4,
-        wks_eigenpairs: 8,
-        pointnet_hidden: 8,
-        pointnet_out: 4,
-        primary_widths: [16, 12, 8],
-        primary_output: Default::default(),
-        residual_widths: [8, 8],
-        residual_leak: 1.0,
-        attention_dim: 8,
-        attention_heads: 2,
-        attention_ff: 8,
-        time_dim: 4,
-        window: WINDOW,
-        residual_root_motion: false,
-    }
-}
-
-/// A seeded model whose zero-initialised output layers are given weights too, so that the
-/// residual moves.
+/// A tiny model with every path live, so that the residual moves.
 fn model(kind: ModelKind) -> (TrjModel, VarMap) {
-    let varmap = VarMap::new();
-    let model = TrjModel::new(
-        config(kind),
-        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
-    )
-    .unwrap();
-    seed_variables(&varmap, 11).unwrap();
-    for (name, var) in varmap.data().lock().unwrap().iter() {
-        if name.ends_with("out.weight") {
-            let n = var.elem_count() as u32;
-            let wiggle = Tensor::arange(0u32, n, &Device::Cpu)
-                .unwrap()
-                .to_dtype(DType::F32)
-                .unwrap()
-                .sin()
-                .unwrap()
-                .affine(0.05, 0.0)
-                .unwrap()
-                .reshape(var.dims())
-                .unwrap();
-            var.set(&wiggle).unwrap();
-        }
-    }
-    (model, varmap)
+    tiny_model::live(tiny_config(kind), 11)
 }
 
 fn sample(model: &TrjModel, poses: &Tensor) -> Sample {
@@ -86,26 +40,6 @@ fn sample(model: &TrjModel, poses: &Tensor) -> Sample {
         beta: None,
         dynamic: None,
     }
-}
-
-fn poses(t: usize, offset: f32) -> Tensor {
-    let v: Vec<f32> = (0..t * 5)
-        .map(|i| ((i as f32) * 0.37 + offset).sin())
-        .collect();
-    Tensor::from_vec(v, (t, 5), &Device::Cpu).unwrap()
-}
-
-fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar()
-        .unwrap()
 }
 
 fn frames(t: &Tensor, range: std::ops::Range<usize>) -> Tensor {

@@ -7,34 +7,13 @@ use glam::DVec3;
 use trj::mesh::{PrepareOptions, Surface, shapes};
 use trj::motion::RotationEncoding;
 use trj::nn::model::{
-    CharacterGeometry, ModelConfig, ModelKind, TrjModel, WeightsMetadata, WindowState,
-    save_weights, seed_variables,
+    CharacterGeometry, ModelConfig, ModelKind, TrjModel, WeightsMetadata, WindowState, save_weights,
 };
 use trj::nn::primary::PrimaryOutput;
 use trj::nn::residual_ode::integrate;
 
-fn tiny_config(kind: ModelKind) -> ModelConfig {
-    ModelConfig {
-        kind,
-        pose_dim: 5,
-        pose_encoding: Default::default(),
-        beta_dim: 3,
-        wks_energies: 4,
-        wks_eigenpairs: 8,
-        pointnet_hidden: 8,
-        pointnet_out: 4,
-        primary_widths: [16, 12, 8],
-        primary_output: Default::default(),
-        residual_widths: [8, 8],
-        residual_leak: 1.0,
-        attention_dim: 8,
-        attention_heads: 2,
-        attention_ff: 8,
-        time_dim: 4,
-        window: 8,
-        residual_root_motion: false,
-    }
-}
+mod tiny_model;
+use tiny_model::{live, max_diff, poses, tiny_config};
 
 fn geometry(config: &ModelConfig) -> CharacterGeometry {
     let mut mesh = shapes::icosphere(1, 0.5);
@@ -50,54 +29,9 @@ fn live_model(kind: ModelKind, seed: u64) -> (TrjModel, VarMap) {
     live(tiny_config(kind), seed)
 }
 
-fn live(config: ModelConfig, seed: u64) -> (TrjModel, VarMap) {
-    let varmap = VarMap::new();
-    let model = TrjModel::new(
-        config,
-        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
-    )
-    .unwrap();
-    seed_variables(&varmap, seed).unwrap();
-    for (name, var) in varmap.data().lock().unwrap().iter() {
-        if name.ends_with("out.weight") {
-            let t = (Tensor::ones(var.dims(), DType::F32, &Device::Cpu).unwrap() * 0.05).unwrap();
-            let wiggle = Tensor::arange(0u32, t.elem_count() as u32, &Device::Cpu)
-                .unwrap()
-                .to_dtype(DType::F32)
-                .unwrap()
-                .reshape(var.dims())
-                .unwrap()
-                .sin()
-                .unwrap();
-            var.set(&(t * wiggle).unwrap()).unwrap();
-        }
-    }
-    (model, varmap)
-}
-
-fn poses(t: usize, offset: f32) -> Tensor {
-    let v: Vec<f32> = (0..t * 5)
-        .map(|i| ((i as f32) * 0.37 + offset).sin())
-        .collect();
-    Tensor::from_vec(v, (t, 5), &Device::Cpu).unwrap()
-}
-
 /// Sum of absolute values.
 fn abs_sum(t: &Tensor) -> f32 {
     t.abs().unwrap().sum_all().unwrap().to_scalar().unwrap()
-}
-
-fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar()
-        .unwrap()
 }
 
 #[test]
