@@ -267,6 +267,27 @@ fn quaternius_characters_of_several_skins_and_pieces_are_retargeted() {
             .any(|(j, n)| *j == Joint::LeftWrist && n == "Fist.L")
     );
     assert!(!map.pairs.iter().any(|(j, _)| *j == Joint::Spine3));
+    // The women's Adventurer leaves 170 vertices of six accessories unweighted. They stay
+    // with their mesh's node (scaled 100 times), where a viewer shows them: in the file's own
+    // coordinates they would collapse into a point at the feet.
+    let imported = trj::mesh::load(&adventurer).unwrap();
+    let unweighted: Vec<usize> = (0..imported.mesh.positions.len())
+        .filter(|&v| imported.skin.as_ref().unwrap().influences[v].is_empty())
+        .collect();
+    assert!(unweighted.len() >= 100, "{} unweighted", unweighted.len());
+    let (lo, hi) = unweighted.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), &v| {
+            let p = imported.mesh.positions[v];
+            (lo.min(p), hi.max(p))
+        },
+    );
+    let (body_lo, body_hi) = trj::mesh::bounds(&imported.mesh.positions).unwrap();
+    assert!(
+        (hi - lo).max_element() > 0.05 * (body_hi - body_lo).max_element(),
+        "the unweighted accessories span only {:?}",
+        hi - lo
+    );
     // Several pieces, some of whose vertices the file leaves unweighted: every surface vertex
     // ends with weights summing to one.
     for file in [&casual, &platformer, &adventurer] {

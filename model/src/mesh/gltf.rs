@@ -68,6 +68,8 @@ enum VertexBinding {
     /// Linear blend skinning by up to four joints of a skin.
     Skin {
         skin: usize,
+        /// The mesh's node, which carries the vertices the file leaves unweighted.
+        node: usize,
         local: DVec3,
         joints: [u16; 4],
         weights: [f32; 4],
@@ -108,6 +110,7 @@ impl MeshBinding {
                 VertexBinding::Node { node, local } => global(node).transform_point3(local),
                 VertexBinding::Skin {
                     skin,
+                    node,
                     local,
                     joints,
                     weights,
@@ -119,11 +122,10 @@ impl MeshBinding {
                         m += mats[joints[k] as usize] * weights[k] as f64;
                         total += weights[k] as f64;
                     }
-                    // Unweighted vertices stay where the file put them.
                     if total > 1e-8 {
                         (m * (1.0 / total)).transform_point3(local)
                     } else {
-                        local
+                        global(node).transform_point3(local)
                     }
                 }
             })
@@ -400,15 +402,18 @@ fn import(
                         influences.push(inf);
                         bindings.push(VertexBinding::Skin {
                             skin: skin.index(),
+                            node: node.index(),
                             local: *p,
                             joints: *j,
                             weights: *w,
                         });
-                        // Unweighted vertices stay where the file put them.
+                        // Unweighted vertices, which no joint moves, stay with the mesh's
+                        // node, as a viewer with no skinning shows them; the file's own
+                        // coordinates would put them at the node's origin at its scale.
                         out.push(if total > 1e-8 {
                             (m * (1.0 / total)).transform_point3(*p)
                         } else {
-                            *p
+                            globals[node.index()].transform_point3(*p)
                         });
                     }
                     Some(out)
