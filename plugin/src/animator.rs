@@ -5,7 +5,7 @@
 
 use crate::TemporalJacobianSettings;
 use crate::assets::{DEFAULT_WEIGHTS, MotionClip, TrjWeights};
-use crate::gather::{GatherInput, GatherState, gather};
+use crate::gather::{GatherInput, GatherState, gather, gather_shape};
 use crate::live::{LiveFrame, LiveSkeletonStatus, SkeletonReader};
 use crate::player::{MotionPlayer, RootMotion, timeline_frame};
 use crate::worker::{Character, FrameData, Job, Outcome, WindowRequest, WorkerPool};
@@ -360,6 +360,11 @@ pub(crate) fn start_characters(
     }
 }
 
+/// Vertices gathered from the ECS into characters in one tick, at most (past the first
+/// character): about a millisecond and a half of the main thread's, on 64 characters of 2,400
+/// vertices spawned at once (`cargo bench -p bevy_trj --bench playback -- --swarm`).
+const GATHER_VERTICES_PER_TICK: usize = 50_000;
+
 /// Gathers the meshes of waiting characters once their assets have loaded and sends them
 /// to a worker for preparation.
 #[allow(clippy::too_many_arguments)]
@@ -391,6 +396,7 @@ pub(crate) fn prepare_characters(
         bindposes: bindposes.as_deref(),
         assets: &assets,
     };
+    let mut gathered_now = 0;
     for (entity, animator, mut runtime, mut status) in &mut characters {
         let Phase::Gathering { seen } = runtime.phase else {
             continue;
@@ -405,17 +411,29 @@ pub(crate) fn prepare_characters(
             }
             continue;
         };
+        // Wait one tick with the same meshes, so a scene that just spawned has its
+        // transforms propagated.
+        let shape = match gather_shape(entity, &input) {
+            Err(reason) => {
+                runtime.fail(entity, reason, &mut status, &mut failed);
+                continue;
+            }
+            Ok(None) => continue,
+            Ok(Some(shape)) => shape,
+        };
+        if seen != Some(shape) {
+            runtime.phase = Phase::Gathering { seen: Some(shape) };
+            continue;
+        }
+        // Many characters spawned at once are gathered over several ticks.
+        if gathered_now > 0 && gathered_now + shape.1 > GATHER_VERTICES_PER_TICK {
+            continue;
+        }
+        gathered_now += shape.1;
         match gather(entity, &input) {
             Err(reason) => runtime.fail(entity, reason, &mut status, &mut failed),
             Ok(GatherState::NotYet) => {}
             Ok(GatherState::Ready(gathered)) => {
-                // Wait one tick with the same meshes, so a scene that just spawned has its
-                // transforms propagated.
-                let shape = (gathered.targets.len(), gathered.mesh.positions.len());
-                if seen != Some(shape) {
-                    runtime.phase = Phase::Gathering { seen: Some(shape) };
-                    continue;
-                }
                 runtime.targets = gathered
                     .targets
                     .iter()

@@ -70,6 +70,32 @@ pub(crate) fn mesh_entities(root: Entity, input: &GatherInput) -> Vec<Entity> {
         .collect()
 }
 
+/// The shape of the character under `root` (mesh entities, vertices), for noticing that it
+/// has stopped changing before it is gathered; `None` while meshes are still loading.
+pub(crate) fn gather_shape(
+    root: Entity,
+    input: &GatherInput,
+) -> Result<Option<(usize, usize)>, String> {
+    let entities = mesh_entities(root, input);
+    if entities.is_empty() {
+        return Ok(None);
+    }
+    let mut vertices = 0;
+    for &entity in &entities {
+        let Ok((Some(mesh3d), _, _)) = input.nodes.get(entity) else {
+            unreachable!("mesh_entities keeps only entities with a mesh");
+        };
+        if input.assets.load_state(&mesh3d.0).is_failed() {
+            return Err(format!("the mesh of {entity} failed to load"));
+        }
+        let Some(mesh) = input.meshes.get(&mesh3d.0) else {
+            return Ok(None);
+        };
+        vertices += mesh.count_vertices();
+    }
+    Ok(Some((entities.len(), vertices)))
+}
+
 /// Gathers the character under `root`.
 pub(crate) fn gather(root: Entity, input: &GatherInput) -> Result<GatherState, String> {
     let Ok((_, root_global, _)) = input.nodes.get(root) else {

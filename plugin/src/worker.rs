@@ -375,6 +375,21 @@ pub(crate) struct WorkerPool {
     pub results: Receiver<Outcome>,
     /// The preparations the workers share.
     pub preparations: Arc<Preparations>,
+    /// The threads the jobs' networks and solves fan out on, one per core, below the
+    /// game's threads (the workers hold it; kept here for the tests).
+    #[cfg(test)]
+    compute: Arc<rayon::ThreadPool>,
+}
+
+/// Puts the calling thread below the game's threads. A game's main thread must get its tick
+/// even on a machine whose every core the workers keep busy; where the system refuses, the
+/// thread runs at the normal priority.
+fn lower_priority() {
+    if let Err(e) =
+        thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
+    {
+        bevy::log::debug!("a TRJ worker thread keeps its priority: {e:?}");
+    }
 }
 
 impl WorkerPool {
@@ -382,13 +397,24 @@ impl WorkerPool {
         let (jobs, inbox) = unbounded::<Job>();
         let (outbox, results) = unbounded::<Outcome>();
         let preparations = Arc::new(Preparations::default());
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let compute = Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(cores)
+                .thread_name(|i| format!("trj-compute-{i}"))
+                .start_handler(|_| lower_priority())
+                .build()
+                .map_err(std::io::Error::other)?,
+        );
         for i in 0..threads.max(1) {
             let inbox = inbox.clone();
             let outbox = outbox.clone();
             let preparations = preparations.clone();
+            let compute = compute.clone();
             std::thread::Builder::new()
                 .name(format!("trj-worker-{i}"))
                 .spawn(move || {
+                    lower_priority();
                     for job in inbox.iter() {
                         #[cfg(test)]
                         let job = match job {
@@ -398,7 +424,10 @@ impl WorkerPool {
                             }
                             job => job,
                         };
-                        if outbox.send(run(job, &preparations)).is_err() {
+                        if outbox
+                            .send(compute.install(|| run(job, &preparations)))
+                            .is_err()
+                        {
                             break;
                         }
                     }
@@ -408,6 +437,8 @@ impl WorkerPool {
             jobs,
             results,
             preparations,
+            #[cfg(test)]
+            compute,
         })
     }
 
@@ -441,6 +472,28 @@ mod tests {
             causal: false,
             phase: 0,
         }
+    }
+
+    /// The compute threads the jobs run on sit below the thread that made the pool (the
+    /// game's), so a saturated machine still gives the main thread its tick.
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn jobs_run_below_the_games_threads() {
+        // The thread's nice value, field 19 of its stat line (after the parenthesised name).
+        let nice = || -> i64 {
+            let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+            let after = &stat[stat.rfind(')').unwrap() + 2..];
+            after.split(' ').nth(16).unwrap().parse().unwrap()
+        };
+        let pool = WorkerPool::new(1).unwrap();
+        let ours = nice();
+        let theirs = pool.compute.install(nice);
+        assert!(
+            theirs > ours,
+            "compute threads at nice {theirs}, the caller at {ours}"
+        );
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!(pool.compute.current_num_threads(), cores);
     }
 
     /// A panic inside a job (here a target range past the mesh's vertices, a bug the
