@@ -404,7 +404,9 @@ pub(crate) fn prepare_characters(
         let Some(model) = weights.get(&animator.model) else {
             if assets.load_state(&animator.model).is_failed() {
                 let reason = match assets.load_state(&animator.model) {
-                    bevy::asset::LoadState::Failed(e) => format!("weights did not load: {e}"),
+                    bevy::asset::LoadState::Failed(e) => {
+                        format!("weights did not load: {}", crate::assets::load_failure(&e))
+                    }
                     _ => "weights did not load".into(),
                 };
                 runtime.fail(entity, reason, &mut status, &mut failed);

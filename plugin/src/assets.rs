@@ -80,6 +80,22 @@ pub enum TrjAssetError {
     },
 }
 
+/// Why an asset failed to load, in one line for people: our loaders' own message, without
+/// the backtrace Bevy captured with it (resolving one reads the executable's debug
+/// information: about 400 MB of memory kept for the rest of the run, measured on this
+/// project's bench binary).
+pub(crate) fn load_failure(error: &bevy::asset::AssetLoadError) -> String {
+    match error {
+        bevy::asset::AssetLoadError::AssetLoaderError(e) => {
+            match e.error().downcast_ref::<TrjAssetError>() {
+                Some(ours) => ours.to_string(),
+                None => format!("{} could not be loaded by its loader", e.path()),
+            }
+        }
+        other => other.to_string(),
+    }
+}
+
 async fn read_all(
     reader: &mut dyn Reader,
     ctx: &LoadContext<'_>,

@@ -1088,6 +1088,13 @@ fn faults_through_the_real_paths_fail_alone_and_lose_nothing() {
         "{}",
         said(broken)
     );
+    // One line naming the file, without the backtrace Bevy keeps with the error (resolving
+    // it costs hundreds of megabytes of memory for the rest of the run).
+    assert!(
+        said(broken).contains("truncated.safetensors") && said(broken).lines().count() == 1,
+        "{}",
+        said(broken)
+    );
     assert!(!said(faceless).is_empty());
     assert!(matches!(status(&app, broken), AnimatorStatus::Failed(_)));
     assert!(matches!(status(&app, faceless), AnimatorStatus::Failed(_)));
@@ -1373,4 +1380,59 @@ fn a_rigged_gltfs_animations_load_as_motion_clips() {
         }
         other => panic!("{other:?}"),
     }
+}
+
+/// A mesh of 200,000 faces, 40 times the face budget, is prepared through a proxy and every
+/// one of its vertices moves, while a small character beside it, spawned with it, plays on
+/// the other worker.
+#[test]
+fn a_mesh_of_200k_faces_plays_through_its_proxy_beside_a_small_one() {
+    let mut app = app(2, 64);
+    let (player, _) = spawn_player(&mut app, clip("walk"), false);
+    // An icosphere of 5 subdivisions has 20,480 faces; a cube sphere of 130 quads a side
+    // 202,800.
+    let mut big = shapes::cube_sphere(130, 1.0);
+    for p in &mut big.positions {
+        *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
+    }
+    assert!(big.triangles.len() >= 200_000);
+    let small = spawn_character(&mut app, &capsule(2), player, Vec3::X);
+    let large = spawn_character(&mut app, &big, player, Vec3::ZERO);
+    let rest = positions(&app, large);
+    let mut small_windows_while_preparing = 0;
+    run_until(
+        &mut app,
+        Duration::from_secs(900),
+        "the large character to play",
+        |app| {
+            if status(app, large) == AnimatorStatus::Preparing {
+                small_windows_while_preparing = stats(app, small).windows_computed;
+            }
+            stats(app, large).windows_computed >= 1
+                && max_distance(&positions(app, large), &rest) > 0.01
+        },
+    );
+    let s = stats(&app, large);
+    assert_eq!(s.status, AnimatorStatus::Ready);
+    assert_eq!(s.surface_faces, big.triangles.len());
+    assert!(
+        s.faces <= bevy_trj::DEFAULT_FACE_BUDGET * 11 / 10,
+        "the networks see {} faces",
+        s.faces
+    );
+    let now = positions(&app, large);
+    assert_eq!(now.len(), rest.len());
+    assert!(now.iter().flatten().all(|x| x.is_finite()));
+    // Every vertex is carried by the proxy: none stays where it was.
+    let still = now
+        .iter()
+        .zip(&rest)
+        .filter(|(a, b)| Vec3::from(**a).distance(Vec3::from(**b)) < 1e-6)
+        .count();
+    assert_eq!(still, 0, "{still} vertices did not move");
+    assert!(
+        small_windows_while_preparing >= 1,
+        "the small character played while the large one was prepared"
+    );
+    assert_eq!(status(&app, small), AnimatorStatus::Ready);
 }
