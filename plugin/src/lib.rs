@@ -116,8 +116,8 @@ pub enum TemporalJacobianSystems {
 /// Adds rig-free animation with Temporal Residual Jacobians.
 #[derive(Debug, Clone)]
 pub struct TemporalJacobianPlugin {
-    /// Worker threads for preparation and inference (default: one less than the machine's
-    /// cores, at least one).
+    /// Worker threads for preparation and inference (default: one per core). They run below
+    /// the game's threads, so they take only the time the game leaves.
     pub worker_threads: usize,
     /// Motion frames computed ahead of the playhead (default two windows, 64).
     pub frames_ahead: usize,
@@ -131,7 +131,7 @@ impl Default for TemporalJacobianPlugin {
     fn default() -> Self {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         Self {
-            worker_threads: cores.saturating_sub(1).max(1),
+            worker_threads: cores.max(1),
             frames_ahead: 64,
             face_budget: DEFAULT_FACE_BUDGET,
         }
@@ -392,5 +392,124 @@ mod tests {
                 && positions(app, character) != held
         })
         .expect("the character moves again once the worker is free");
+    }
+    /// An animator removed while its window is in flight loses nothing: the worker is held
+    /// so the window is surely still to come back when the animator goes. The entity gets
+    /// its own mesh back, untouched, the window that comes back later is dropped, and a
+    /// character beside it plays on.
+    #[test]
+    fn an_animator_removed_mid_window_loses_nothing() {
+        let mut app = App::new();
+        app.add_plugins((
+            MinimalPlugins,
+            AssetPlugin::default(),
+            TransformPlugin,
+            MeshPlugin,
+            TemporalJacobianPlugin {
+                worker_threads: 1,
+                frames_ahead: 32,
+                ..default()
+            },
+        ))
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(
+            1.0 / 30.0,
+        )));
+        let bvh = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../assets/motions/walk/cmu_02_01_walk.bvh"
+        );
+        let clip = MotionClip::from_bvh(&std::fs::read_to_string(bvh).unwrap(), "walk").unwrap();
+        let clip = app
+            .world_mut()
+            .resource_mut::<Assets<MotionClip>>()
+            .add(clip);
+        // Paused until the hold: the frames ahead are then all computed and none in flight.
+        let player = app
+            .world_mut()
+            .spawn(MotionPlayer {
+                paused: true,
+                ..MotionPlayer::new(clip)
+            })
+            .id();
+        let body = |width: f64| {
+            let mut body = trj::mesh::shapes::icosphere(2, 1.0);
+            for p in &mut body.positions {
+                *p = DVec3::new(p.x * width, p.y * 0.85 + 0.85, p.z * 0.15);
+            }
+            body
+        };
+        let spawn = |app: &mut App, width: f64| {
+            let mesh = app
+                .world_mut()
+                .resource_mut::<Assets<Mesh>>()
+                .add(mesh_from_trimesh(&body(width)));
+            let e = app
+                .world_mut()
+                .spawn((Mesh3d(mesh.clone()), TemporalJacobianAnimator::new(player)))
+                .id();
+            (e, mesh)
+        };
+        let (removed, original) = spawn(&mut app, 0.25);
+        let (beside, _) = spawn(&mut app, 0.3);
+        let rest = app
+            .world()
+            .resource::<Assets<Mesh>>()
+            .get(&original)
+            .unwrap()
+            .attribute(Mesh::ATTRIBUTE_POSITION)
+            .cloned();
+        tick_until(&mut app, |app| {
+            [removed, beside].iter().all(|&e| {
+                let s = stats(app, e);
+                s.status == AnimatorStatus::Ready && s.frames_buffered >= 32
+            })
+        })
+        .expect("both characters are ready with their frames ahead");
+
+        // Hold the worker, and play until the removed character has a window queued.
+        let (open, gate) = crossbeam_channel::bounded::<()>(1);
+        app.world().resource::<Workers>().0.submit(Job::Hold(gate));
+        app.world_mut()
+            .get_mut::<MotionPlayer>(player)
+            .unwrap()
+            .paused = false;
+        let computed = stats(&app, removed).windows_computed;
+        let mut queued = false;
+        for _ in 0..120 {
+            app.update();
+            let s = stats(&app, removed);
+            if s.frames_buffered < 32 && s.windows_computed == computed {
+                queued = true;
+                break;
+            }
+        }
+        assert!(queued, "the character's next window is in flight");
+        app.world_mut()
+            .entity_mut(removed)
+            .remove::<TemporalJacobianAnimator>();
+        app.update();
+        open.send(()).unwrap();
+        let beside_computed = stats(&app, beside).windows_computed;
+        // One worker takes jobs in order, so the character beside has had windows back after
+        // the removed one's came back.
+        tick_until(&mut app, |app| {
+            stats(app, beside).windows_computed >= beside_computed + 2
+        })
+        .expect("the character beside plays on");
+        for _ in 0..10 {
+            app.update();
+        }
+        assert_eq!(app.world().get::<Mesh3d>(removed).unwrap().0, original);
+        let now = app
+            .world()
+            .resource::<Assets<Mesh>>()
+            .get(&original)
+            .unwrap()
+            .attribute(Mesh::ATTRIBUTE_POSITION)
+            .cloned();
+        assert_eq!(now, rest, "the character's own mesh is untouched");
+        let stats = app.world().resource::<TemporalJacobianStats>();
+        assert!(!stats.characters.contains_key(&removed));
+        assert_eq!(stats.characters[&beside].status, AnimatorStatus::Ready);
     }
 }
