@@ -13,7 +13,9 @@
 //! Jacobians of the last 32 frames seen (that first frame and the 31 before it; at the start
 //! of a sequence, the first frame repeated) instead of the window's own. The whole window's
 //! residual trajectory follows there and then, and each frame costs `f_P` on that frame, one
-//! addition and one Poisson solve: the frame is ready as soon as its pose is known.
+//! addition and one Poisson solve: the frame is ready as soon as its pose is known. `E^R`,
+//! which reads only the residuals of the window before, is made at that window's middle
+//! frame, so the two encoders fall on different frames (the same numbers either way).
 //!
 //! Weights without a residual (NJF) give exactly the clip mode's frames. What the causal
 //! `E^P` costs TRJ is measured by `trj eval --causal`.
@@ -36,6 +38,9 @@ pub struct CausalState {
     phase: usize,
     /// The primary Jacobians `(F, 9)` of the last frames seen, at most a window of them.
     recent: VecDeque<Tensor>,
+    /// `E^R` of the residuals the current window carries into the next, made at its middle
+    /// frame; `None` until then.
+    next_encoding: Option<Tensor>,
 }
 
 impl CausalState {
@@ -46,6 +51,7 @@ impl CausalState {
             current: None,
             phase: 0,
             recent: VecDeque::new(),
+            next_encoding: None,
         })
     }
 
@@ -120,8 +126,15 @@ impl TrjModel {
                 .chain(state.recent.iter())
                 .collect();
             let past = Tensor::stack(&seen, 0)?;
-            let (residual, next) =
-                self.residual_jacobians(geometry, character, &past, None, &state.window)?;
+            let encoded = state.next_encoding.take();
+            let (residual, next) = self.residual_jacobians_encoded(
+                geometry,
+                character,
+                &past,
+                None,
+                &state.window,
+                encoded.as_ref(),
+            )?;
             state.current = Some((residual, next));
         }
         let (residual, _) = state.current.as_ref().expect("made above");
@@ -130,6 +143,13 @@ impl TrjModel {
             .poisson_positions(geometry, &jacobians.unsqueeze(0)?)?
             .squeeze(0)?;
         state.phase += 1;
+        // The next window's `E^R` reads only this window's residuals, made at its start: it
+        // is made half a window later, so the window's first frame pays for one encoder.
+        if state.phase == w / 2
+            && let Some((_, next)) = &state.current
+        {
+            state.next_encoding = self.encode_previous(geometry, next)?;
+        }
         if state.phase == w {
             let (_, next) = state.current.take().expect("made above");
             state.window = next;

@@ -762,6 +762,49 @@ impl TrjModel {
         root: Option<&Tensor>,
         state: &WindowState,
     ) -> Result<(Tensor, WindowState), ModelError> {
+        self.residual_jacobians_encoded(geometry, character, primary, root, state, None)
+    }
+
+    /// `E^R_{W-1}` of every face `(F, encoder width)`: the encoding of the residuals that
+    /// `state` carries from its window into the next (zeros at a sequence start), which
+    /// [`residual_jacobians_encoded`](Self::residual_jacobians_encoded) reads. It depends on
+    /// nothing of the next window, so it can be made before that window starts. `None` for
+    /// NJF.
+    pub fn encode_previous(
+        &self,
+        geometry: &CharacterGeometry,
+        state: &WindowState,
+    ) -> Result<Option<Tensor>, ModelError> {
+        let Some(enc_r) = &self.encoder_r else {
+            return Ok(None);
+        };
+        let f = geometry.face_count();
+        let previous = match &state.previous {
+            Some(prev) => prev.clone(),
+            None => Tensor::zeros((self.config.window, f, 9), DType::F32, &self.device)?,
+        };
+        let previous_times = self.window_times(previous.dim(0)?)?;
+        let tracked = previous.track_op();
+        let [encoded] = over_face_chunks(f, tracked, [0], |faces| {
+            let (a, n) = (faces.start, faces.len());
+            Ok([enc_r.forward(&previous.narrow(1, a, n)?.transpose(0, 1)?, &previous_times)?])
+        })?;
+        Ok(Some(encoded))
+    }
+
+    /// [`residual_jacobians`](Self::residual_jacobians) with `E^R_{W-1}` already made
+    /// ([`encode_previous`](Self::encode_previous) of `state`), or made here when `None`.
+    /// The causal mode makes it in the middle of the window before, so no one frame pays for
+    /// both encoders.
+    pub fn residual_jacobians_encoded(
+        &self,
+        geometry: &CharacterGeometry,
+        character: &CharacterTensors,
+        primary: &Tensor,
+        root: Option<&Tensor>,
+        state: &WindowState,
+        previous_encoded: Option<&Tensor>,
+    ) -> Result<(Tensor, WindowState), ModelError> {
         let (Some(enc_p), Some(enc_r), Some(ode)) =
             (&self.encoder_p, &self.encoder_r, &self.residual)
         else {
@@ -790,8 +833,12 @@ impl TrjModel {
         let [states, carry] = over_face_chunks(f, tracked, [1, 0], |faces| {
             let (a, n) = (faces.start, faces.len());
             let e_p = enc_p.forward(&primary.narrow(1, a, n)?.transpose(0, 1)?, &times)?;
-            let e_r =
-                enc_r.forward(&previous.narrow(1, a, n)?.transpose(0, 1)?, &previous_times)?;
+            let e_r = match previous_encoded {
+                Some(e) => e.narrow(0, a, n)?,
+                None => {
+                    enc_r.forward(&previous.narrow(1, a, n)?.transpose(0, 1)?, &previous_times)?
+                }
+            };
             let beta = character.beta.broadcast_as((n, self.config.beta_dim))?;
             let j0 = geometry.j0.narrow(0, a, n)?;
             let face_inputs = Tensor::cat(&[&j0, &e_p, &e_r, &beta], D::Minus1)?;
