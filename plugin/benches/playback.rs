@@ -7,12 +7,21 @@
 //!    preparation;
 //! 4. (with `-- --swarm`, alone) 64 characters of distinct 4,800-face meshes spawned in one
 //!    tick: the main thread's tick at the 99th percentile while they are prepared, against
-//!    the 4 ms target, and resident memory per character.
+//!    the 4 ms target, and resident memory per character, on one worker and on the plugin's
+//!    default of one per core.
 //! 5. (with `-- --live`, alone) 4 characters of 4,800 faces following a live skeleton that a
 //!    system animates every tick: from a pose being read to its frame on screen, at the
 //!    95th percentile, against the 100 ms target (the skeleton is read at 30 fps, so a pose
-//!    waits up to a thirtieth of a second more to be read), on the plugin's default workers
-//!    and on one per core.
+//!    waits up to a thirtieth of a second more to be read), on one worker and on the
+//!    plugin's default of one per core.
+//! 6. (with `-- --soak [MINUTES]`, alone; 30 by default) a game's session: 8 characters on
+//!    one player that switches clip every 5 s, a character spawned and the oldest despawned
+//!    every 10 s, the avatar `assets/avatars/PlatformerCharacter.glb` imported again every
+//!    minute and its character replaced, and every 2 minutes a corrupt file dropped (a
+//!    truncated weights file a character is given, and a truncated GLB imported). Every 30 s:
+//!    resident memory, windows computed, stalls (apart from the wait for each switch's first
+//!    frame, which a switch holds the pose for by design), characters failed; at the end
+//!    whether memory stayed within 5 % after the warm-up and only the corrupt ones failed.
 //!
 //! `cargo bench -p bevy_trj --bench playback` (add `-- --quick` for fewer characters).
 
@@ -305,7 +314,8 @@ fn swarm(characters: usize, workers: usize) {
     let ticks = wall.len();
     let ((w99, wmax), (p99p, pmax)) = (p99(&mut wall), p99(&mut plugin));
     println!(
-        "swarm: {characters} distinct 4800-face characters spawned in one tick, {made} \
+        "swarm: {characters} distinct 4800-face characters spawned in one tick, {workers} \
+         workers, {made} \
          preparations, all ready after {ready:.1?} ({ticks} ticks): tick p99 {w99:.2} ms (worst \
          {wmax:.2}), the plugin's main-thread share p99 {p99p:.2} ms (worst {pmax:.2}), target \
          4 ms: {:.2}x; resident memory {:.1} MB more after 3 s of play, {:.2} MB per character",
@@ -313,6 +323,244 @@ fn swarm(characters: usize, workers: usize) {
         after.saturating_sub(before) as f64 / 1e6,
         after.saturating_sub(before) as f64 / 1e6 / characters as f64,
     );
+}
+
+/// A 2,352-face mesh of its own for soak character `i` (none shares a preparation).
+fn soak_mesh(i: usize) -> trj::mesh::TriMesh {
+    let mut mesh = shapes::cube_sphere(14, 0.5);
+    let k = 1.0 + 0.01 * (i % 50) as f64;
+    for p in &mut mesh.positions {
+        *p = glam::DVec3::new(p.x * 0.5 * k, p.y * 1.6 + 0.8, p.z * 0.3);
+    }
+    mesh
+}
+
+/// See the module notes (6).
+fn soak(minutes: f64, workers: usize) {
+    use std::collections::{HashMap, HashSet, VecDeque};
+    let root = std::env::temp_dir().join(format!("trj_soak_{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let weights = std::fs::read(format!("{repo}/model/weights/trj.safetensors")).unwrap();
+    let avatar = format!("{repo}/assets/avatars/PlatformerCharacter.glb");
+    let avatar_bytes = std::fs::read(&avatar).unwrap();
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin {
+            file_path: root.to_string_lossy().into_owned(),
+            ..default()
+        },
+        TransformPlugin,
+        MeshPlugin,
+        TemporalJacobianPlugin {
+            worker_threads: workers,
+            ..default()
+        },
+    ));
+    let clips: Vec<Handle<MotionClip>> = ["walk", "run", "jump", "punch", "hop", "dance"]
+        .iter()
+        .map(|name| {
+            let dir = format!("{repo}/assets/motions/{name}");
+            let file = std::fs::read_dir(&dir)
+                .unwrap()
+                .next()
+                .unwrap()
+                .unwrap()
+                .path();
+            let clip = MotionClip::from_bvh(&std::fs::read_to_string(file).unwrap(), name).unwrap();
+            app.world_mut()
+                .resource_mut::<Assets<MotionClip>>()
+                .add(clip)
+        })
+        .collect();
+    let player = app
+        .world_mut()
+        .spawn(MotionPlayer::new(clips[0].clone()))
+        .id();
+    let spawn_mesh = |app: &mut App, mesh: &trj::mesh::TriMesh, x: f32| -> Entity {
+        let m = app
+            .world_mut()
+            .resource_mut::<Assets<Mesh>>()
+            .add(mesh_from_trimesh(mesh));
+        app.world_mut()
+            .spawn((
+                Mesh3d(m),
+                Transform::from_xyz(x, 0.0, 0.0),
+                TemporalJacobianAnimator::new(player),
+            ))
+            .id()
+    };
+    let mut next = 0usize;
+    let mut alive: VecDeque<Entity> = VecDeque::new();
+    for _ in 0..8 {
+        alive.push_back(spawn_mesh(&mut app, &soak_mesh(next), next as f32));
+        next += 1;
+    }
+    let mut avatar_entity: Option<Entity> = None;
+    let mut corrupt: HashSet<Entity> = HashSet::new();
+    let (mut corrupt_files, mut imports_refused, mut reimports) = (0, 0, 0);
+    let mut failed: HashMap<Entity, String> = HashMap::new();
+    let mut cursor = app
+        .world()
+        .resource::<Messages<AnimatorFailed>>()
+        .get_cursor();
+    let mut seen_stalls: HashMap<Entity, u64> = HashMap::new();
+    // The characters still waiting for their first frame of the motion last switched to:
+    // until a tick passes without a stall, they hold their pose by design (the new motion's
+    // first window, and the frames it starts ahead of the playhead).
+    let mut waiting: HashSet<Entity> = HashSet::new();
+    let (mut steady_stalls, mut switch_stalls, mut switches) = (0u64, 0u64, 0usize);
+    let warm_up = Duration::from_secs(120).min(Duration::from_secs_f64(minutes * 60.0 / 4.0));
+    let mut samples: Vec<(f64, u64, u64, usize, usize)> = Vec::new();
+    let mut warm_memory = 0u64;
+    let start = Instant::now();
+    let end = Duration::from_secs_f64(minutes * 60.0);
+    let every =
+        |t: Duration, last: Duration, period: u64| t.as_secs() / period != last.as_secs() / period;
+    let mut previous = Duration::ZERO;
+    println!(
+        "soak: {minutes} min, {workers} worker(s); min | resident MB | windows | ready | failed | \
+         stalls (after each switch's first frame) | switch waits"
+    );
+    while previous < end {
+        let tick = Instant::now();
+        let t = start.elapsed();
+        if every(t, previous, 5) {
+            let k = (t.as_secs() / 5) as usize % clips.len();
+            app.world_mut()
+                .get_mut::<MotionPlayer>(player)
+                .unwrap()
+                .switch(clips[k].clone());
+            switches += 1;
+            let stats = app.world().resource::<TemporalJacobianStats>();
+            waiting = stats.characters.keys().copied().collect();
+        }
+        if every(t, previous, 10) {
+            if let Some(old) = alive.pop_front() {
+                app.world_mut().despawn(old);
+                seen_stalls.remove(&old);
+            }
+            alive.push_back(spawn_mesh(&mut app, &soak_mesh(next), (next % 8) as f32));
+            next += 1;
+        }
+        if every(t, previous, 60) {
+            // The avatar read from its file again, as a game does when a player picks it.
+            let imported = trj::mesh::load(&avatar).expect("the shipped avatar imports");
+            if let Some(old) = avatar_entity.take() {
+                app.world_mut().despawn(old);
+                seen_stalls.remove(&old);
+            }
+            avatar_entity = Some(spawn_mesh(&mut app, &imported.mesh, -2.0));
+            reimports += 1;
+        }
+        if every(t, previous, 120) {
+            corrupt_files += 1;
+            let name = format!("corrupt_{corrupt_files}.safetensors");
+            std::fs::write(root.join(&name), &weights[..weights.len() / 3]).unwrap();
+            let handle: Handle<TrjWeights> = app.world().resource::<AssetServer>().load(name);
+            let e = spawn_mesh(&mut app, &soak_mesh(next), -4.0);
+            next += 1;
+            app.world_mut()
+                .get_mut::<TemporalJacobianAnimator>(e)
+                .unwrap()
+                .model = handle;
+            corrupt.insert(e);
+            let glb = root.join(format!("corrupt_{corrupt_files}.glb"));
+            std::fs::write(&glb, &avatar_bytes[..avatar_bytes.len() / 2]).unwrap();
+            if trj::mesh::load(&glb).is_err() {
+                imports_refused += 1;
+            }
+        }
+        app.update();
+        let messages = app.world().resource::<Messages<AnimatorFailed>>();
+        for m in cursor.read(messages) {
+            failed.insert(m.entity, m.reason.clone());
+        }
+        let stats = app.world().resource::<TemporalJacobianStats>();
+        for (e, s) in &stats.characters {
+            let was = seen_stalls.insert(*e, s.stalls).unwrap_or(s.stalls);
+            let new = s.stalls.saturating_sub(was);
+            // A switch waits for the new motion's first frame: those ticks count apart.
+            if waiting.contains(e) {
+                if new > 0 {
+                    switch_stalls += new;
+                } else if s.status == AnimatorStatus::Ready {
+                    waiting.remove(e);
+                }
+            } else if t > warm_up {
+                steady_stalls += new;
+            }
+        }
+        if every(t, previous, 30) || previous == Duration::ZERO {
+            let ready = stats
+                .characters
+                .values()
+                .filter(|s| s.status == AnimatorStatus::Ready)
+                .count();
+            let memory = resident();
+            if warm_memory == 0 && t >= warm_up {
+                warm_memory = memory;
+            }
+            samples.push((
+                t.as_secs_f64() / 60.0,
+                memory,
+                stats.windows_computed,
+                ready,
+                failed.len(),
+            ));
+            println!(
+                "  {:5.1} | {:7.1} | {:7} | {:2} | {:2} | {steady_stalls} | {switch_stalls}",
+                t.as_secs_f64() / 60.0,
+                memory as f64 / 1e6,
+                stats.windows_computed,
+                ready,
+                failed.len()
+            );
+        }
+        previous = t;
+        std::thread::sleep(Duration::from_secs_f64(1.0 / 60.0).saturating_sub(tick.elapsed()));
+    }
+    let after: Vec<u64> = samples
+        .iter()
+        .filter(|s| s.0 * 60.0 >= warm_up.as_secs_f64())
+        .map(|s| s.1)
+        .collect();
+    let (lo, hi) = after
+        .iter()
+        .fold((u64::MAX, 0), |(lo, hi), &m| (lo.min(m), hi.max(m)));
+    let spread = if after.is_empty() {
+        0.0
+    } else {
+        (hi - lo) as f64 / warm_memory.max(1) as f64
+    };
+    let only_corrupt = failed.keys().all(|e| corrupt.contains(e));
+    let corrupt_failed = corrupt.iter().filter(|e| failed.contains_key(e)).count();
+    let windows = app
+        .world()
+        .resource::<TemporalJacobianStats>()
+        .windows_computed;
+    println!(
+        "soak: {minutes} min: {next} characters spawned, {switches} clip switches, {reimports} \
+         avatar imports, {corrupt_files} corrupt weights files ({corrupt_failed} of their \
+         characters failed) and {imports_refused} of {corrupt_files} truncated GLBs refused; \
+         {windows} windows; resident memory after the {:.0}-minute warm-up {:.1}-{:.1} MB, \
+         spread {:.1} % of {:.1} MB (target within 5 %); stalls after the warm-up, apart from \
+         switches: {steady_stalls} (target 0); ticks waiting on a switch's first frame: \
+         {switch_stalls}; failed: {} (only the corrupt ones: {only_corrupt})",
+        warm_up.as_secs_f64() / 60.0,
+        lo as f64 / 1e6,
+        hi as f64 / 1e6,
+        spread * 100.0,
+        warm_memory as f64 / 1e6,
+        failed.len(),
+    );
+    for (e, reason) in &failed {
+        if !corrupt.contains(e) {
+            println!("  failed and not corrupt: {e}: {reason}");
+        }
+    }
+    std::fs::remove_dir_all(&root).ok();
 }
 
 /// The walk clip's frames on a Mixamo-named rig, one a tick.
@@ -461,13 +709,24 @@ fn main() {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("machine: {cores} cores");
     if std::env::args().any(|a| a == "--live") {
-        // The plugin's default (one less than the cores), then every core.
+        // One worker, then the plugin's default (one per core).
+        live(4, 1);
         live(4, TemporalJacobianPlugin::default().worker_threads);
-        live(4, cores);
+        return;
+    }
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(at) = args.iter().position(|a| a == "--soak") {
+        let minutes = args
+            .get(at + 1)
+            .and_then(|m| m.parse::<f64>().ok())
+            .unwrap_or(30.0);
+        soak(minutes, TemporalJacobianPlugin::default().worker_threads);
         return;
     }
     if std::env::args().any(|a| a == "--swarm") {
-        swarm(64, cores);
+        // One worker, then the plugin's default (one per core).
+        swarm(64, 1);
+        swarm(64, TemporalJacobianPlugin::default().worker_threads);
         return;
     }
     let (one, _) = prepare_instances(1, cores);
