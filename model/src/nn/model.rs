@@ -793,7 +793,7 @@ impl TrjModel {
     }
 
     /// [`residual_jacobians`](Self::residual_jacobians) with `E^R_{W-1}` already made
-    /// ([`encode_previous`](Self::encode_previous) of `state`), or made here when `None`.
+    /// ([`encode_previous`](Self::encode_previous) of `state`), or made first when `None`.
     /// The causal mode makes it in the middle of the window before, so no one frame pays for
     /// both encoders.
     pub fn residual_jacobians_encoded(
@@ -805,18 +805,18 @@ impl TrjModel {
         state: &WindowState,
         previous_encoded: Option<&Tensor>,
     ) -> Result<(Tensor, WindowState), ModelError> {
-        let (Some(enc_p), Some(enc_r), Some(ode)) =
-            (&self.encoder_p, &self.encoder_r, &self.residual)
+        let (Some(enc_p), Some(_), Some(ode)) = (&self.encoder_p, &self.encoder_r, &self.residual)
         else {
             return Ok((primary.zeros_like()?, state.clone()));
         };
         let (t, f) = (primary.dim(0)?, geometry.face_count());
         let times = self.window_times(t)?;
-        let previous = match &state.previous {
-            Some(prev) => prev.clone(),
-            None => Tensor::zeros((self.config.window, f, 9), DType::F32, &self.device)?,
+        let e_r = match previous_encoded {
+            Some(e) => e.clone(),
+            None => self
+                .encode_previous(geometry, state)?
+                .expect("the residual has its encoder"),
         };
-        let previous_times = self.window_times(previous.dim(0)?)?;
         // `f_R`'s per-time input: the time, and the root's motion when it reads it.
         let ode_times = match (self.config.root_motion_dim(), root) {
             (0, _) => times.clone(),
@@ -833,12 +833,7 @@ impl TrjModel {
         let [states, carry] = over_face_chunks(f, tracked, [1, 0], |faces| {
             let (a, n) = (faces.start, faces.len());
             let e_p = enc_p.forward(&primary.narrow(1, a, n)?.transpose(0, 1)?, &times)?;
-            let e_r = match previous_encoded {
-                Some(e) => e.narrow(0, a, n)?,
-                None => {
-                    enc_r.forward(&previous.narrow(1, a, n)?.transpose(0, 1)?, &previous_times)?
-                }
-            };
+            let e_r = e_r.narrow(0, a, n)?;
             let beta = character.beta.broadcast_as((n, self.config.beta_dim))?;
             let j0 = geometry.j0.narrow(0, a, n)?;
             let face_inputs = Tensor::cat(&[&j0, &e_p, &e_r, &beta], D::Minus1)?;
