@@ -82,17 +82,24 @@ fn spawn(app: &mut App, mesh: &trj::mesh::TriMesh, n: usize, paused: bool) -> En
         })
         .id();
     for i in 0..n {
-        let m = app
-            .world_mut()
-            .resource_mut::<Assets<Mesh>>()
-            .add(mesh_from_trimesh(mesh));
-        app.world_mut().spawn((
-            Mesh3d(m),
-            Transform::from_xyz(i as f32, 0.0, 0.0),
-            TemporalJacobianAnimator::new(player),
-        ));
+        spawn_character(app, mesh, player, i as f32);
     }
     player
+}
+
+/// A character of its own copy of `mesh` at `x`, following `player`.
+fn spawn_character(app: &mut App, mesh: &trj::mesh::TriMesh, player: Entity, x: f32) -> Entity {
+    let m = app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(mesh_from_trimesh(mesh));
+    app.world_mut()
+        .spawn((
+            Mesh3d(m),
+            Transform::from_xyz(x, 0.0, 0.0),
+            TemporalJacobianAnimator::new(player),
+        ))
+        .id()
 }
 
 fn all(app: &App, n: usize, f: impl Fn(&bevy_trj::CharacterStats) -> bool) -> bool {
@@ -268,15 +275,7 @@ fn swarm(characters: usize, workers: usize) {
         for p in &mut mesh.positions {
             *p = glam::DVec3::new(p.x * 0.5, p.y * k + 0.9, p.z * 0.3);
         }
-        let m = app
-            .world_mut()
-            .resource_mut::<Assets<Mesh>>()
-            .add(mesh_from_trimesh(&mesh));
-        app.world_mut().spawn((
-            Mesh3d(m),
-            Transform::from_xyz(i as f32, 0.0, 0.0),
-            TemporalJacobianAnimator::new(player),
-        ));
+        spawn_character(&mut app, &mesh, player, i as f32);
     }
     let start = Instant::now();
     let (mut wall, mut plugin) = (Vec::new(), Vec::new());
@@ -378,19 +377,8 @@ fn soak(minutes: f64, workers: usize) {
         .world_mut()
         .spawn(MotionPlayer::new(clips[0].clone()))
         .id();
-    let spawn_mesh = |app: &mut App, mesh: &trj::mesh::TriMesh, x: f32| -> Entity {
-        let m = app
-            .world_mut()
-            .resource_mut::<Assets<Mesh>>()
-            .add(mesh_from_trimesh(mesh));
-        app.world_mut()
-            .spawn((
-                Mesh3d(m),
-                Transform::from_xyz(x, 0.0, 0.0),
-                TemporalJacobianAnimator::new(player),
-            ))
-            .id()
-    };
+    let spawn_mesh =
+        |app: &mut App, mesh: &trj::mesh::TriMesh, x: f32| spawn_character(app, mesh, player, x);
     let mut next = 0usize;
     let mut alive: VecDeque<Entity> = VecDeque::new();
     for _ in 0..8 {

@@ -276,13 +276,10 @@ mod tests {
         None
     }
 
-    /// The main thread never waits for a worker, shown without a clock: the only worker is
-    /// held on a gate the test keeps shut while the app ticks through ten seconds of motion.
-    /// A tick that waited for it would never return (the watchdog that opens the gate after
-    /// two minutes would be caught having done so). The character plays what was computed,
-    /// then holds its last pose (counted as stalls), and moves again once the gate opens.
-    #[test]
-    fn a_held_worker_never_holds_up_the_main_thread() {
+    /// A headless app with one worker that ticks a thirtieth of a second of motion, and a
+    /// paused player of the walk clip: with the player paused the frames ahead are all
+    /// computed and none is in flight, so a test can hold the worker at a known point.
+    fn one_worker_app(frames_ahead: usize) -> (App, Entity) {
         let mut app = App::new();
         app.add_plugins((
             MinimalPlugins,
@@ -291,7 +288,7 @@ mod tests {
             MeshPlugin,
             TemporalJacobianPlugin {
                 worker_threads: 1,
-                frames_ahead: 64,
+                frames_ahead,
                 ..default()
             },
         ))
@@ -307,7 +304,6 @@ mod tests {
             .world_mut()
             .resource_mut::<Assets<MotionClip>>()
             .add(clip);
-        // Paused until the hold: the frames ahead are then all computed and none in flight.
         let player = app
             .world_mut()
             .spawn(MotionPlayer {
@@ -315,14 +311,30 @@ mod tests {
                 ..MotionPlayer::new(clip)
             })
             .id();
+        (app, player)
+    }
+
+    /// A body-sized ellipsoid of 320 faces, `width` half-wide.
+    fn body(width: f64) -> trj::mesh::TriMesh {
         let mut body = trj::mesh::shapes::icosphere(2, 1.0);
         for p in &mut body.positions {
-            *p = DVec3::new(p.x * 0.25, p.y * 0.85 + 0.85, p.z * 0.15);
+            *p = DVec3::new(p.x * width, p.y * 0.85 + 0.85, p.z * 0.15);
         }
+        body
+    }
+
+    /// The main thread never waits for a worker, shown without a clock: the only worker is
+    /// held on a gate the test keeps shut while the app ticks through ten seconds of motion.
+    /// A tick that waited for it would never return (the watchdog that opens the gate after
+    /// two minutes would be caught having done so). The character plays what was computed,
+    /// then holds its last pose (counted as stalls), and moves again once the gate opens.
+    #[test]
+    fn a_held_worker_never_holds_up_the_main_thread() {
+        let (mut app, player) = one_worker_app(64);
         let mesh = app
             .world_mut()
             .resource_mut::<Assets<Mesh>>()
-            .add(mesh_from_trimesh(&body));
+            .add(mesh_from_trimesh(&body(0.25)));
         let character = app
             .world_mut()
             .spawn((Mesh3d(mesh), TemporalJacobianAnimator::new(player)))
@@ -399,45 +411,7 @@ mod tests {
     /// character beside it plays on.
     #[test]
     fn an_animator_removed_mid_window_loses_nothing() {
-        let mut app = App::new();
-        app.add_plugins((
-            MinimalPlugins,
-            AssetPlugin::default(),
-            TransformPlugin,
-            MeshPlugin,
-            TemporalJacobianPlugin {
-                worker_threads: 1,
-                frames_ahead: 32,
-                ..default()
-            },
-        ))
-        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(
-            1.0 / 30.0,
-        )));
-        let bvh = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../assets/motions/walk/cmu_02_01_walk.bvh"
-        );
-        let clip = MotionClip::from_bvh(&std::fs::read_to_string(bvh).unwrap(), "walk").unwrap();
-        let clip = app
-            .world_mut()
-            .resource_mut::<Assets<MotionClip>>()
-            .add(clip);
-        // Paused until the hold: the frames ahead are then all computed and none in flight.
-        let player = app
-            .world_mut()
-            .spawn(MotionPlayer {
-                paused: true,
-                ..MotionPlayer::new(clip)
-            })
-            .id();
-        let body = |width: f64| {
-            let mut body = trj::mesh::shapes::icosphere(2, 1.0);
-            for p in &mut body.positions {
-                *p = DVec3::new(p.x * width, p.y * 0.85 + 0.85, p.z * 0.15);
-            }
-            body
-        };
+        let (mut app, player) = one_worker_app(32);
         let spawn = |app: &mut App, width: f64| {
             let mesh = app
                 .world_mut()
